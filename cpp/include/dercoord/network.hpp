@@ -1,0 +1,152 @@
+#pragma once
+/// The radial network model.
+///
+/// Input: `NetworkData` (nodes, lines, transformers, slack) in engineering units, as read from a
+/// case or built by the pandapower importer. `Network::build` validates it (finite, non-negative
+/// impedances; positive ratings; unique ids; every reference resolves; radial: exactly one path
+/// from every node to the slack) and throws `InputError` / `TopologyError` naming the element.
+///
+/// Branch models (pandapower's conventions, so results match `runpp`):
+/// - line: series z = r + jx (ohm), shunt y = g + jb split half to each end (pi model).
+/// - two-winding transformer: series z from vk%, vkr% on its rating, magnetising admittance from
+///   pfe_kw and i0% in the middle of a T (leakage split 50/50), converted exactly to a pi
+///   (star-delta), behind an ideal transformer on the HV side with complex ratio
+///   t = tap_ratio * exp(j shift): LV angle = HV angle - shift (Dyn5: -150 deg).
+/// The coordination model uses only the series impedances (`BranchPu::r_pu`, `x_pu`); the power
+/// flow uses the full pi (shunts included).
+///
+/// Internally nodes are renumbered in breadth-first order from the slack (`order()`), so each
+/// sweep is a single pass over contiguous arrays; this is computed once in `build`.
+#include <optional>
+#include <string>
+#include <unordered_map>
+#include <vector>
+
+#include "dercoord/types.hpp"
+
+namespace dercoord {
+
+struct Node {
+  Id id = 0;           ///< user id (unique)
+  double vn_kv = 0.4;  ///< nominal line-to-line voltage (kV), > 0
+  std::string name;    ///< free text
+};
+
+struct Line {
+  Id id = 0;
+  Id from_node = 0;     ///< node id
+  Id to_node = 0;       ///< node id
+  double r_ohm = 0.0;   ///< series resistance of the whole line (ohm), >= 0
+  double x_ohm = 0.0;   ///< series reactance (ohm), >= 0
+  double g_us = 0.0;    ///< total shunt conductance (microsiemens), >= 0
+  double b_us = 0.0;    ///< total shunt susceptance (microsiemens), >= 0 (capacitive)
+  double i_max_a = 0.0; ///< thermal rating (A), > 0
+  std::string name;
+};
+
+struct Transformer {
+  Id id = 0;
+  Id hv_node = 0;
+  Id lv_node = 0;
+  double sn_kva = 0.0;        ///< rated power (kVA), > 0
+  double vn_hv_kv = 0.0;      ///< rated HV voltage (kV), > 0
+  double vn_lv_kv = 0.0;      ///< rated LV voltage (kV), > 0
+  double vk_percent = 0.0;    ///< short-circuit voltage (% of rated), > 0
+  double vkr_percent = 0.0;   ///< its real part (%), 0 <= vkr <= vk
+  double pfe_kw = 0.0;        ///< iron losses (kW), >= 0
+  double i0_percent = 0.0;    ///< no-load current (% of rated), >= 0
+  double shift_deg = 0.0;     ///< phase shift HV -> LV (deg); Dyn5 = 150
+  double tap_ratio = 1.0;     ///< off-nominal ratio on the HV side (pu), > 0
+  std::string name;
+};
+
+struct Slack {
+  Id node = 0;          ///< node id of the slack (MV side of the MV/LV transformer)
+  double vm_pu = 1.0;   ///< fixed voltage magnitude (pu), > 0
+  double va_deg = 0.0;  ///< fixed voltage angle (deg)
+};
+
+struct NetworkData {
+  std::vector<Node> nodes;
+  std::vector<Line> lines;
+  std::vector<Transformer> transformers;
+  Slack slack;
+  double f_hz = 50.0;  ///< system frequency (Hz), for nothing but documentation today
+};
+
+enum class BranchKind : std::uint8_t { Line = 0, Transformer = 1 };
+
+/// Per-unit parameters of one branch, oriented from the slack side (`from`) to the far side.
+struct BranchPu {
+  Index from = 0;          ///< internal node index on the slack side (parent)
+  Index to = 0;            ///< internal node index on the far side (child)
+  BranchKind kind = BranchKind::Line;
+  Index source = 0;        ///< position in NetworkData::lines or ::transformers
+  double r_pu = 0.0;       ///< series resistance (system base), used by the SOCP
+  double x_pu = 0.0;       ///< series reactance (system base), used by the SOCP
+  Complex z_pf_pu;         ///< series impedance of the power-flow pi model
+  Complex y_from_pu;       ///< pi shunt at the from end (after the ideal transformer)
+  Complex y_to_pu;         ///< pi shunt at the to end
+  Complex ratio{1.0, 0.0}; ///< ideal transformer on the from side: V_internal = V_from / ratio
+  bool reversed = false;   ///< the element's own from end (from_node / hv_node) is `to` here
+  double i_base_from_a = 0.0;  ///< current base at the from node (A per pu)
+  double i_base_to_a = 0.0;    ///< current base at the to node (A per pu)
+  double i_max_from_a = 0.0;   ///< rating expressed at the from end (A); loading = max over ends
+  double i_max_to_a = 0.0;     ///< rating expressed at the to end (A)
+};
+
+/// The branch data the sweep touches, as contiguous arrays (branch b feeds internal node b + 1).
+/// Kept beside `BranchPu` because the sweep's inner loop is memory-bound on large feeders.
+struct SweepArrays {
+  std::vector<Index> from;            ///< parent internal node of each branch
+  std::vector<Complex> z_pu;          ///< series impedance (pi model)
+  std::vector<Complex> y_from_pu;     ///< pi shunt, from end
+  std::vector<Complex> y_to_pu;       ///< pi shunt, to end
+  std::vector<Complex> inv_ratio;     ///< 1 / ratio: V_internal = V_from * inv_ratio
+  std::vector<Complex> inv_conj_ratio;///< 1 / conj(ratio): I_from = I_internal * inv_conj_ratio
+};
+
+/// An immutable, validated radial network. Safe to share between threads.
+class Network {
+ public:
+  /// Validate and build. Throws InputError / TopologyError naming the element.
+  static Network build(NetworkData data);
+
+  const NetworkData& data() const noexcept { return data_; }
+  Index n_nodes() const noexcept { return static_cast<Index>(data_.nodes.size()); }
+  Index n_branches() const noexcept { return static_cast<Index>(branches_.size()); }
+  Index n_lines() const noexcept { return static_cast<Index>(data_.lines.size()); }
+  Index n_transformers() const noexcept { return static_cast<Index>(data_.transformers.size()); }
+
+  /// Internal node index -> position in data().nodes. Internal index 0 is the slack; the
+  /// internal order is breadth-first, so a parent always comes before its children.
+  const std::vector<Index>& order() const noexcept { return order_; }
+  /// Position in data().nodes -> internal node index.
+  const std::vector<Index>& internal_of_node() const noexcept { return internal_of_node_; }
+  /// Branch b feeds internal node b + 1 (every non-slack node has exactly one parent branch).
+  const std::vector<BranchPu>& branches() const noexcept { return branches_; }
+  /// Position in lines then transformers (lines first) -> branch index.
+  const std::vector<Index>& branch_of_element() const noexcept { return branch_of_element_; }
+  /// Children branches of each internal node.
+  const std::vector<std::vector<Index>>& children() const noexcept { return children_; }
+  /// The same branch data as contiguous arrays, for the power-flow sweeps.
+  const SweepArrays& sweep_arrays() const noexcept { return sweep_; }
+  /// Voltage base of each internal node (kV).
+  const std::vector<double>& vn_kv() const noexcept { return vn_kv_; }
+
+  /// Position in data().nodes of a node id; throws InputError(path, ...) if unknown.
+  Index node_position(Id id, const std::string& path) const;
+
+ private:
+  NetworkData data_;
+  std::vector<Index> order_;
+  std::vector<Index> internal_of_node_;
+  std::vector<BranchPu> branches_;
+  std::vector<Index> branch_of_element_;
+  std::vector<std::vector<Index>> children_;
+  std::vector<double> vn_kv_;
+  SweepArrays sweep_;
+  std::unordered_map<Id, Index> node_position_;
+};
+
+}  // namespace dercoord

@@ -1,0 +1,21 @@
+#pragma once
+// The Python-side owner of one case: the validated case, its network (built once) and the
+// schedules' node injections, so repeated solves pay for nothing but the sweep.
+#include <nlohmann/json.hpp>
+
+#include "dercoord/case.hpp"
+#include "dercoord/network.hpp"
+
+namespace dercoord::bindings {
+
+struct CaseHandle {
+  Case case_;
+  Network net;
+  nlohmann::json coordination_raw;  // the case's "coordination" object, read by run_step
+  VectorXd scheduled_p_kw;          // node injections at the schedules (case node order)
+  VectorXd scheduled_q_kvar;
+
+  static CaseHandle from_json_text(const std::string& text);
+};
+
+}  // namespace dercoord::bindings

@@ -1,0 +1,259 @@
+// The `dercoord._core` extension: numpy in, numpy out, GIL released around every solve.
+#include <pybind11/eigen.h>
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include <tuple>
+
+#include "case_handle.hpp"
+#include "dercoord/case_io.hpp"
+#include "dercoord/errors.hpp"
+#include "dercoord/limits.hpp"
+#include "dercoord/power_flow.hpp"
+
+namespace py = pybind11;
+using namespace dercoord;
+using bindings::CaseHandle;
+
+#ifdef DERCOORD_HAS_STEP_BINDINGS
+void bind_step(py::module_& m);  // step_bindings.cpp
+#endif
+
+namespace {
+
+using ViolationTuple = std::tuple<std::string, std::string, Id, double, double>;
+
+/// A power-flow result with its limit check, as Python sees it.
+struct PyPowerFlowResult {
+  PowerFlowResult pf;
+  std::vector<ViolationTuple> violations;
+};
+
+std::vector<ViolationTuple> violation_tuples(const Network& net, const std::vector<Violation>& vs) {
+  std::vector<ViolationTuple> out;
+  out.reserve(vs.size());
+  for (const Violation& v : vs) {
+    const char* element = v.kind != ViolationKind::Overloading ? "node"
+                          : v.element < net.n_lines()          ? "line"
+                                                               : "transformer";
+    out.emplace_back(to_string(v.kind), element, v.id, v.value, v.limit);
+  }
+  return out;
+}
+
+/// A read-only numpy view of an Eigen vector owned by `owner` (no copy).
+py::array_t<double> view(const VectorXd& v, py::handle owner) {
+  py::array_t<double> a({v.size()}, {sizeof(double)}, v.data(), owner);
+  py::detail::array_proxy(a.ptr())->flags &= ~py::detail::npy_api::NPY_ARRAY_WRITEABLE_;
+  return a;
+}
+
+py::array_t<double> view(const RowMatrixXd& m, py::handle owner) {
+  py::array_t<double> a({m.rows(), m.cols()},
+                        {static_cast<py::ssize_t>(m.cols() * sizeof(double)),
+                         static_cast<py::ssize_t>(sizeof(double))},
+                        m.data(), owner);
+  py::detail::array_proxy(a.ptr())->flags &= ~py::detail::npy_api::NPY_ARRAY_WRITEABLE_;
+  return a;
+}
+
+template <typename Class, typename Owner, typename Member>
+void def_view(Class& cls, const char* name, Member Owner::*member, const char* doc) {
+  cls.def_property_readonly(
+      name, [member](py::object self) { return view(self.cast<const Owner&>().*member, self); },
+      doc);
+}
+
+py::array_t<Id> id_array(const std::vector<Id>& ids) {
+  py::array_t<Id> a(static_cast<py::ssize_t>(ids.size()));
+  std::copy(ids.begin(), ids.end(), a.mutable_data());
+  return a;
+}
+
+PowerFlowOptions pf_options(const CaseHandle& h, py::object tol_pu, py::object max_iter) {
+  PowerFlowOptions opt = h.case_.power_flow;
+  if (!tol_pu.is_none()) opt.tol_pu = tol_pu.cast<double>();
+  if (!max_iter.is_none()) opt.max_iter = max_iter.cast<int>();
+  return opt;
+}
+
+PyPowerFlowResult handle_power_flow(const CaseHandle& h, std::optional<Eigen::Ref<const VectorXd>> p,
+                                    std::optional<Eigen::Ref<const VectorXd>> q,
+                                    const PowerFlowOptions& opt) {
+  PyPowerFlowResult r;
+  using CRef = Eigen::Ref<const VectorXd>;
+  r.pf = solve_power_flow(h.net, p ? *p : CRef(h.scheduled_p_kw), q ? *q : CRef(h.scheduled_q_kvar), opt);
+  if (r.pf.converged()) r.violations = violation_tuples(h.net, check_limits(h.net, r.pf, h.case_.limits));
+  return r;
+}
+
+void bind_errors(py::module_& m) {
+  static py::handle error = py::register_exception<Error>(m, "Error", PyExc_Exception).ptr();
+  static py::handle input = py::register_exception<InputError>(m, "InputError", error).ptr();
+  static py::handle topology = py::register_exception<TopologyError>(m, "TopologyError", error).ptr();
+  // Translators run newest first: the specific classes get their field path as an attribute.
+  py::register_exception_translator([](std::exception_ptr p) {
+    try {
+      if (p) std::rethrow_exception(p);
+    } catch (const InputError& e) {
+      py::object exc = py::reinterpret_borrow<py::object>(input)(e.what());
+      exc.attr("path") = e.path();
+      PyErr_SetObject(input.ptr(), exc.ptr());
+    } catch (const TopologyError& e) {
+      py::object exc = py::reinterpret_borrow<py::object>(topology)(e.what());
+      exc.attr("element") = e.element();
+      PyErr_SetObject(topology.ptr(), exc.ptr());
+    }
+  });
+}
+
+void bind_power_flow_results(py::module_& m) {
+  py::class_<PyPowerFlowResult> r(m, "PowerFlowResult",
+                                  "One power-flow solution. Node arrays follow the case's node "
+                                  "order; branch arrays: lines, then transformers.");
+  r.def_property_readonly("status", [](const PyPowerFlowResult& s) { return to_string(s.pf.status); })
+      .def_property_readonly("converged", [](const PyPowerFlowResult& s) { return s.pf.converged(); })
+      .def_property_readonly("iterations", [](const PyPowerFlowResult& s) { return s.pf.iterations; })
+      .def_property_readonly("losses_kw", [](const PyPowerFlowResult& s) { return s.pf.losses_kw; })
+      .def_property_readonly("losses_kvar", [](const PyPowerFlowResult& s) { return s.pf.losses_kvar; })
+      .def_property_readonly("p_slack_kw", [](const PyPowerFlowResult& s) { return s.pf.p_slack_kw; })
+      .def_property_readonly("q_slack_kvar", [](const PyPowerFlowResult& s) { return s.pf.q_slack_kvar; })
+      .def_readonly("violations", &PyPowerFlowResult::violations,
+                    "[(kind, element, id, value, limit)]: kind under_voltage | over_voltage | "
+                    "overloading; element node | line | transformer; value in pu or %");
+  const std::pair<const char*, VectorXd PowerFlowResult::*> fields[] = {
+      {"vm_pu", &PowerFlowResult::vm_pu},           {"va_deg", &PowerFlowResult::va_deg},
+      {"i_from_a", &PowerFlowResult::i_from_a},     {"i_to_a", &PowerFlowResult::i_to_a},
+      {"loading_percent", &PowerFlowResult::loading_percent},
+      {"p_from_kw", &PowerFlowResult::p_from_kw},   {"q_from_kvar", &PowerFlowResult::q_from_kvar},
+      {"p_to_kw", &PowerFlowResult::p_to_kw},       {"q_to_kvar", &PowerFlowResult::q_to_kvar}};
+  for (const auto& [name, member] : fields)
+    r.def_property_readonly(name, [member = member](py::object self) {
+      return view(self.cast<const PyPowerFlowResult&>().pf.*member, self);
+    });
+
+  py::class_<PowerFlowBatchResult> b(m, "PowerFlowBatchResult",
+                                     "Many steps of one network: steps x nodes and steps x "
+                                     "branches arrays; rows of steps that did not converge are NaN.");
+  b.def_property_readonly("status",
+                          [](const PowerFlowBatchResult& s) {
+                            std::vector<std::string> out;
+                            out.reserve(s.status.size());
+                            for (auto st : s.status) out.push_back(to_string(st));
+                            return out;
+                          })
+      .def_readonly("iterations", &PowerFlowBatchResult::iterations)
+      .def_readonly("n_not_converged", &PowerFlowBatchResult::n_not_converged);
+  def_view(b, "vm_pu", &PowerFlowBatchResult::vm_pu, "steps x nodes (pu)");
+  def_view(b, "va_deg", &PowerFlowBatchResult::va_deg, "steps x nodes (deg)");
+  def_view(b, "loading_percent", &PowerFlowBatchResult::loading_percent, "steps x branches (%)");
+  def_view(b, "i_from_a", &PowerFlowBatchResult::i_from_a, "steps x branches (A)");
+  def_view(b, "i_to_a", &PowerFlowBatchResult::i_to_a, "steps x branches (A)");
+  def_view(b, "p_from_kw", &PowerFlowBatchResult::p_from_kw, "steps x branches (kW)");
+  def_view(b, "q_from_kvar", &PowerFlowBatchResult::q_from_kvar, "steps x branches (kvar)");
+  def_view(b, "losses_kw", &PowerFlowBatchResult::losses_kw, "per step (kW)");
+  def_view(b, "p_slack_kw", &PowerFlowBatchResult::p_slack_kw, "per step (kW)");
+}
+
+void bind_case_handle(py::module_& m) {
+  py::class_<CaseHandle> h(m, "CaseHandle",
+                           "A validated case with its network built once. Immutable: safe to "
+                           "share between threads.");
+  h.def_static("from_json", &CaseHandle::from_json_text, py::arg("text"),
+               "Read a case from JSON text; raises InputError / TopologyError naming the field.")
+      .def_property_readonly("n_nodes", [](const CaseHandle& s) { return s.net.n_nodes(); })
+      .def_property_readonly("n_lines", [](const CaseHandle& s) { return s.net.n_lines(); })
+      .def_property_readonly("n_transformers", [](const CaseHandle& s) { return s.net.n_transformers(); })
+      .def_property_readonly("n_households", [](const CaseHandle& s) { return s.case_.households.size(); })
+      .def_property_readonly("node_ids", [](const CaseHandle& s) {
+        std::vector<Id> ids;
+        for (const Node& n : s.net.data().nodes) ids.push_back(n.id);
+        return id_array(ids);
+      })
+      .def_property_readonly("line_ids", [](const CaseHandle& s) {
+        std::vector<Id> ids;
+        for (const Line& l : s.net.data().lines) ids.push_back(l.id);
+        return id_array(ids);
+      })
+      .def_property_readonly("trafo_ids", [](const CaseHandle& s) {
+        std::vector<Id> ids;
+        for (const Transformer& t : s.net.data().transformers) ids.push_back(t.id);
+        return id_array(ids);
+      })
+      .def_property_readonly("household_ids", [](const CaseHandle& s) {
+        std::vector<Id> ids;
+        for (const Household& hh : s.case_.households) ids.push_back(hh.id);
+        return id_array(ids);
+      })
+      .def_property_readonly("household_node_positions", [](const CaseHandle& s) {
+        std::vector<Id> pos;
+        for (const Household& hh : s.case_.households) pos.push_back(s.net.node_position(hh.node, "node"));
+        return id_array(pos);
+      }, "Position in the node arrays of each household's node (case household order).")
+      .def("scheduled_injections", [](const CaseHandle& s) {
+        return std::make_pair(s.scheduled_p_kw, s.scheduled_q_kvar);
+      }, "(p_kw, q_kvar) net injection per node at the schedules, generation positive.")
+      .def("power_flow",
+           [](const CaseHandle& s, std::optional<Eigen::Ref<const VectorXd>> p_kw,
+              std::optional<Eigen::Ref<const VectorXd>> q_kvar, py::object tol_pu,
+              py::object max_iter) {
+             const PowerFlowOptions opt = pf_options(s, tol_pu, max_iter);
+             py::gil_scoped_release release;
+             return handle_power_flow(s, p_kw, q_kvar, opt);
+           },
+           py::arg("p_kw") = py::none(), py::arg("q_kvar") = py::none(),
+           py::arg("tol_pu") = py::none(), py::arg("max_iter") = py::none(),
+           "Solve one step from node injections (kW, kvar, generation positive; default: the "
+           "schedules) and check the case's limits.")
+      .def("power_flow_batch",
+           [](const CaseHandle& s, Eigen::Ref<const RowMatrixXd> p_kw,
+              Eigen::Ref<const RowMatrixXd> q_kvar, py::object tol_pu, py::object max_iter) {
+             const PowerFlowOptions opt = pf_options(s, tol_pu, max_iter);
+             py::gil_scoped_release release;
+             return solve_power_flow_batch(s.net, p_kw, q_kvar, opt);
+           },
+           py::arg("p_kw"), py::arg("q_kvar"), py::arg("tol_pu") = py::none(),
+           py::arg("max_iter") = py::none(),
+           "Solve steps x nodes injections (kW, kvar) in one call, each step warm-started "
+           "from the previous one.")
+      .def_property_readonly("limits", [](const CaseHandle& s) {
+        const Limits& l = s.case_.limits;
+        py::dict d;
+        d["v_min_pu"] = l.v_min_pu;
+        d["v_max_pu"] = l.v_max_pu;
+        d["loading_max_percent"] = l.loading_max_percent;
+        return d;
+      });
+}
+
+}  // namespace
+
+CaseHandle CaseHandle::from_json_text(const std::string& text) {
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(text);
+  } catch (const nlohmann::json::parse_error&) {
+    parse_case(text);  // rethrows the reader's InputError with the position
+    throw;
+  }
+  CaseHandle h{read_case(j), Network{}, read_coordination_options_raw(j), {}, {}};
+  h.net = Network::build(h.case_.network);
+  std::vector<HouseholdSetpoint> sched;
+  sched.reserve(h.case_.households.size());
+  for (const Household& hh : h.case_.households) sched.push_back(scheduled_setpoint(hh));
+  node_injections(h.net, h.case_.households, sched, h.scheduled_p_kw, h.scheduled_q_kvar);
+  return h;
+}
+
+PYBIND11_MODULE(_core, m) {
+  m.doc() = "dercoord C++ core: radial network model, backward-forward sweep power flow, "
+            "coordination SOCP (Ipopt).";
+  m.attr("__version__") = DERCOORD_VERSION;
+  bind_errors(m);
+  bind_power_flow_results(m);
+  bind_case_handle(m);
+#ifdef DERCOORD_HAS_STEP_BINDINGS
+  bind_step(m);
+#endif
+}

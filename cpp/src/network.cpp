@@ -1,0 +1,261 @@
+#include "dercoord/network.hpp"
+
+#include <cmath>
+#include <deque>
+#include <unordered_map>
+
+#include "dercoord/errors.hpp"
+
+namespace dercoord {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+std::string element_path(const char* table, std::size_t pos) {
+  return std::string(table) + "[" + std::to_string(pos) + "]";
+}
+
+void require(bool ok, const std::string& path, const char* reason) {
+  if (!ok) throw InputError(path, reason);
+}
+
+bool finite_non_negative(double v) { return std::isfinite(v) && v >= 0.0; }
+bool finite_positive(double v) { return std::isfinite(v) && v > 0.0; }
+
+void validate_node(const Node& n, const std::string& path) {
+  require(finite_positive(n.vn_kv), path + ".vn_kv", "must be finite and > 0");
+}
+
+void validate_line(const Line& l, const std::string& path) {
+  require(finite_non_negative(l.r_ohm), path + ".r_ohm", "must be finite and >= 0");
+  require(finite_non_negative(l.x_ohm), path + ".x_ohm", "must be finite and >= 0");
+  require(l.r_ohm > 0.0 || l.x_ohm > 0.0, path + ".r_ohm",
+          "r_ohm and x_ohm are both 0 (a zero-impedance branch): fuse the two nodes instead");
+  require(finite_non_negative(l.g_us), path + ".g_us", "must be finite and >= 0");
+  require(finite_non_negative(l.b_us), path + ".b_us", "must be finite and >= 0");
+  require(finite_positive(l.i_max_a), path + ".i_max_a", "must be finite and > 0");
+  require(l.from_node != l.to_node, path + ".to_node", "equals from_node (a self-loop)");
+}
+
+void validate_transformer(const Transformer& t, const std::string& path) {
+  require(finite_positive(t.sn_kva), path + ".sn_kva", "must be finite and > 0");
+  require(finite_positive(t.vn_hv_kv), path + ".vn_hv_kv", "must be finite and > 0");
+  require(finite_positive(t.vn_lv_kv), path + ".vn_lv_kv", "must be finite and > 0");
+  require(finite_positive(t.vk_percent), path + ".vk_percent", "must be finite and > 0");
+  require(finite_non_negative(t.vkr_percent), path + ".vkr_percent", "must be finite and >= 0");
+  require(t.vkr_percent <= t.vk_percent, path + ".vkr_percent", "must be <= vk_percent");
+  require(finite_non_negative(t.pfe_kw), path + ".pfe_kw", "must be finite and >= 0");
+  require(finite_non_negative(t.i0_percent), path + ".i0_percent", "must be finite and >= 0");
+  require(std::isfinite(t.shift_deg), path + ".shift_deg", "must be finite");
+  require(finite_positive(t.tap_ratio), path + ".tap_ratio", "must be finite and > 0");
+  require(t.hv_node != t.lv_node, path + ".lv_node", "equals hv_node (a self-loop)");
+}
+
+/// An undirected edge of the topology before orientation.
+struct Edge {
+  Index a = 0, b = 0;     // node positions
+  BranchKind kind = BranchKind::Line;
+  Index source = 0;       // position in lines / transformers
+};
+
+std::string edge_name(const NetworkData& d, const Edge& e) {
+  if (e.kind == BranchKind::Line)
+    return element_path("lines", e.source) + " (id " + std::to_string(d.lines[e.source].id) + ")";
+  return element_path("transformers", e.source) + " (id " +
+         std::to_string(d.transformers[e.source].id) + ")";
+}
+
+std::string node_name(const NetworkData& d, Index pos) {
+  return element_path("nodes", pos) + " (id " + std::to_string(d.nodes[pos].id) + ")";
+}
+
+/// Series impedance and exact pi equivalent of pandapower's T model of a two-winding
+/// transformer, in per-unit of the system base referred to the LV node's nominal voltage.
+void transformer_pu(const Transformer& t, double vn_hv_node_kv, double vn_lv_node_kv,
+                    BranchPu& br) {
+  // Rated LV voltage differing from the node's nominal voltage rescales the impedance base.
+  const double lv_scale = (t.vn_lv_kv / vn_lv_node_kv) * (t.vn_lv_kv / vn_lv_node_kv);
+  const double z_pu = t.vk_percent / 100.0 * (kBaseMva * 1000.0 / t.sn_kva) * lv_scale;
+  const double r_pu = t.vkr_percent / 100.0 * (kBaseMva * 1000.0 / t.sn_kva) * lv_scale;
+  const double x_pu = std::sqrt(std::max(0.0, z_pu * z_pu - r_pu * r_pu));
+  br.r_pu = r_pu;
+  br.x_pu = x_pu;
+
+  const double g_m = t.pfe_kw / 1000.0 / kBaseMva / lv_scale;
+  const double y_m = t.i0_percent / 100.0 * (t.sn_kva / 1000.0) / kBaseMva / lv_scale;
+  const double b_m = -std::sqrt(std::max(0.0, y_m * y_m - g_m * g_m));  // inductive
+  const Complex z(r_pu, x_pu);
+  const Complex ym(g_m, b_m);
+  if (std::abs(ym) == 0.0) {
+    br.z_pf_pu = z;
+    br.y_from_pu = br.y_to_pu = Complex(0.0, 0.0);
+  } else {
+    // Star (z/2, z/2, 1/ym) to delta: exact, so the sweep reproduces the T model.
+    const Complex za = 0.5 * z, zb = 0.5 * z, zc = 1.0 / ym;
+    const Complex sum = za * zb + za * zc + zb * zc;
+    br.z_pf_pu = sum / zc;
+    br.y_from_pu = zb / sum;  // 1 / (sum / zb)
+    br.y_to_pu = za / sum;
+  }
+  const double nominal = (t.vn_hv_kv / vn_hv_node_kv) / (t.vn_lv_kv / vn_lv_node_kv);
+  br.ratio = std::polar(t.tap_ratio * nominal, t.shift_deg * kPi / 180.0);
+  // Current through the winding at each end, rated: sn / (sqrt3 vn) of the winding's voltage.
+  br.i_max_from_a = t.sn_kva / (std::sqrt(3.0) * t.vn_hv_kv);
+  br.i_max_to_a = t.sn_kva / (std::sqrt(3.0) * t.vn_lv_kv);
+}
+
+void line_pu(const Line& l, double vn_kv, BranchPu& br) {
+  const double z_base_ohm = vn_kv * vn_kv / kBaseMva;
+  br.r_pu = l.r_ohm / z_base_ohm;
+  br.x_pu = l.x_ohm / z_base_ohm;
+  br.z_pf_pu = Complex(br.r_pu, br.x_pu);
+  const Complex y_half = 0.5 * Complex(l.g_us, l.b_us) * 1e-6 * z_base_ohm;
+  br.y_from_pu = br.y_to_pu = y_half;
+  br.ratio = Complex(1.0, 0.0);
+  br.i_max_from_a = br.i_max_to_a = l.i_max_a;
+}
+
+}  // namespace
+
+Index Network::node_position(Id id, const std::string& path) const {
+  const auto it = node_position_.find(id);
+  if (it == node_position_.end()) throw InputError(path, "unknown node id " + std::to_string(id));
+  return it->second;
+}
+
+Network Network::build(NetworkData data) {
+  Network net;
+  net.data_ = std::move(data);
+  const NetworkData& d = net.data_;
+  const auto n = static_cast<Index>(d.nodes.size());
+  if (n == 0) throw InputError("nodes", "the network has no nodes");
+
+  for (Index i = 0; i < n; ++i) {
+    const std::string path = element_path("nodes", i);
+    validate_node(d.nodes[i], path);
+    const auto [it, fresh] = net.node_position_.emplace(d.nodes[i].id, i);
+    if (!fresh)
+      throw InputError(path + ".id", "duplicate id " + std::to_string(d.nodes[i].id) +
+                                         " (also nodes[" + std::to_string(it->second) + "])");
+  }
+  if (!std::isfinite(d.slack.vm_pu) || d.slack.vm_pu <= 0.0)
+    throw InputError("slack.vm_pu", "must be finite and > 0");
+  if (!std::isfinite(d.slack.va_deg)) throw InputError("slack.va_deg", "must be finite");
+  const Index slack = net.node_position(d.slack.node, "slack.node");
+
+  // Branch ids are unique across lines and transformers separately (they are separate tables).
+  std::vector<Edge> edges;
+  std::unordered_map<Id, std::size_t> seen;
+  for (std::size_t k = 0; k < d.lines.size(); ++k) {
+    const std::string path = element_path("lines", k);
+    const Line& l = d.lines[k];
+    const auto [it, fresh] = seen.emplace(l.id, k);
+    if (!fresh)
+      throw InputError(path + ".id", "duplicate id " + std::to_string(l.id) + " (also lines[" +
+                                         std::to_string(it->second) + "])");
+    const Index a = net.node_position(l.from_node, path + ".from_node");
+    const Index b = net.node_position(l.to_node, path + ".to_node");
+    validate_line(l, path);
+    if (d.nodes[a].vn_kv != d.nodes[b].vn_kv)
+      throw InputError(path, "connects nodes of different nominal voltage (" +
+                                 std::to_string(d.nodes[a].vn_kv) + " and " +
+                                 std::to_string(d.nodes[b].vn_kv) + " kV)");
+    edges.push_back({a, b, BranchKind::Line, static_cast<Index>(k)});
+  }
+  seen.clear();
+  for (std::size_t k = 0; k < d.transformers.size(); ++k) {
+    const std::string path = element_path("transformers", k);
+    const Transformer& t = d.transformers[k];
+    const auto [it, fresh] = seen.emplace(t.id, k);
+    if (!fresh)
+      throw InputError(path + ".id", "duplicate id " + std::to_string(t.id) +
+                                         " (also transformers[" + std::to_string(it->second) +
+                                         "])");
+    const Index a = net.node_position(t.hv_node, path + ".hv_node");
+    const Index b = net.node_position(t.lv_node, path + ".lv_node");
+    validate_transformer(t, path);
+    edges.push_back({a, b, BranchKind::Transformer, static_cast<Index>(k)});
+  }
+
+  std::vector<std::vector<Index>> incident(n);
+  for (std::size_t e = 0; e < edges.size(); ++e) {
+    incident[edges[e].a].push_back(static_cast<Index>(e));
+    incident[edges[e].b].push_back(static_cast<Index>(e));
+  }
+
+  // Breadth-first from the slack: orients every branch and detects loops and islands.
+  net.order_.reserve(n);
+  net.internal_of_node_.assign(n, -1);
+  std::vector<char> edge_used(edges.size(), 0);
+  std::vector<Index> parent_edge(n, -1);
+  std::deque<Index> queue{slack};
+  net.internal_of_node_[slack] = 0;
+  net.order_.push_back(slack);
+  while (!queue.empty()) {
+    const Index u = queue.front();
+    queue.pop_front();
+    for (Index e : incident[u]) {
+      if (edge_used[e]) continue;
+      edge_used[e] = 1;
+      const Index w = edges[e].a == u ? edges[e].b : edges[e].a;
+      if (net.internal_of_node_[w] >= 0)
+        throw TopologyError(edge_name(d, edges[e]),
+                            "closes a loop (node " + std::to_string(d.nodes[w].id) +
+                                " is reached twice from the slack); the network must be radial");
+      net.internal_of_node_[w] = static_cast<Index>(net.order_.size());
+      net.order_.push_back(w);
+      parent_edge[w] = e;
+      queue.push_back(w);
+    }
+  }
+  for (Index i = 0; i < n; ++i)
+    if (net.internal_of_node_[i] < 0)
+      throw TopologyError(node_name(d, i), "has no path to the slack (an island)");
+
+  net.vn_kv_.resize(n);
+  for (Index k = 0; k < n; ++k) net.vn_kv_[k] = d.nodes[net.order_[k]].vn_kv;
+
+  // Branch b feeds internal node b + 1.
+  net.branches_.resize(n - 1);
+  net.children_.assign(n, {});
+  net.branch_of_element_.assign(edges.size(), -1);
+  for (Index k = 1; k < n; ++k) {
+    const Edge& e = edges[parent_edge[net.order_[k]]];
+    BranchPu& br = net.branches_[k - 1];
+    const Index child_pos = net.order_[k];
+    const Index parent_pos = e.a == child_pos ? e.b : e.a;
+    br.from = net.internal_of_node_[parent_pos];
+    br.to = k;
+    br.kind = e.kind;
+    br.reversed = parent_pos != e.a;
+    br.source = e.source;
+    if (e.kind == BranchKind::Line) {
+      line_pu(d.lines[e.source], d.nodes[parent_pos].vn_kv, br);
+    } else {
+      const Transformer& t = d.transformers[e.source];
+      if (br.reversed) {
+        throw TopologyError(edge_name(d, e),
+                            "is fed from its LV side; the slack must be on the HV side of every "
+                            "transformer");
+      }
+      transformer_pu(t, d.nodes[parent_pos].vn_kv, d.nodes[child_pos].vn_kv, br);
+    }
+    br.i_base_from_a = kBaseMva * 1000.0 / (std::sqrt(3.0) * net.vn_kv_[br.from]);
+    br.i_base_to_a = kBaseMva * 1000.0 / (std::sqrt(3.0) * net.vn_kv_[br.to]);
+    net.children_[br.from].push_back(k - 1);
+    const Index element = e.kind == BranchKind::Line ? e.source : static_cast<Index>(d.lines.size()) + e.source;
+    net.branch_of_element_[element] = k - 1;
+  }
+  SweepArrays& sw = net.sweep_;
+  for (const BranchPu& br : net.branches_) {
+    sw.from.push_back(br.from);
+    sw.z_pu.push_back(br.z_pf_pu);
+    sw.y_from_pu.push_back(br.y_from_pu);
+    sw.y_to_pu.push_back(br.y_to_pu);
+    sw.inv_ratio.push_back(1.0 / br.ratio);
+    sw.inv_conj_ratio.push_back(1.0 / std::conj(br.ratio));
+  }
+  return net;
+}
+
+}  // namespace dercoord

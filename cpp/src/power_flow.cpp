@@ -1,0 +1,301 @@
+#include "dercoord/power_flow.hpp"
+
+#include <cmath>
+#include <limits>
+
+#include "dercoord/errors.hpp"
+
+namespace dercoord {
+namespace {
+
+constexpr double kRadToDeg = 57.29577951308232;
+
+/// Scratch space of one sweep; sized once per call (or once per batch).
+struct SweepWork {
+  std::vector<Complex> s_pu;        // injection per internal node
+  std::vector<Complex> v_pu;        // voltage per internal node
+  std::vector<Complex> draw_pu;     // current each internal node draws from its parent branch
+  std::vector<Complex> i_from_pu;   // branch current leaving the from node
+  std::vector<double> flat_angle_rad;  // slack angle minus the shifts on the path (unwrapped)
+  std::vector<Complex> flat_unrotate;  // exp(-j flat_angle): brings V back near the real axis
+
+  explicit SweepWork(const Network& net)
+      : s_pu(net.n_nodes()), v_pu(net.n_nodes()), draw_pu(net.n_nodes()),
+        i_from_pu(net.n_branches()), flat_angle_rad(net.n_nodes()),
+        flat_unrotate(net.n_nodes()) {}
+};
+
+void flat_start(const Network& net, SweepWork& w) {
+  const Slack& slack = net.data().slack;
+  w.v_pu[0] = std::polar(slack.vm_pu, slack.va_deg / kRadToDeg);
+  w.flat_angle_rad[0] = slack.va_deg / kRadToDeg;
+  for (const BranchPu& br : net.branches()) {
+    w.v_pu[br.to] = w.v_pu[br.from] / br.ratio;
+    w.flat_angle_rad[br.to] = w.flat_angle_rad[br.from] - std::arg(br.ratio);
+  }
+  for (std::size_t k = 0; k < w.flat_angle_rad.size(); ++k)
+    w.flat_unrotate[k] = std::polar(1.0, -w.flat_angle_rad[k]);
+}
+
+template <typename Vec>
+void require_finite_sizes(const Network& net, const Vec& p, const Vec& q) {
+  if (p.size() != net.n_nodes())
+    throw InputError("p_inj_kw", "has " + std::to_string(p.size()) + " entries, expected " +
+                                     std::to_string(net.n_nodes()) + " (one per node)");
+  if (q.size() != net.n_nodes())
+    throw InputError("q_inj_kvar", "has " + std::to_string(q.size()) + " entries, expected " +
+                                       std::to_string(net.n_nodes()) + " (one per node)");
+  for (Index i = 0; i < net.n_nodes(); ++i) {
+    if (!std::isfinite(p[i]))
+      throw InputError("p_inj_kw[" + std::to_string(i) + "]",
+                       "is not finite (node id " + std::to_string(net.data().nodes[i].id) + ")");
+    if (!std::isfinite(q[i]))
+      throw InputError("q_inj_kvar[" + std::to_string(i) + "]",
+                       "is not finite (node id " + std::to_string(net.data().nodes[i].id) + ")");
+  }
+}
+
+template <typename Vec>
+void load_injections(const Network& net, const Vec& p_kw, const Vec& q_kvar, SweepWork& w) {
+  const auto& order = net.order();
+  for (Index k = 0; k < net.n_nodes(); ++k)
+    w.s_pu[k] = Complex(p_kw[order[k]], q_kvar[order[k]]) * (1e-3 / kBaseMva);
+}
+
+/// One backward sweep: branch currents from the leaves to the slack at the current voltages.
+void backward_sweep(const Network& net, SweepWork& w) {
+  const Index n = net.n_nodes();
+  const SweepArrays& a = net.sweep_arrays();
+  // Constant-power draw: conj(s / v) = conj(s) v / |v|^2 (cheaper than a complex division).
+  for (Index k = 1; k < n; ++k) w.draw_pu[k] = -std::conj(w.s_pu[k]) * w.v_pu[k] / std::norm(w.v_pu[k]);
+  for (Index k = n - 1; k >= 1; --k) {
+    const Index b = k - 1, from = a.from[b];
+    const Complex i_series = w.draw_pu[k] + a.y_to_pu[b] * w.v_pu[k];
+    const Complex v_internal = w.v_pu[from] * a.inv_ratio[b];
+    const Complex i_from = (i_series + a.y_from_pu[b] * v_internal) * a.inv_conj_ratio[b];
+    w.i_from_pu[b] = i_from;
+    w.draw_pu[from] += i_from;  // the slack's entry is never read
+  }
+}
+
+/// One forward sweep; returns the largest voltage change (pu).
+double forward_sweep(const Network& net, SweepWork& w) {
+  double max_change_sq = 0.0;
+  const SweepArrays& a = net.sweep_arrays();
+  const Index n = net.n_nodes();
+  for (Index k = 1; k < n; ++k) {
+    const Index b = k - 1;
+    const Complex i_series = w.draw_pu[k] + a.y_to_pu[b] * w.v_pu[k];
+    const Complex v_new = w.v_pu[a.from[b]] * a.inv_ratio[b] - a.z_pu[b] * i_series;
+    max_change_sq = std::max(max_change_sq, std::norm(v_new - w.v_pu[k]));
+    w.v_pu[k] = v_new;
+  }
+  return std::sqrt(max_change_sq);
+}
+
+/// Angle of internal node k (deg), relative to its flat-start angle so that transformer shifts
+/// stay unwrapped (-150 deg, not +210).
+double angle_deg(const SweepWork& w, Index k) {
+  return (w.flat_angle_rad[k] + std::arg(w.v_pu[k] * w.flat_unrotate[k])) * kRadToDeg;
+}
+
+/// |z| without hypot's overflow care: our values are O(1) pu.
+double magnitude(const Complex& z) { return std::sqrt(std::norm(z)); }
+
+bool voltages_plausible(const SweepWork& w) {
+  for (const Complex& v : w.v_pu) {
+    const double m2 = std::norm(v);
+    if (!(m2 < 100.0 && m2 > 1e-6)) return false;  // also false for NaN
+  }
+  return true;
+}
+
+struct SweepOutcome {
+  PowerFlowStatus status = PowerFlowStatus::Diverged;
+  int iterations = 0;
+  double last_change_pu = 0.0;
+};
+
+/// Iterate sweeps from the voltages in `w` until converged; leaves the branch currents of the
+/// final voltages in `w` (one last backward sweep) so the results are consistent.
+SweepOutcome sweep(const Network& net, SweepWork& w, const PowerFlowOptions& opt) {
+  SweepOutcome out;
+  for (out.iterations = 1; out.iterations <= opt.max_iter; ++out.iterations) {
+    backward_sweep(net, w);
+    out.last_change_pu = forward_sweep(net, w);
+    if (!voltages_plausible(w)) {
+      out.status = PowerFlowStatus::Diverged;
+      return out;
+    }
+    if (out.last_change_pu < opt.tol_pu) {
+      out.status = PowerFlowStatus::Converged;
+      backward_sweep(net, w);
+      return out;
+    }
+  }
+  out.iterations = opt.max_iter;
+  out.status = PowerFlowStatus::IterationLimit;
+  return out;
+}
+
+void validate_options(const PowerFlowOptions& opt) {
+  if (!std::isfinite(opt.tol_pu) || opt.tol_pu <= 0.0)
+    throw InputError("power_flow.tol_pu", "must be finite and > 0");
+  if (opt.max_iter < 1) throw InputError("power_flow.max_iter", "must be >= 1");
+}
+
+/// Quantities of one branch in the element's own orientation (from_node / hv_node first).
+struct BranchState {
+  double i_from_a, i_to_a, loading_percent;
+  Complex s_from_pu, s_to_pu;  // power into the branch at each end
+};
+
+BranchState branch_state(const BranchPu& br, Index b, const SweepWork& w) {
+  const Complex i_to_node = w.draw_pu[br.to];  // current delivered into the far node
+  const Complex s_from = w.v_pu[br.from] * std::conj(w.i_from_pu[b]);
+  const Complex s_to = -w.v_pu[br.to] * std::conj(i_to_node);
+  const double i_near_a = magnitude(w.i_from_pu[b]) * br.i_base_from_a;
+  const double i_far_a = magnitude(i_to_node) * br.i_base_to_a;
+  const double loading =
+      100.0 * std::max(i_near_a / br.i_max_from_a, i_far_a / br.i_max_to_a);
+  if (br.reversed) return {i_far_a, i_near_a, loading, s_to, s_from};
+  return {i_near_a, i_far_a, loading, s_from, s_to};
+}
+
+}  // namespace
+
+std::string to_string(PowerFlowStatus s) {
+  switch (s) {
+    case PowerFlowStatus::Converged: return "converged";
+    case PowerFlowStatus::IterationLimit: return "iteration_limit";
+    case PowerFlowStatus::Diverged: return "diverged";
+  }
+  return "unknown";
+}
+
+PowerFlowResult solve_power_flow(const Network& net, const Eigen::Ref<const VectorXd>& p_inj_kw,
+                                 const Eigen::Ref<const VectorXd>& q_inj_kvar,
+                                 const PowerFlowOptions& opt) {
+  validate_options(opt);
+  require_finite_sizes(net, p_inj_kw, q_inj_kvar);
+  SweepWork w(net);
+  load_injections(net, p_inj_kw, q_inj_kvar, w);
+  flat_start(net, w);
+  const SweepOutcome outcome = sweep(net, w, opt);
+
+  PowerFlowResult r;
+  r.status = outcome.status;
+  r.iterations = outcome.iterations;
+  r.max_mismatch_pu = outcome.last_change_pu;
+  const Index n = net.n_nodes(), nb = net.n_branches();
+  r.vm_pu.resize(n);
+  r.va_deg.resize(n);
+  for (Index k = 0; k < n; ++k) {
+    const Index pos = net.order()[k];
+    r.vm_pu[pos] = magnitude(w.v_pu[k]);
+    r.va_deg[pos] = angle_deg(w, k);
+  }
+  for (VectorXd* v : {&r.i_from_a, &r.i_to_a, &r.loading_percent, &r.p_from_kw, &r.q_from_kvar,
+                      &r.p_to_kw, &r.q_to_kvar})
+    v->resize(nb);
+  Complex losses(0.0, 0.0), slack(0.0, 0.0);
+  const auto& element_of = net.branch_of_element();
+  for (Index e = 0; e < nb; ++e) {
+    const Index b = element_of[e];
+    const BranchPu& br = net.branches()[b];
+    const BranchState st = branch_state(br, b, w);
+    r.i_from_a[e] = st.i_from_a;
+    r.i_to_a[e] = st.i_to_a;
+    r.loading_percent[e] = st.loading_percent;
+    r.p_from_kw[e] = st.s_from_pu.real() * 1000.0 * kBaseMva;
+    r.q_from_kvar[e] = st.s_from_pu.imag() * 1000.0 * kBaseMva;
+    r.p_to_kw[e] = st.s_to_pu.real() * 1000.0 * kBaseMva;
+    r.q_to_kvar[e] = st.s_to_pu.imag() * 1000.0 * kBaseMva;
+    losses += st.s_from_pu + st.s_to_pu;
+    if (br.from == 0) slack += w.v_pu[0] * std::conj(w.i_from_pu[b]);
+  }
+  r.losses_kw = losses.real() * 1000.0 * kBaseMva;
+  r.losses_kvar = losses.imag() * 1000.0 * kBaseMva;
+  // The slack's own injection is part of what the slack supplies.
+  slack -= w.s_pu[0];
+  r.p_slack_kw = slack.real() * 1000.0 * kBaseMva;
+  r.q_slack_kvar = slack.imag() * 1000.0 * kBaseMva;
+  return r;
+}
+
+PowerFlowBatchResult solve_power_flow_batch(const Network& net,
+                                            const Eigen::Ref<const RowMatrixXd>& p_inj_kw,
+                                            const Eigen::Ref<const RowMatrixXd>& q_inj_kvar,
+                                            const PowerFlowOptions& opt) {
+  validate_options(opt);
+  const Index n = net.n_nodes(), nb = net.n_branches();
+  if (p_inj_kw.cols() != n || q_inj_kvar.cols() != n || p_inj_kw.rows() != q_inj_kvar.rows())
+    throw InputError("p_inj_kw", "shapes must be (steps, " + std::to_string(n) +
+                                     ") for both p and q; got (" +
+                                     std::to_string(p_inj_kw.rows()) + ", " +
+                                     std::to_string(p_inj_kw.cols()) + ") and (" +
+                                     std::to_string(q_inj_kvar.rows()) + ", " +
+                                     std::to_string(q_inj_kvar.cols()) + ")");
+  if (!p_inj_kw.allFinite()) throw InputError("p_inj_kw", "contains NaN or inf");
+  if (!q_inj_kvar.allFinite()) throw InputError("q_inj_kvar", "contains NaN or inf");
+  const Eigen::Index steps = p_inj_kw.rows();
+
+  PowerFlowBatchResult r;
+  r.status.resize(steps);
+  r.iterations.resize(steps);
+  r.vm_pu.resize(steps, n);
+  r.va_deg.resize(steps, n);
+  for (RowMatrixXd* m : {&r.loading_percent, &r.i_from_a, &r.i_to_a, &r.p_from_kw, &r.q_from_kvar})
+    m->resize(steps, nb);
+  r.losses_kw.resize(steps);
+  r.p_slack_kw.resize(steps);
+
+  SweepWork w(net);
+  flat_start(net, w);
+  const auto& order = net.order();
+  const auto& element_of = net.branch_of_element();
+  for (Eigen::Index t = 0; t < steps; ++t) {
+    load_injections(net, p_inj_kw.row(t), q_inj_kvar.row(t), w);
+    SweepOutcome outcome = sweep(net, w, opt);
+    if (outcome.status != PowerFlowStatus::Converged) {
+      flat_start(net, w);  // a bad warm start must not poison the next steps
+      outcome = sweep(net, w, opt);
+    }
+    r.status[t] = outcome.status;
+    r.iterations[t] = outcome.iterations;
+    if (outcome.status != PowerFlowStatus::Converged) {
+      ++r.n_not_converged;
+      const double nan = std::numeric_limits<double>::quiet_NaN();
+      r.vm_pu.row(t).setConstant(nan);
+      r.va_deg.row(t).setConstant(nan);
+      for (RowMatrixXd* m :
+           {&r.loading_percent, &r.i_from_a, &r.i_to_a, &r.p_from_kw, &r.q_from_kvar})
+        m->row(t).setConstant(nan);
+      r.losses_kw[t] = r.p_slack_kw[t] = nan;
+      flat_start(net, w);
+      continue;
+    }
+    for (Index k = 0; k < n; ++k) {
+      r.vm_pu(t, order[k]) = magnitude(w.v_pu[k]);
+      r.va_deg(t, order[k]) = angle_deg(w, k);
+    }
+    double losses = 0.0, slack = -w.s_pu[0].real();
+    for (Index e = 0; e < nb; ++e) {
+      const Index b = element_of[e];
+      const BranchPu& br = net.branches()[b];
+      const BranchState st = branch_state(br, b, w);
+      r.loading_percent(t, e) = st.loading_percent;
+      r.i_from_a(t, e) = st.i_from_a;
+      r.i_to_a(t, e) = st.i_to_a;
+      r.p_from_kw(t, e) = st.s_from_pu.real() * 1000.0 * kBaseMva;
+      r.q_from_kvar(t, e) = st.s_from_pu.imag() * 1000.0 * kBaseMva;
+      losses += (st.s_from_pu + st.s_to_pu).real();
+      if (br.from == 0) slack += (w.v_pu[0] * std::conj(w.i_from_pu[b])).real();
+    }
+    r.losses_kw[t] = losses * 1000.0 * kBaseMva;
+    r.p_slack_kw[t] = slack * 1000.0 * kBaseMva;
+  }
+  return r;
+}
+
+}  // namespace dercoord

@@ -1,0 +1,22 @@
+"""dercoord: real-time coordination of EVs, heat pumps and PV in low-voltage grids.
+
+The C++ core (``dercoord._core``) holds the network model, the backward-forward sweep power
+flow and the coordination SOCP; this package adds data import, the time loop and reporting.
+Units are explicit in every name: kW, kvar, kV, A, ohm, pu, degC.
+"""
+from dercoord._core import __version__
+from dercoord.errors import Error, InputError, TopologyError
+from dercoord.case import Case
+from dercoord.importers.pandapower import from_pandapower
+from dercoord.power_flow import power_flow, power_flow_batch
+
+__all__ = [
+    "__version__",
+    "Case",
+    "Error",
+    "InputError",
+    "TopologyError",
+    "from_pandapower",
+    "power_flow",
+    "power_flow_batch",
+]
