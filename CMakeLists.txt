@@ -42,6 +42,7 @@ endif()
 if(DERCOORD_BUILD_CLI)
   add_executable(dercoord_cli cpp/src/cli/dercoord_cli.cpp)
   target_link_libraries(dercoord_cli PRIVATE dercoord_core)
+  target_compile_definitions(dercoord_cli PRIVATE DERCOORD_VERSION="${PROJECT_VERSION}")
   dercoord_set_warnings(dercoord_cli)
 endif()
 

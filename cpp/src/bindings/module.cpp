@@ -230,13 +230,7 @@ void bind_case_handle(py::module_& m) {
 }  // namespace
 
 CaseHandle CaseHandle::from_json_text(const std::string& text) {
-  nlohmann::json j;
-  try {
-    j = nlohmann::json::parse(text);
-  } catch (const nlohmann::json::parse_error&) {
-    parse_case(text);  // rethrows the reader's InputError with the position
-    throw;
-  }
+  const nlohmann::json j = parse_case_json(text);
   CaseHandle h{read_case(j), Network{}, read_coordination_options_raw(j), {}, {}};
   h.net = Network::build(h.case_.network);
   std::vector<HouseholdSetpoint> sched;

@@ -1,0 +1,293 @@
+/// dercoord_cli: run the uncontrolled power flow of one case and report it as JSON.
+///
+///   dercoord_cli case.json [-o FILE] [--tol PU] [--max-iter N] [--v-min PU] [--v-max PU]
+///                [--loading-max PERCENT] [--help] [--version]
+///
+/// Every household is at its schedule (scheduled_setpoint); the result lists the limit
+/// violations. Exit codes: 0 ok (violations included), 1 bad input or unwritable output,
+/// 2 usage error, 3 power flow did not converge (the JSON is still written, with its status),
+/// 4 internal error (a bug). Errors are one line on stderr: "dercoord_cli: error: <message>".
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cmath>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <iostream>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "dercoord/case.hpp"
+#include "dercoord/case_io.hpp"
+#include "dercoord/errors.hpp"
+#include "dercoord/household.hpp"
+#include "dercoord/limits.hpp"
+#include "dercoord/network.hpp"
+#include "dercoord/power_flow.hpp"
+
+#ifndef DERCOORD_VERSION
+#define DERCOORD_VERSION "unknown"
+#endif
+
+namespace {
+
+constexpr int kExitOk = 0;
+constexpr int kExitBadInput = 1;
+constexpr int kExitUsage = 2;
+constexpr int kExitNotConverged = 3;
+constexpr int kExitInternal = 4;
+
+constexpr const char* kUsage =
+    "usage: dercoord_cli CASE.json [-o FILE] [--tol PU] [--max-iter N] [--v-min PU]\n"
+    "                    [--v-max PU] [--loading-max PERCENT] [--help] [--version]\n"
+    "\n"
+    "Runs the power flow of a dercoord case with every household at its schedule and prints\n"
+    "the result (JSON) with the voltage and loading violations.\n"
+    "\n"
+    "options:\n"
+    "  -o, --output FILE      write the result to FILE (atomically) instead of stdout\n"
+    "  --tol PU               convergence tolerance, overrides power_flow.tol_pu\n"
+    "  --max-iter N           iteration cap, overrides power_flow.max_iter\n"
+    "  --v-min PU             lower voltage limit, overrides limits.v_min_pu\n"
+    "  --v-max PU             upper voltage limit, overrides limits.v_max_pu\n"
+    "  --loading-max PERCENT  branch loading limit, overrides limits.loading_max_percent\n"
+    "  -h, --help             show this help and exit\n"
+    "  --version              show the version and exit\n"
+    "\n"
+    "exit status: 0 ok (even with violations), 1 bad input, 2 usage error,\n"
+    "             3 power flow did not converge (result written with its status)\n";
+
+/// The command line is wrong (exit 2).
+class UsageError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+/// The case cannot be used (exit 1); the message names the file.
+class BadInput : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+/// The result could not be written (exit 1, like bad input: the -o path is input too).
+class OutputError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+struct CliOptions {
+  std::string case_path;
+  std::optional<std::string> output_path;
+  std::optional<double> tol_pu, v_min_pu, v_max_pu, loading_max_percent;
+  std::optional<int> max_iter;
+  bool help = false;
+  bool version = false;
+};
+
+// ---------------------------------------------------------------------------------------------
+// Argument parsing: "--opt VALUE" and "--opt=VALUE"; a lone "--" ends the options.
+
+double parse_real(const std::string& option, const std::string& text) {
+  errno = 0;
+  char* end = nullptr;
+  const double x = std::strtod(text.c_str(), &end);
+  if (text.empty() || *end != '\0' || errno == ERANGE || !std::isfinite(x))
+    throw UsageError(option + ": expected a finite number, got '" + text + "'");
+  return x;
+}
+
+int parse_count(const std::string& option, const std::string& text) {
+  errno = 0;
+  char* end = nullptr;
+  const long x = std::strtol(text.c_str(), &end, 10);
+  if (text.empty() || *end != '\0' || errno == ERANGE || x < 1 || x > 1000000000L)
+    throw UsageError(option + ": expected a positive integer, got '" + text + "'");
+  return static_cast<int>(x);
+}
+
+/// Apply one option that takes a value; false if `name` is not such an option.
+bool set_valued_option(const std::string& name, const std::string& value, CliOptions& o) {
+  if (name == "-o" || name == "--output") o.output_path = value;
+  else if (name == "--tol") o.tol_pu = parse_real(name, value);
+  else if (name == "--max-iter") o.max_iter = parse_count(name, value);
+  else if (name == "--v-min") o.v_min_pu = parse_real(name, value);
+  else if (name == "--v-max") o.v_max_pu = parse_real(name, value);
+  else if (name == "--loading-max") o.loading_max_percent = parse_real(name, value);
+  else return false;
+  return true;
+}
+
+bool is_valued_option(const std::string& name) {
+  for (const char* v : {"-o", "--output", "--tol", "--max-iter", "--v-min", "--v-max", "--loading-max"})
+    if (name == v) return true;
+  return false;
+}
+
+CliOptions parse_args(const std::vector<std::string>& args) {
+  CliOptions o;
+  std::vector<std::string> positional;
+  bool options_done = false;
+  for (std::size_t i = 0; i < args.size(); ++i) {
+    const std::string& a = args[i];
+    if (options_done || a.empty() || a[0] != '-' || a == "-") {
+      positional.push_back(a);
+    } else if (a == "--") {
+      options_done = true;
+    } else if (a == "-h" || a == "--help") {
+      o.help = true;
+    } else if (a == "--version") {
+      o.version = true;
+    } else if (const auto eq = a.find('='); eq != std::string::npos && a.rfind("--", 0) == 0) {
+      if (!set_valued_option(a.substr(0, eq), a.substr(eq + 1), o))
+        throw UsageError("unknown option '" + a.substr(0, eq) + "'");
+    } else if (is_valued_option(a)) {
+      if (i + 1 >= args.size()) throw UsageError(a + ": missing value");
+      set_valued_option(a, args[++i], o);
+    } else {
+      throw UsageError("unknown option '" + a + "'");
+    }
+  }
+  if (o.help || o.version) return o;
+  if (positional.empty()) throw UsageError("missing the case file (see --help)");
+  if (positional.size() > 1) throw UsageError("expected one case file, got " + std::to_string(positional.size()));
+  o.case_path = positional.front();
+  return o;
+}
+
+// ---------------------------------------------------------------------------------------------
+// The run.
+
+/// Read the case and build its network. Errors in the file's content carry only the JSON path;
+/// the file name is added so the line on stderr says where to look.
+dercoord::Case load_case(const std::string& path, std::optional<dercoord::Network>& net) {
+  try {
+    dercoord::Case c = dercoord::read_case_file(path);
+    net.emplace(dercoord::Network::build(c.network));
+    return c;
+  } catch (const dercoord::InputError& e) {
+    if (e.path() == path) throw BadInput(e.what());  // already names the file (open, syntax)
+    throw BadInput(path + ": " + e.what());
+  } catch (const dercoord::TopologyError& e) {
+    throw BadInput(path + ": " + e.what());
+  }
+}
+
+/// Command-line values replace the case's; the combination is validated by the same function
+/// that validates cases, so the rules live in one place.
+void apply_overrides(const CliOptions& o, dercoord::Case& c, const dercoord::Network& net) {
+  if (o.tol_pu) c.power_flow.tol_pu = *o.tol_pu;
+  if (o.max_iter) c.power_flow.max_iter = *o.max_iter;
+  if (o.v_min_pu) c.limits.v_min_pu = *o.v_min_pu;
+  if (o.v_max_pu) c.limits.v_max_pu = *o.v_max_pu;
+  if (o.loading_max_percent) c.limits.loading_max_percent = *o.loading_max_percent;
+  try {
+    dercoord::validate_case_data(c, net);
+  } catch (const dercoord::InputError& e) {
+    throw UsageError(std::string("invalid command-line override: ") + e.what());
+  }
+}
+
+/// Power flow with every household at its schedule, then the limit check.
+nlohmann::json run_case(const dercoord::Case& c, const dercoord::Network& net, bool& converged) {
+  std::vector<dercoord::HouseholdSetpoint> setpoints;
+  setpoints.reserve(c.households.size());
+  for (const auto& h : c.households) setpoints.push_back(dercoord::scheduled_setpoint(h));
+  dercoord::VectorXd p_kw, q_kvar;
+  dercoord::node_injections(net, c.households, setpoints, p_kw, q_kvar);
+  const dercoord::PowerFlowResult pf = dercoord::solve_power_flow(net, p_kw, q_kvar, c.power_flow);
+  converged = pf.converged();
+  // check_limits needs a converged result; an unconverged one has no violations to list.
+  const auto violations =
+      converged ? dercoord::check_limits(net, pf, c.limits) : std::vector<dercoord::Violation>{};
+  nlohmann::json out = dercoord::power_flow_result_to_json(net, pf, violations);
+  out["case"] = c.name;
+  return out;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Output: stdout, or a temporary file in the target's directory renamed over the target, so a
+// reader of FILE sees either the old content or the complete new one, never a partial write.
+
+bool write_all(int fd, const std::string& text) {
+  const char* p = text.data();
+  std::size_t left = text.size();
+  while (left > 0) {
+    const ssize_t n = ::write(fd, p, left);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) return false;
+    p += n;
+    left -= static_cast<std::size_t>(n);
+  }
+  return true;
+}
+
+void write_file_atomically(const std::string& path, const std::string& text) {
+  const std::filesystem::path target(path);
+  const std::filesystem::path dir = target.has_parent_path() ? target.parent_path() : ".";
+  std::string tmp = (dir / ("." + target.filename().string() + ".tmp-XXXXXX")).string();
+  const int fd = ::mkstemp(tmp.data());
+  if (fd < 0) throw OutputError(path + ": cannot create a temporary file: " + std::strerror(errno));
+  // mkstemp creates the file 0600; give the result the mode a plain open() would give it.
+  const mode_t mask = ::umask(0);
+  ::umask(mask);
+  bool ok = ::fchmod(fd, 0666 & ~mask) == 0 && write_all(fd, text) && ::fsync(fd) == 0;
+  ok = ::close(fd) == 0 && ok;
+  if (ok && std::rename(tmp.c_str(), path.c_str()) == 0) return;
+  const int err = errno;
+  ::unlink(tmp.c_str());
+  throw OutputError(path + ": cannot write: " + std::strerror(err));
+}
+
+void emit(const nlohmann::json& result, const std::optional<std::string>& output_path) {
+  const std::string text = result.dump(2) + "\n";
+  if (output_path) {
+    write_file_atomically(*output_path, text);
+    return;
+  }
+  std::cout << text << std::flush;
+  if (!std::cout) throw OutputError("cannot write to stdout");
+}
+
+int fail(int code, const std::string& message) {
+  std::cerr << "dercoord_cli: error: " << message << '\n';
+  return code;
+}
+
+int run(const std::vector<std::string>& args) {
+  const CliOptions o = parse_args(args);
+  if (o.help) {
+    std::cout << kUsage;
+    return kExitOk;
+  }
+  if (o.version) {
+    std::cout << "dercoord_cli " << DERCOORD_VERSION << '\n';
+    return kExitOk;
+  }
+  std::optional<dercoord::Network> net;
+  dercoord::Case c = load_case(o.case_path, net);
+  apply_overrides(o, c, *net);
+  bool converged = false;
+  emit(run_case(c, *net, converged), o.output_path);
+  return converged ? kExitOk : kExitNotConverged;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    return run(std::vector<std::string>(argv + 1, argv + argc));
+  } catch (const UsageError& e) {
+    return fail(kExitUsage, e.what());
+  } catch (const BadInput& e) {
+    return fail(kExitBadInput, e.what());
+  } catch (const OutputError& e) {
+    return fail(kExitBadInput, e.what());
+  } catch (const std::exception& e) {
+    return fail(kExitInternal, std::string("internal error: ") + e.what());
+  }
+}

@@ -1,0 +1,245 @@
+// Tests of dercoord_cli: the hand-computed two-bus feeder, exit codes, stderr, output files.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+const std::string kCli = DERCOORD_CLI_PATH;
+const std::string kData = DERCOORD_TEST_DATA_DIR;
+const std::string kTwoBus = kData + "/cases/two_bus/case.json";
+const std::string kThreeBus = kData + "/cases/three_bus/case.json";
+
+std::string read_text(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+std::string quote(const std::string& s) {
+  std::string q = "'";
+  for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return q + "'";
+}
+
+struct CliRun {
+  int code = -1;
+  std::string out, err;
+};
+
+/// A fresh directory per test, removed at the end.
+class CliTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    if (kCli.empty()) GTEST_SKIP() << "dercoord_cli is not built";
+    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    dir_ = fs::temp_directory_path() /
+           ("dercoord_cli_test_" + std::to_string(::getpid()) + "_" + info->name());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override {
+    std::error_code ec;
+    fs::remove_all(dir_, ec);
+  }
+
+  CliRun run(const std::vector<std::string>& args) const {
+    std::string cmd = quote(kCli);
+    for (const auto& a : args) cmd += " " + quote(a);
+    const fs::path out = dir_ / "stdout.txt", err = dir_ / "stderr.txt";
+    cmd += " >" + quote(out.string()) + " 2>" + quote(err.string());
+    const int status = std::system(cmd.c_str());
+    CliRun r;
+    r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    r.out = read_text(out);
+    r.err = read_text(err);
+    fs::remove(out);
+    fs::remove(err);
+    return r;
+  }
+
+  /// The error line: exactly one line, with the program's prefix.
+  static void expect_one_error_line(const CliRun& r, const std::string& contains) {
+    EXPECT_EQ(r.err.rfind("dercoord_cli: error: ", 0), 0u) << r.err;
+    ASSERT_FALSE(r.err.empty());
+    EXPECT_EQ(r.err.find('\n'), r.err.size() - 1) << "not one line: " << r.err;
+    EXPECT_NE(r.err.find(contains), std::string::npos) << r.err;
+  }
+
+  fs::path dir_;
+};
+
+// The two-bus feeder by hand. Base 1 MVA, 0.4 kV: z_base = 0.16 ohm, so z = 0.1 / 0.16 =
+// 0.625 pu (purely resistive), p = 0.01 pu at pf 1. With V0 = 1 and a real current,
+// V0 = V + r p / V, i.e. V^2 - V + r p = 0: V = (1 + sqrt(1 - 4 r p)) / 2.
+TEST_F(CliTest, TwoBusMatchesTheHandComputedVoltage) {
+  const CliRun r = run({kTwoBus});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(r.err.empty()) << r.err;
+  const json j = json::parse(r.out);
+  const double rpu = 0.1 / (0.4 * 0.4 / 1.0), p = 10.0 / 1000.0;
+  const double v = (1.0 + std::sqrt(1.0 - 4.0 * rpu * p)) / 2.0;
+  const double i_pu = p / v;
+  const double i_base_a = 1000.0 / (std::sqrt(3.0) * 0.4);
+  EXPECT_NEAR(j["nodes"]["1"]["vm_pu"].get<double>(), v, 1e-9);
+  EXPECT_NEAR(j["nodes"]["1"]["va_deg"].get<double>(), 0.0, 1e-9);
+  EXPECT_NEAR(j["nodes"]["0"]["vm_pu"].get<double>(), 1.0, 1e-12);
+  const json& line = j["lines"]["0"];
+  EXPECT_NEAR(line["i_from_a"].get<double>(), i_pu * i_base_a, 1e-6);
+  EXPECT_NEAR(line["i_to_a"].get<double>(), i_pu * i_base_a, 1e-6);
+  EXPECT_NEAR(line["loading_percent"].get<double>(), i_pu * i_base_a / 100.0 * 100.0, 1e-6);
+  EXPECT_NEAR(line["p_from_kw"].get<double>(), 1000.0 * i_pu, 1e-6);   // V0 I
+  EXPECT_NEAR(line["p_to_kw"].get<double>(), -10.0, 1e-6);             // delivered to the load
+  const json& s = j["summary"];
+  EXPECT_EQ(s["status"], "converged");
+  EXPECT_NEAR(s["losses_kw"].get<double>(), 1000.0 * rpu * i_pu * i_pu, 1e-6);
+  EXPECT_NEAR(s["p_slack_kw"].get<double>(), 1000.0 * i_pu, 1e-6);
+  EXPECT_NEAR(s["q_slack_kvar"].get<double>(), 0.0, 1e-9);
+  EXPECT_NEAR(s["min_vm_pu"].get<double>(), v, 1e-9);
+  EXPECT_TRUE(s["violations"].empty());
+  EXPECT_EQ(j["case"], "two_bus");
+}
+
+TEST_F(CliTest, OutputIsPrettyPrintedWithTwoSpaces) {
+  const CliRun r = run({kTwoBus});
+  ASSERT_EQ(r.code, 0);
+  EXPECT_EQ(r.out, json::parse(r.out).dump(2) + "\n");
+}
+
+TEST_F(CliTest, ViolationsStillExitZero) {
+  const CliRun r = run({kTwoBus, "--v-min", "0.995", "--loading-max", "10"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  const json v = json::parse(r.out)["summary"]["violations"];
+  ASSERT_EQ(v.size(), 2u);
+  EXPECT_EQ(v[0]["kind"], "under_voltage");
+  EXPECT_EQ(v[0]["element"], "node");
+  EXPECT_EQ(v[0]["id"], 1);
+  EXPECT_EQ(v[0]["limit"], 0.995);
+  EXPECT_EQ(v[1]["kind"], "overloading");
+  EXPECT_EQ(v[1]["element"], "line");
+  EXPECT_EQ(v[1]["limit"], 10.0);
+}
+
+TEST_F(CliTest, OptionsAcceptTheEqualsForm) {
+  const CliRun r = run({"--v-max=0.999", kTwoBus});
+  ASSERT_EQ(r.code, 0) << r.err;
+  // The slack is not checked; the load node at 0.9937 is below 0.999, so nothing is over.
+  EXPECT_TRUE(json::parse(r.out)["summary"]["violations"].empty());
+}
+
+TEST_F(CliTest, OutputFileHasTheSameContentAndNoTemporaryIsLeft) {
+  const fs::path out = dir_ / "result.json";
+  const CliRun r = run({kThreeBus, "-o", out.string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(r.out.empty());
+  EXPECT_EQ(read_text(out), run({kThreeBus}).out);
+  std::size_t files = 0;
+  for ([[maybe_unused]] const auto& e : fs::directory_iterator(dir_)) ++files;
+  EXPECT_EQ(files, 1u) << "a temporary file was left behind";
+}
+
+TEST_F(CliTest, NotConvergedExitsThreeAndWritesTheStatus) {
+  const fs::path out = dir_ / "result.json";
+  const CliRun r = run({kThreeBus, "--max-iter", "1", "--tol", "1e-15", "--output", out.string()});
+  EXPECT_EQ(r.code, 3) << r.err;
+  const json j = json::parse(read_text(out));
+  EXPECT_EQ(j["summary"]["converged"], false);
+  EXPECT_EQ(j["summary"]["status"], "iteration_limit");
+  EXPECT_TRUE(j["nodes"].is_null());
+  EXPECT_TRUE(j["summary"]["losses_kw"].is_null());
+}
+
+TEST_F(CliTest, BadInputExitsOneWithOneLineAndWritesNoFile) {
+  const json expected = json::parse(read_text(kData + "/bad_input/expected.json"))["files"];
+  for (const char* name : {"malformed.json", "nan_literal.json", "unknown_device_field.json",
+                           "missing_line_i_max.json", "unknown_household_node.json",
+                           "ev_s_kva_zero.json"}) {
+    SCOPED_TRACE(name);
+    const fs::path out = dir_ / "result.json";
+    const CliRun r = run({kData + "/bad_input/" + name, "-o", out.string()});
+    EXPECT_EQ(r.code, 1);
+    expect_one_error_line(r, expected[name]["message"].get<std::string>());
+    EXPECT_FALSE(fs::exists(out));
+    EXPECT_TRUE(r.out.empty());
+  }
+}
+
+TEST_F(CliTest, BadInputLeavesAnExistingOutputUntouched) {
+  const fs::path out = dir_ / "result.json";
+  std::ofstream(out) << "previous";
+  const CliRun r = run({kData + "/bad_input/wrong_version.json", "-o", out.string()});
+  EXPECT_EQ(r.code, 1);
+  EXPECT_EQ(read_text(out), "previous");
+}
+
+TEST_F(CliTest, TopologyErrorIsBadInput) {
+  json j = json::parse(read_text(kTwoBus));
+  j["nodes"].push_back({{"id", 7}, {"vn_kv", 0.4}});  // an island
+  const fs::path file = dir_ / "island.json";
+  std::ofstream(file) << j.dump();
+  const CliRun r = run({file.string()});
+  EXPECT_EQ(r.code, 1);
+  expect_one_error_line(r, "island");
+}
+
+TEST_F(CliTest, MissingCaseFileIsBadInput) {
+  const CliRun r = run({(dir_ / "nope.json").string()});
+  EXPECT_EQ(r.code, 1);
+  expect_one_error_line(r, "cannot open file");
+}
+
+TEST_F(CliTest, UnwritableOutputIsReported) {
+  const CliRun r = run({kTwoBus, "-o", (dir_ / "no_such_dir" / "out.json").string()});
+  EXPECT_EQ(r.code, 1);
+  expect_one_error_line(r, "out.json");
+}
+
+TEST_F(CliTest, UsageErrorsExitTwo) {
+  const std::vector<std::pair<std::vector<std::string>, std::string>> cases = {
+      {{}, "missing the case file"},
+      {{kTwoBus, kThreeBus}, "expected one case file"},
+      {{kTwoBus, "--frobnicate"}, "unknown option '--frobnicate'"},
+      {{kTwoBus, "--frob=1"}, "unknown option '--frob'"},
+      {{kTwoBus, "--tol"}, "--tol: missing value"},
+      {{kTwoBus, "--tol", "small"}, "--tol: expected a finite number"},
+      {{kTwoBus, "--v-min", "nan"}, "--v-min: expected a finite number"},
+      {{kTwoBus, "--max-iter", "0"}, "--max-iter: expected a positive integer"},
+      {{kTwoBus, "--max-iter", "2.5"}, "--max-iter: expected a positive integer"},
+      {{kTwoBus, "--v-min", "1.2"}, "limits.v_min_pu"},
+      {{kTwoBus, "--tol", "-1"}, "power_flow.tol_pu"},
+  };
+  for (const auto& [args, message] : cases) {
+    SCOPED_TRACE(message);
+    const CliRun r = run(args);
+    EXPECT_EQ(r.code, 2);
+    expect_one_error_line(r, message);
+    EXPECT_TRUE(r.out.empty());
+  }
+}
+
+TEST_F(CliTest, HelpAndVersion) {
+  const CliRun help = run({"--help"});
+  EXPECT_EQ(help.code, 0);
+  EXPECT_EQ(help.out.rfind("usage: dercoord_cli", 0), 0u);
+  EXPECT_TRUE(help.err.empty());
+  EXPECT_EQ(run({"-h"}).out, help.out);
+  const CliRun version = run({"--version"});
+  EXPECT_EQ(version.code, 0);
+  EXPECT_EQ(version.out.rfind("dercoord_cli ", 0), 0u);
+}
+
+}  // namespace
