@@ -1,0 +1,65 @@
+"""The ``dercoord`` command."""
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+from pathlib import Path
+
+from dercoord.errors import Error
+
+
+def _scan(args: argparse.Namespace) -> int:
+    from dercoord.scan import scan_year, write_scan
+
+    print(f"Year scan of {args.grid}: uncontrolled power flow at every 15-minute step ...",
+          flush=True)
+    scan = scan_year(args.grid, v_min_pu=args.v_min, v_max_pu=args.v_max,
+                     loading_max_percent=args.loading_max)
+    steps = scan.steps
+    n = len(steps)
+    violating = int((steps["n_violations"] > 0).sum())
+    print(f"  {scan.n_nodes} nodes, {scan.n_branches} branches, {n} steps; power flow "
+          f"{scan.seconds_power_flow:.3f} s ({scan.seconds_power_flow / n * 1e6:.1f} us/step), "
+          f"total {scan.seconds_total:.1f} s on {platform.processor() or platform.machine()}")
+    print(f"  not converged: {int((~steps['converged']).sum())} steps")
+    print(f"  steps with a violation: {violating} ({100.0 * violating / n:.1f} %)")
+    print(f"  lowest voltage {steps['min_vm_pu'].min():.4f} pu, highest "
+          f"{steps['max_vm_pu'].max():.4f} pu, highest loading "
+          f"{steps['max_loading_percent'].max():.1f} %")
+    worst = scan.days.sort_values("score", ascending=False).head(5)
+    print("  worst days:")
+    for day, row in worst.iterrows():
+        print(f"    {day.date()}  violating steps {int(row.violating_steps):3d}  "
+              f"min {row.min_vm_pu:.4f} pu  max loading {row.max_loading_percent:.1f} %")
+    print(f"  worst winter day (Dec-Feb): {scan.worst_day((12, 1, 2)).date()}")
+    for path in write_scan(scan, Path(args.out)):
+        print(f"  wrote {path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="dercoord", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    scan = sub.add_parser("scan", help="uncontrolled power flow over a whole profile year")
+    scan.add_argument("--grid", default="1-LV-rural3--2-sw", help="SimBench code")
+    scan.add_argument("--out", default="out/scan", help="output folder")
+    scan.add_argument("--v-min", type=float, default=0.9, help="lower voltage limit (pu)")
+    scan.add_argument("--v-max", type=float, default=1.1, help="upper voltage limit (pu)")
+    scan.add_argument("--loading-max", type=float, default=100.0,
+                      help="branch loading limit (percent)")
+    scan.set_defaults(run=_scan)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except Error as exc:
+        print(f"dercoord: error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,14 @@
+"""Importers that turn other tools' networks into dercoord case dicts (case format v1).
+
+- :mod:`dercoord.importers.pandapower`: ``from_pandapower(net) -> dict``; refuses, with
+  :class:`dercoord.errors.InputError` naming the table and index, whatever the case format
+  cannot represent.
+- :mod:`dercoord.importers.simbench`: SimBench grids and their yearly profiles
+  (``load_simbench``, ``apply_profiles``, ``profile_injections``).
+
+The pandapower importer reads the net's tables with pandas only; ``simbench`` is imported only
+by :mod:`dercoord.importers.simbench`.
+"""
+from dercoord.importers.pandapower import from_pandapower
+
+__all__ = ["from_pandapower"]

@@ -1,0 +1,324 @@
+"""Power flow through the C++ core, with pandapower-style result tables on demand.
+
+``power_flow(case)`` solves one operating point (the case's scheduled household injections, or
+the node injections you pass) with the backward-forward sweep of ``dercoord._core``;
+``power_flow_batch(case, p_kw, q_kvar)`` solves many steps (steps x nodes) in one C++ call.
+
+The wrappers hold the core result and build nothing up front (a solve stays in microseconds).
+The numpy arrays are the core's own (dercoord units: kW, kvar, A, deg). The tables are built
+on first access (``functools.cached_property``) in pandapower's names and units (MW, Mvar,
+kA), indexed by the case's element ids, which the pandapower importer takes from the net's
+indices, so ``result.res_line`` lines up with ``net.res_line``:
+
+- ``res_bus``: ``vm_pu``, ``va_degree``;
+- ``res_line``: ``p_from_mw, q_from_mvar, p_to_mw, q_to_mvar, pl_mw, ql_mvar, i_from_ka,
+  i_to_ka, i_ka, vm_from_pu, va_from_degree, vm_to_pu, va_to_degree, loading_percent``;
+- ``res_trafo``: ``p_hv_mw, q_hv_mvar, p_lv_mw, q_lv_mvar, pl_mw, ql_mvar, i_hv_ka, i_lv_ka,
+  vm_hv_pu, va_hv_degree, vm_lv_pu, va_lv_degree, loading_percent``.
+
+"from"/"to" are the line's own ``from_node``/``to_node``; for transformers, from = HV side.
+Tables of a result that did not converge raise :class:`PowerFlowNotConverged` (its numbers are
+not a solution); the raw arrays stay readable for diagnosis.
+"""
+from __future__ import annotations
+
+from functools import cached_property
+
+import numpy as np
+import pandas as pd
+
+from dercoord.case import Case
+from dercoord.errors import Error, InputError
+
+__all__ = ["PowerFlowBatchResult", "PowerFlowNotConverged", "PowerFlowResult", "power_flow",
+           "power_flow_batch"]
+
+
+class PowerFlowNotConverged(Error):
+    """Raised when the tables of a power flow that did not converge are requested."""
+
+
+def power_flow(case, *, p_kw=None, q_kvar=None, tol_pu: float = 1e-10,
+               max_iter: int = 100) -> PowerFlowResult:
+    """Solve one power flow.
+
+    Parameters
+    ----------
+    case : dercoord.case.Case or dict
+        The network (a dict is read with ``Case.from_dict``; pass a ``Case`` to reuse its
+        parsed network across calls).
+    p_kw, q_kvar : array_like, shape (nodes,), optional
+        Net injection per node (case node order, generation positive, kW / kvar); default: the
+        case's scheduled household injections.
+    tol_pu : float, default 1e-10
+        Convergence tolerance on the largest voltage update (pu).
+    max_iter : int, default 100
+        Iteration cap.
+
+    Returns
+    -------
+    PowerFlowResult
+    """
+    case = as_case(case)
+    p_kw, q_kvar = _node_vectors(case, p_kw, q_kvar)
+    core = case.handle.power_flow(p_kw, q_kvar, tol_pu=tol_pu, max_iter=max_iter)
+    return PowerFlowResult(core, case)
+
+
+def power_flow_batch(case, p_kw, q_kvar, *, tol_pu: float = 1e-10, max_iter: int = 100,
+                     index=None) -> PowerFlowBatchResult:
+    """Solve many steps of one network in one call (each step starts from the previous one).
+
+    Parameters
+    ----------
+    case : dercoord.case.Case or dict
+    p_kw, q_kvar : array_like, shape (steps, nodes)
+        Net injections (case node order, generation positive, kW / kvar).
+    tol_pu : float, default 1e-10
+    max_iter : int, default 100
+    index : array_like, optional
+        Row labels (e.g. time stamps) for the frames; default ``0 ... steps-1``.
+
+    Returns
+    -------
+    PowerFlowBatchResult
+    """
+    case = as_case(case)
+    p_kw, q_kvar = _step_matrices(case, p_kw, q_kvar)
+    core = case.handle.power_flow_batch(p_kw, q_kvar, tol_pu=tol_pu, max_iter=max_iter)
+    return PowerFlowBatchResult(core, case, index)
+
+
+def as_case(case) -> Case:
+    """A ``Case`` as it is, a case dict read with ``Case.from_dict``."""
+    if isinstance(case, Case):
+        return case
+    if isinstance(case, dict):
+        return Case.from_dict(case)
+    raise TypeError(f"expected a dercoord.case.Case or a case dict, got {type(case).__name__}")
+
+
+def _node_vectors(case: Case, p_kw, q_kvar):
+    if p_kw is None and q_kvar is None:
+        return None, None
+    if p_kw is None or q_kvar is None:
+        raise InputError("power_flow: pass both p_kw and q_kvar, or neither")
+    n_nodes = case.handle.n_nodes
+    vectors = [np.ascontiguousarray(v, dtype=np.float64) for v in (p_kw, q_kvar)]
+    for name, vector in zip(("p_kw", "q_kvar"), vectors):
+        if vector.shape != (n_nodes,):
+            raise InputError(f"power_flow: {name} has shape {vector.shape}, expected "
+                             f"({n_nodes},) (one value per node)")
+    return vectors
+
+
+def _step_matrices(case: Case, p_kw, q_kvar):
+    n_nodes = case.handle.n_nodes
+    matrices = [np.ascontiguousarray(m, dtype=np.float64) for m in (p_kw, q_kvar)]
+    for name, matrix in zip(("p_kw", "q_kvar"), matrices):
+        if matrix.ndim != 2 or matrix.shape[1] != n_nodes:
+            raise InputError(f"power_flow_batch: {name} has shape {matrix.shape}, expected "
+                             f"(steps, {n_nodes})")
+    if matrices[0].shape != matrices[1].shape:
+        raise InputError(f"power_flow_batch: p_kw {matrices[0].shape} and q_kvar "
+                         f"{matrices[1].shape} differ in shape")
+    return matrices
+
+
+class _Layout:
+    """Element ids and terminal node positions of a case, in the core's result order."""
+
+    def __init__(self, case: Case):
+        handle = case.handle
+        self.node_ids = np.asarray(handle.node_ids)
+        self.line_ids = np.asarray(handle.line_ids)
+        self.trafo_ids = np.asarray(handle.trafo_ids)
+        self.n_lines = len(self.line_ids)
+        position = {int(node_id): i for i, node_id in enumerate(self.node_ids)}
+        data = case.data
+        self.line_from = np.array([position[l["from_node"]] for l in data.get("lines", [])],
+                                  dtype=np.int64)
+        self.line_to = np.array([position[l["to_node"]] for l in data.get("lines", [])],
+                                dtype=np.int64)
+        self.trafo_hv = np.array([position[t["hv_node"]] for t in data.get("transformers", [])],
+                                 dtype=np.int64)
+        self.trafo_lv = np.array([position[t["lv_node"]] for t in data.get("transformers", [])],
+                                 dtype=np.int64)
+
+
+class PowerFlowResult:
+    """One solved operating point (wraps ``dercoord._core.PowerFlowResult``).
+
+    Attributes are the core's arrays (node arrays in case node order; branch arrays: lines
+    first, then transformers, case order): ``vm_pu``, ``va_deg``, ``i_from_a``, ``i_to_a``,
+    ``loading_percent``, ``p_from_kw``, ``q_from_kvar``, ``p_to_kw``, ``q_to_kvar``; scalars
+    ``losses_kw``, ``p_slack_kw``, ``q_slack_kvar``; ``violations``; ``status``, ``converged``,
+    ``iterations``. Tables: ``res_bus``, ``res_line``, ``res_trafo`` (see the module docstring).
+    """
+
+    def __init__(self, core, case: Case):
+        self.core = core
+        self.case = case
+
+    def __repr__(self) -> str:
+        return (f"PowerFlowResult(status={self.status!r}, iterations={self.iterations}, "
+                f"losses_kw={self.losses_kw:.6g})")
+
+    status = property(lambda self: self.core.status, doc="'converged' or why not (str).")
+    converged = property(lambda self: bool(self.core.converged), doc="Whether it converged.")
+    iterations = property(lambda self: int(self.core.iterations), doc="Sweeps done.")
+    vm_pu = property(lambda self: self.core.vm_pu, doc="Voltage magnitude per node (pu).")
+    va_deg = property(lambda self: self.core.va_deg, doc="Voltage angle per node (deg).")
+    i_from_a = property(lambda self: self.core.i_from_a, doc="Current at the from/HV end (A).")
+    i_to_a = property(lambda self: self.core.i_to_a, doc="Current at the to/LV end (A).")
+    loading_percent = property(lambda self: self.core.loading_percent,
+                               doc="Max over ends of current / rating (%).")
+    p_from_kw = property(lambda self: self.core.p_from_kw, doc="P into the from end (kW).")
+    q_from_kvar = property(lambda self: self.core.q_from_kvar, doc="Q into the from end (kvar).")
+    p_to_kw = property(lambda self: self.core.p_to_kw, doc="P into the to end (kW).")
+    q_to_kvar = property(lambda self: self.core.q_to_kvar, doc="Q into the to end (kvar).")
+    losses_kw = property(lambda self: float(self.core.losses_kw), doc="Active losses (kW).")
+    p_slack_kw = property(lambda self: float(self.core.p_slack_kw), doc="Slack P (kW).")
+    q_slack_kvar = property(lambda self: float(self.core.q_slack_kvar), doc="Slack Q (kvar).")
+    violations = property(lambda self: list(self.core.violations),
+                          doc="(kind, element, id, value, limit) tuples.")
+
+    def _require_converged(self, table: str) -> None:
+        if not self.converged:
+            raise PowerFlowNotConverged(
+                f"{table}: the power flow did not converge (status '{self.status}' after "
+                f"{self.iterations} iterations); its numbers are not a solution")
+
+    @cached_property
+    def _layout(self) -> _Layout:
+        return _Layout(self.case)
+
+    @cached_property
+    def res_bus(self) -> pd.DataFrame:
+        """Per node (index = node id): ``vm_pu``, ``va_degree``."""
+        self._require_converged("res_bus")
+        index = pd.Index(self._layout.node_ids, name="bus")
+        return pd.DataFrame({"vm_pu": self.vm_pu, "va_degree": self.va_deg}, index=index)
+
+    @cached_property
+    def res_line(self) -> pd.DataFrame:
+        """Per line (index = line id), pandapower's ``res_line`` columns and units."""
+        self._require_converged("res_line")
+        layout = self._layout
+        lines = slice(0, layout.n_lines)
+        columns = _branch_columns(self, lines, ("from", "to"), layout.line_from, layout.line_to)
+        return pd.DataFrame(columns, index=pd.Index(layout.line_ids, name="line"))
+
+    @cached_property
+    def res_trafo(self) -> pd.DataFrame:
+        """Per transformer (index = transformer id), pandapower's ``res_trafo`` columns."""
+        self._require_converged("res_trafo")
+        layout = self._layout
+        trafos = slice(layout.n_lines, None)
+        columns = _branch_columns(self, trafos, ("hv", "lv"), layout.trafo_hv, layout.trafo_lv)
+        return pd.DataFrame(columns, index=pd.Index(layout.trafo_ids, name="trafo"))
+
+
+def _branch_columns(result: PowerFlowResult, rows: slice, ends: tuple[str, str],
+                    from_nodes: np.ndarray, to_nodes: np.ndarray) -> dict[str, np.ndarray]:
+    """pandapower branch columns (MW, Mvar, kA) for the branch rows ``rows``."""
+    a, b = ends
+    p_from_mw, p_to_mw = result.p_from_kw[rows] / 1e3, result.p_to_kw[rows] / 1e3
+    q_from_mvar, q_to_mvar = result.q_from_kvar[rows] / 1e3, result.q_to_kvar[rows] / 1e3
+    i_from_ka, i_to_ka = result.i_from_a[rows] / 1e3, result.i_to_a[rows] / 1e3
+    columns = {
+        f"p_{a}_mw": p_from_mw, f"q_{a}_mvar": q_from_mvar,
+        f"p_{b}_mw": p_to_mw, f"q_{b}_mvar": q_to_mvar,
+        "pl_mw": p_from_mw + p_to_mw, "ql_mvar": q_from_mvar + q_to_mvar,
+        f"i_{a}_ka": i_from_ka, f"i_{b}_ka": i_to_ka,
+    }
+    if a == "from":
+        columns["i_ka"] = np.maximum(i_from_ka, i_to_ka)
+    columns.update({
+        f"vm_{a}_pu": result.vm_pu[from_nodes], f"va_{a}_degree": result.va_deg[from_nodes],
+        f"vm_{b}_pu": result.vm_pu[to_nodes], f"va_{b}_degree": result.va_deg[to_nodes],
+        "loading_percent": result.loading_percent[rows],
+    })
+    return columns
+
+
+class PowerFlowBatchResult:
+    """Many solved steps (wraps ``dercoord._core.PowerFlowBatchResult``).
+
+    Arrays (rows = steps): ``vm_pu``, ``va_deg`` (steps x nodes); ``loading_percent``,
+    ``i_from_a``, ``i_to_a``, ``p_from_kw``, ``q_from_kvar`` (steps x branches, lines first);
+    ``losses_kw``, ``p_slack_kw``, ``iterations`` (per step); ``status`` (list of str),
+    ``converged`` (bool per step), ``n_not_converged``.
+
+    Frames on demand: ``bus_frame(q)``, ``line_frame(q)``, ``trafo_frame(q)`` give steps x
+    element-id tables of an array attribute ``q``; rows of steps that did not converge are NaN.
+    """
+
+    _NODE_QUANTITIES = ("vm_pu", "va_deg")
+    _BRANCH_QUANTITIES = ("loading_percent", "i_from_a", "i_to_a", "p_from_kw", "q_from_kvar")
+
+    def __init__(self, core, case: Case, index=None):
+        self.core = core
+        self.case = case
+        self.index = pd.RangeIndex(len(core.status), name="step") if index is None \
+            else pd.Index(index)
+        if len(self.index) != len(core.status):
+            raise InputError(f"power_flow_batch: index has {len(self.index)} labels for "
+                             f"{len(core.status)} steps")
+
+    def __repr__(self) -> str:
+        return (f"PowerFlowBatchResult(steps={len(self.status)}, "
+                f"n_not_converged={self.n_not_converged})")
+
+    def __len__(self) -> int:
+        return len(self.core.status)
+
+    status = property(lambda self: list(self.core.status), doc="Status per step (str).")
+    iterations = property(lambda self: np.asarray(self.core.iterations), doc="Sweeps per step.")
+    n_not_converged = property(lambda self: int(self.core.n_not_converged),
+                               doc="Steps that did not converge.")
+    vm_pu = property(lambda self: self.core.vm_pu, doc="steps x nodes (pu).")
+    va_deg = property(lambda self: self.core.va_deg, doc="steps x nodes (deg).")
+    loading_percent = property(lambda self: self.core.loading_percent, doc="steps x branches (%).")
+    i_from_a = property(lambda self: self.core.i_from_a, doc="steps x branches (A).")
+    i_to_a = property(lambda self: self.core.i_to_a, doc="steps x branches (A).")
+    p_from_kw = property(lambda self: self.core.p_from_kw, doc="steps x branches (kW).")
+    q_from_kvar = property(lambda self: self.core.q_from_kvar, doc="steps x branches (kvar).")
+    losses_kw = property(lambda self: np.asarray(self.core.losses_kw), doc="Per step (kW).")
+    p_slack_kw = property(lambda self: np.asarray(self.core.p_slack_kw), doc="Per step (kW).")
+
+    @cached_property
+    def converged(self) -> np.ndarray:
+        """Whether each step converged (bool array)."""
+        return np.array([s == "converged" for s in self.core.status], dtype=bool)
+
+    @cached_property
+    def _layout(self) -> _Layout:
+        return _Layout(self.case)
+
+    def bus_frame(self, quantity: str = "vm_pu") -> pd.DataFrame:
+        """steps x node ids table of ``vm_pu`` or ``va_deg``."""
+        _check_quantity(quantity, self._NODE_QUANTITIES)
+        return self._frame(getattr(self, quantity), self._layout.node_ids, "bus")
+
+    def line_frame(self, quantity: str = "loading_percent") -> pd.DataFrame:
+        """steps x line ids table of a branch quantity (see the class docstring)."""
+        _check_quantity(quantity, self._BRANCH_QUANTITIES)
+        values = getattr(self, quantity)[:, :self._layout.n_lines]
+        return self._frame(values, self._layout.line_ids, "line")
+
+    def trafo_frame(self, quantity: str = "loading_percent") -> pd.DataFrame:
+        """steps x transformer ids table of a branch quantity (from = HV side)."""
+        _check_quantity(quantity, self._BRANCH_QUANTITIES)
+        values = getattr(self, quantity)[:, self._layout.n_lines:]
+        return self._frame(values, self._layout.trafo_ids, "trafo")
+
+    def _frame(self, values: np.ndarray, ids: np.ndarray, element: str) -> pd.DataFrame:
+        values = np.array(values, dtype=np.float64, copy=True)
+        values[~self.converged] = np.nan
+        return pd.DataFrame(values, index=self.index, columns=pd.Index(ids, name=element))
+
+
+def _check_quantity(quantity: str, allowed: tuple[str, ...]) -> None:
+    if quantity not in allowed:
+        raise ValueError(f"unknown quantity '{quantity}'; choose one of {', '.join(allowed)}")

@@ -1,0 +1,125 @@
+"""Year scan: the uncontrolled power flow over every profile step of a grid, in one batched call.
+
+It ranks the days by their violations (under-voltage, over-voltage, overloading), as the paper
+does to pick the worst winter day, and writes a per-step table and a figure.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from dercoord.case import Case
+from dercoord.importers.pandapower import from_pandapower
+from dercoord.importers.simbench import absolute_profiles, load_simbench, profile_injections
+
+#: Quarter-hours per day in the profiles.
+STEPS_PER_DAY = 96
+
+
+@dataclass
+class YearScan:
+    """Outcome of a year scan. ``steps`` has one row per profile step (time index)."""
+
+    grid: str
+    n_nodes: int
+    n_branches: int
+    steps: pd.DataFrame  # min_vm_pu, max_vm_pu, max_loading_percent, losses_kw, n_violations, converged
+    days: pd.DataFrame   # per day: min_vm_pu, max_loading_percent, violating_steps, score
+    seconds_power_flow: float
+    seconds_total: float
+
+    def worst_day(self, months: tuple[int, ...] | None = None) -> pd.Timestamp:
+        """The day with the highest violation score, optionally restricted to some months."""
+        days = self.days
+        if months is not None:
+            days = days[days.index.month.isin(months)]
+        return days["score"].idxmax()
+
+
+def scan_year(grid: str = "1-LV-rural3--2-sw", *, v_min_pu: float = 0.9, v_max_pu: float = 1.1,
+              loading_max_percent: float = 100.0, net=None) -> YearScan:
+    """Uncontrolled power flow over the whole profile year of SimBench grid ``grid``.
+
+    Limits: voltages in pu, loading in percent of the branch rating.
+    """
+    started = time.perf_counter()
+    net = load_simbench(grid) if net is None else net
+    data = from_pandapower(net, name=grid)
+    data["limits"] = {"v_min_pu": v_min_pu, "v_max_pu": v_max_pu,
+                      "loading_max_percent": loading_max_percent}
+    case = Case.from_dict(data)
+    profiles = absolute_profiles(net)
+    p_kw, q_kvar = profile_injections(case, net, profiles)
+    solved = time.perf_counter()
+    batch = case.handle.power_flow_batch(p_kw, q_kvar)
+    seconds_pf = time.perf_counter() - solved
+    steps = _step_table(batch, case, profiles, v_min_pu, v_max_pu, loading_max_percent)
+    return YearScan(grid, case.handle.n_nodes, case.handle.n_lines + case.handle.n_transformers,
+                    steps, _day_table(steps), seconds_pf, time.perf_counter() - started)
+
+
+def _time_index(profiles: dict, n_steps: int) -> pd.DatetimeIndex:
+    frame = profiles[("load", "p_mw")]
+    if isinstance(frame.index, pd.DatetimeIndex):
+        return frame.index
+    return pd.date_range("2016-01-01", periods=n_steps, freq="15min")
+
+
+def _step_table(batch, case: Case, profiles: dict, v_min_pu: float, v_max_pu: float,
+                loading_max_percent: float) -> pd.DataFrame:
+    slack = np.flatnonzero(case.handle.node_ids == case.data["slack"]["node"])
+    vm = np.delete(np.asarray(batch.vm_pu), slack, axis=1)
+    loading = np.asarray(batch.loading_percent)
+    n_violations = ((vm < v_min_pu).sum(axis=1) + (vm > v_max_pu).sum(axis=1)
+                    + (loading > loading_max_percent).sum(axis=1))
+    return pd.DataFrame({
+        "min_vm_pu": vm.min(axis=1),
+        "max_vm_pu": vm.max(axis=1),
+        "max_loading_percent": loading.max(axis=1),
+        "losses_kw": np.asarray(batch.losses_kw),
+        "n_violations": n_violations,
+        "converged": np.array([s == "converged" for s in batch.status]),
+    }, index=_time_index(profiles, len(vm)))
+
+
+def _day_table(steps: pd.DataFrame) -> pd.DataFrame:
+    by_day = steps.groupby(steps.index.normalize())
+    days = pd.DataFrame({
+        "min_vm_pu": by_day["min_vm_pu"].min(),
+        "max_loading_percent": by_day["max_loading_percent"].max(),
+        "violating_steps": by_day["n_violations"].apply(lambda s: int((s > 0).sum())),
+        "violations": by_day["n_violations"].sum(),
+    })
+    # Score: how many element-steps are violated; ties broken by the worst voltage.
+    days["score"] = days["violations"] + (1.0 - days["min_vm_pu"]).clip(lower=0.0)
+    return days
+
+
+def write_scan(scan: YearScan, out_dir: Path) -> list[Path]:
+    """Per-step CSV, per-day CSV and a PNG of the year; returns the paths written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    steps_csv, days_csv, png = (out_dir / "scan_steps.csv", out_dir / "scan_days.csv",
+                                out_dir / "scan_year.png")
+    scan.steps.to_csv(steps_csv, index_label="time")
+    scan.days.to_csv(days_csv, index_label="day")
+    fig, (ax_v, ax_l) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    ax_v.plot(scan.steps.index, scan.steps["min_vm_pu"], lw=0.4, label="min voltage")
+    ax_v.plot(scan.steps.index, scan.steps["max_vm_pu"], lw=0.4, label="max voltage")
+    ax_v.set_ylabel("voltage (pu)")
+    ax_v.legend(loc="lower left")
+    ax_l.plot(scan.steps.index, scan.steps["max_loading_percent"], lw=0.4, color="C3")
+    ax_l.set_ylabel("max branch loading (%)")
+    fig.suptitle(f"{scan.grid}: uncontrolled year ({scan.n_nodes} nodes)")
+    fig.tight_layout()
+    fig.savefig(png, dpi=120)
+    plt.close(fig)
+    return [steps_csv, days_csv, png]
