@@ -278,3 +278,14 @@ def test_refuses_switch_with_impedance():
 
 def test_refusals_are_dercoord_input_errors():
     assert issubclass(InputError, dercoord.Error)
+
+
+def test_tables_of_a_non_converged_power_flow_raise():
+    from dercoord.power_flow import PowerFlowNotConverged
+
+    result = dercoord.power_flow(from_pandapower(small_feeder()), max_iter=1)
+    assert not result.converged and result.status != "converged"
+    assert len(result.vm_pu) == 4  # the raw arrays stay readable
+    for table in ("res_bus", "res_line", "res_trafo"):
+        with pytest.raises(PowerFlowNotConverged, match="did not converge"):
+            getattr(result, table)

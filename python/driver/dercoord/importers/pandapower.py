@@ -171,7 +171,8 @@ class _UnionFind:
 
 
 def _fused_node_of_bus(net) -> dict[int, int]:
-    """In-service bus index -> node id (lowest bus index among buses joined by closed b-b switches)."""
+    """In-service bus index -> node id (the lowest index among buses joined by closed
+    bus-bus switches)."""
     buses = [int(b) for b in net.bus.index[_in_service(net.bus)]]
     sets = _UnionFind(buses)
     for index, switch in _closed_bus_bus_switches(net).iterrows():
