@@ -16,9 +16,7 @@ namespace py = pybind11;
 using namespace dercoord;
 using bindings::CaseHandle;
 
-#ifdef DERCOORD_HAS_STEP_BINDINGS
 void bind_step(py::module_& m);  // step_bindings.cpp
-#endif
 
 namespace {
 
@@ -247,7 +245,5 @@ PYBIND11_MODULE(_core, m) {
   bind_errors(m);
   bind_power_flow_results(m);
   bind_case_handle(m);
-#ifdef DERCOORD_HAS_STEP_BINDINGS
   bind_step(m);
-#endif
 }

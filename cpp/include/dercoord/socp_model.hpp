@@ -1,0 +1,181 @@
+#pragma once
+/// The coordination model of the paper, equations (1)-(19), as a smooth QCQP for Ipopt
+/// (model.md section 3). No Ipopt in here: this header says *which* variables and constraints
+/// there are; `ipopt_socp.hpp` says how Ipopt sees them.
+///
+/// Per-unit (internal only): system base 1 MVA, so p_pu = p_kw / 1000; v = |V|^2 (pu^2, node
+/// base = its nominal voltage); l = |I|^2 (pu^2 of the branch's current base at its from node);
+/// r, x from `BranchPu`; l is the squared current through the series impedance (pu; the
+/// from-node current for lines). A transformer's off-nominal ratio t enters as a = 1/|t|^2 on v_from
+/// (a = 1 for lines and nominal taps, which gives the paper's equations unchanged).
+///
+/// Variables (only for the devices a household has):
+///   household j: p_ev, q_ev, p_pv, q_pv, p_hp, p_hp_up, p_hp_dn      (q_hp = p_hp tan phi_hp)
+///   branch b (from i to j): P_b, Q_b (sending end), l_b
+///   node i: v_i (slack fixed at vm_slack^2)
+///   soft limits: s_lo_i, s_hi_i (pu^2 of voltage squared) per non-slack node,
+///                s_l_b (fraction of the branch's rating squared) per branch; all >= 0.
+/// Constraints (rows), each written so that its values are of order one:
+///   (12)/(13) node balance P and Q at every non-slack node j:
+///        sum_k P_jk - P_ij + r l - sum p_pv + sum p_ev + sum p_hp          = -p_load_j
+///        sum_k Q_jk - Q_ij + x l - sum q_pv - sum q_ev + sum tan_hp p_hp   = -q_load_j
+///   (14) voltage drop: v_j - a v_i + 2 (r P + x Q) - (r^2 + x^2) l = 0
+///   (15) cone (the relaxation), divided by l_rating: (P^2 + Q^2 - a l v_i) / l_rating <= 0
+///   (16) v_j + s_lo_j >= v_min^2 and v_j - s_hi_j <= v_max^2
+///   (17) l / l_rating - s_l <= (loading_max / 100)^2
+///   (3),(5) disc: (p^2 + q^2) / S^2 <= 1 ; (4),(6) wedges: (+-q - p tan phi_max) / S <= 0
+///   (10)/(11) HP: p_up - p_hp >= -p_set ; p_dn + p_hp >= p_set
+/// Bounds (7)-(9): 0 <= p_ev <= p_ev_sched, 0 <= p_pv <= p_pv_fore, 0 <= p_hp <= p_hp_max,
+///   |q| <= S, l >= 0, v >= 0.
+/// Objective (1) in EUR/h (costs EUR/MWh x powers MW): c_loss sum r l + sum_j (c_ev (p_ev_sched -
+///   p_ev) + c_pv (p_pv_fore - p_pv) + c_up p_up + c_dn p_dn) + penalty (sum s_lo + s_hi + s_l).
+///
+/// Every constraint is linear terms plus products of two variables with constant coefficients,
+/// so the model is stored as such terms once per network + household set (`SocpStructure`);
+/// the Jacobian and the Hessian of the Lagrangian follow exactly from them. What changes per
+/// step (bounds, schedules, costs, tightened limits) is `SocpStepData`.
+#include <string>
+#include <vector>
+
+#include "dercoord/case.hpp"
+#include "dercoord/cost_terms.hpp"
+
+namespace dercoord {
+
+/// How a solve ended (Ipopt's ApplicationReturnStatus, condensed). Append new values at the
+/// end only: integer casts are stored in results.
+enum class SolveStatus : std::uint8_t {
+  NotRun = 0,             ///< no solve was needed or attempted
+  Solved = 1,             ///< converged to tol
+  SolvedAcceptable = 2,   ///< converged to Ipopt's acceptable tolerances
+  MaxIterations = 3,      ///< iteration or time limit hit
+  RestorationFailed = 4,  ///< Ipopt's feasibility restoration failed
+  InfeasibleDetected = 5, ///< locally infeasible (should not happen: the limits are soft)
+  NumericalError = 6,     ///< too few degrees of freedom, NaN/Inf in evaluation, search failure
+  OtherFailure = 7,       ///< anything else Ipopt reports (invalid option, out of memory...)
+};
+std::string to_string(SolveStatus s);
+/// Whether the set-points of a solve with this status may be used.
+bool solve_usable(SolveStatus s) noexcept;
+
+/// Constant term coef * x[col] of constraint `row`.
+struct LinearTerm {
+  Index row = 0;
+  Index col = 0;
+  double coef = 0.0;
+};
+
+/// Constant-coefficient product coef * x[i] * x[j] in constraint `row` (i may equal j).
+struct ProductTerm {
+  Index row = 0;
+  Index i = 0;
+  Index j = 0;
+  double coef = 0.0;
+};
+
+/// Indices of one household's variables and device rows (-1 where the device is absent).
+struct HouseholdVariables {
+  Index p_ev = -1, q_ev = -1;
+  Index p_pv = -1, q_pv = -1;
+  Index p_hp = -1, p_hp_up = -1, p_hp_dn = -1;
+  Index row_ev_disc = -1, row_ev_wedge_hi = -1, row_ev_wedge_lo = -1;
+  Index row_pv_disc = -1, row_pv_wedge_hi = -1, row_pv_wedge_lo = -1;
+  Index row_hp_up = -1, row_hp_dn = -1;
+  Index node = 0;       ///< internal node index it feeds
+  double tan_hp = 0.0;  ///< q_hp / p_hp of the heat pump (fixed power factor)
+};
+
+/// Variable and constraint layout, constant terms and sparsity of the model. Built once per
+/// network and household set (device presence, ratings and power factors); immutable after.
+struct SocpStructure {
+  Index n_vars = 0;
+  Index n_cons = 0;
+
+  std::vector<HouseholdVariables> households;  ///< same order as the case's households
+  std::vector<Index> var_P, var_Q, var_l;      ///< per branch
+  std::vector<Index> var_v;                    ///< per internal node
+  std::vector<Index> var_s_lo, var_s_hi;       ///< per internal node (-1 for the slack)
+  std::vector<Index> var_s_l;                  ///< per branch
+
+  std::vector<Index> row_balance_p, row_balance_q;  ///< per internal node (-1 for the slack)
+  std::vector<Index> row_voltage_drop, row_cone, row_loading;  ///< per branch
+  std::vector<Index> row_v_min, row_v_max;     ///< per internal node (-1 for the slack)
+
+  std::vector<double> l_rating_sq_pu;  ///< per branch: (rating / current base)^2 at 100 %
+  std::vector<double> v_from_factor;   ///< per branch: a = 1 / |ratio|^2
+
+  std::vector<LinearTerm> linear_terms;
+  std::vector<ProductTerm> product_terms;
+
+  /// Jacobian in triplet form: value[k] = jac_const[k] + sum over jac_products with entry k of
+  /// coef * x[var]. Rows and columns are unique pairs.
+  std::vector<Index> jac_row, jac_col;
+  std::vector<double> jac_const;
+  struct JacobianProduct {
+    Index entry = 0;
+    Index var = 0;
+    double coef = 0.0;
+  };
+  std::vector<JacobianProduct> jac_products;
+
+  /// Hessian of the Lagrangian, lower triangle (row >= col). value[k] = sum over hess_terms
+  /// with entry k of coef * lambda[row of the constraint]. The objective is linear.
+  std::vector<Index> hess_row, hess_col;
+  struct HessianTerm {
+    Index entry = 0;
+    Index constraint = 0;
+    double coef = 0.0;
+  };
+  std::vector<HessianTerm> hess_terms;
+
+  Index nnz_jacobian() const noexcept { return static_cast<Index>(jac_row.size()); }
+  Index nnz_hessian() const noexcept { return static_cast<Index>(hess_row.size()); }
+};
+
+/// Build the structure. Throws InputError if a household's node is unknown.
+SocpStructure build_socp_structure(const Network& net, const std::vector<Household>& households);
+
+/// Limits the model enforces this solve, per internal node / branch. Start from the case's
+/// limits (`effective_limits_from`); the re-check rounds tighten them.
+struct EffectiveLimits {
+  std::vector<double> vm_min_pu;            ///< per internal node
+  std::vector<double> vm_max_pu;            ///< per internal node
+  std::vector<double> loading_max_percent;  ///< per branch
+};
+EffectiveLimits effective_limits_from(const Network& net, const Limits& limits);
+
+/// Everything that changes from step to step: bounds, costs, starting point.
+struct SocpStepData {
+  std::vector<double> x_lo, x_hi;  ///< variable bounds (Ipopt's infinity is +-1e19)
+  std::vector<double> g_lo, g_hi;  ///< constraint bounds
+  std::vector<double> objective_coef;  ///< EUR/h per unit of each variable
+  double objective_constant = 0.0;     ///< EUR/h (the curtailment of every schedule)
+  std::vector<double> x_start;         ///< starting point
+  double objective_scale = 1.0;        ///< Ipopt sees objective * scale (see socp_model.cpp)
+};
+
+inline constexpr double kSocpInfinity = 1e19;  ///< Ipopt's default nlp_upper_bound_inf
+
+/// Fill bounds, objective and starting point for one step.
+/// `slack_penalty` multiplies the largest device cost to give the soft-limit penalty
+/// (EUR/h per unit of slack).
+SocpStepData build_socp_step_data(const SocpStructure& s, const Network& net, const Case& c,
+                                  const std::vector<HouseholdCosts>& costs,
+                                  const EffectiveLimits& limits, double slack_penalty);
+
+/// Same, with the loss weight of each branch given (EUR/MWh, per branch) instead of c_loss
+/// everywhere: the re-check rounds raise it where the relaxation is not exact.
+SocpStepData build_socp_step_data(const SocpStructure& s, const Network& net, const Case& c,
+                                  const std::vector<HouseholdCosts>& costs,
+                                  const EffectiveLimits& limits, double slack_penalty,
+                                  const std::vector<double>& loss_cost_eur_per_mwh);
+
+// Values of the model at x (unscaled: EUR/h and the rows as documented above).
+double socp_objective(const SocpStepData& d, const double* x);
+void socp_objective_gradient(const SocpStructure& s, const SocpStepData& d, double* grad);
+void socp_constraints(const SocpStructure& s, const double* x, double* g);
+void socp_jacobian_values(const SocpStructure& s, const double* x, double* values);
+/// Hessian of obj_factor * f + sum lambda_k g_k (f is linear, so obj_factor drops out).
+void socp_hessian_values(const SocpStructure& s, const double* lambda, double* values);
+
+}  // namespace dercoord

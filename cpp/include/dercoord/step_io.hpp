@@ -1,0 +1,30 @@
+#pragma once
+/// JSON for one operation step: the result document written by `dercoord_cli` and the case's
+/// optional `coordination` options object.
+///
+/// Options object (every key optional, defaults of CoordinationOptions; `meta` ignored):
+///   tol (> 0), max_iter (int >= 1), max_cpu_time_s (> 0), max_recheck_rounds (int >= 0),
+///   slack_penalty (> 0, multiple of the largest device cost), recheck_tol_vm_pu (>= 0),
+///   recheck_tol_loading_percent (>= 0), tighten_margin_vm_pu (>= 0),
+///   tighten_margin_loading_percent (>= 0), unmet_slack_tol (> 0), gap_tol_relative (> 0),
+///   gap_loss_cost_factor (> 0), print_level (int 0..12).
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "dercoord/step.hpp"
+
+namespace dercoord {
+
+inline constexpr const char* kStepResultFormat = "dercoord-step-result";
+
+/// The step result: households keyed by household id (set-points kW / kvar, curtailments kW),
+/// grid state before / after, solver statistics, rounds, SOCP voltages / loadings, timings.
+nlohmann::json step_result_to_json(const Network& net, const Case& c, const StepResult& r);
+
+/// Parse the `coordination` object. Throws InputError("<path>.<key>", ...) for unknown keys
+/// ("unknown field"), wrong types and out-of-range values.
+CoordinationOptions read_coordination_options(const nlohmann::json& obj,
+                                              const std::string& path = "coordination");
+
+}  // namespace dercoord

@@ -1,0 +1,121 @@
+// Python bindings of one operation step (`run_step`) and of the cost formulas.
+// Results cross as plain dicts (households keyed by household id) with numpy arrays for the
+// per-node / per-branch vectors; the C++ call runs with the GIL released.
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include "case_handle.hpp"
+#include "dercoord/cost_terms.hpp"
+#include "dercoord/errors.hpp"
+#include "dercoord/step.hpp"
+#include "dercoord/step_io.hpp"
+
+namespace py = pybind11;
+using namespace dercoord;
+using bindings::CaseHandle;
+
+namespace {
+
+/// nlohmann::json -> Python objects (objects become dicts, arrays lists).
+py::object to_python(const nlohmann::json& j) {
+  switch (j.type()) {
+    case nlohmann::json::value_t::object: {
+      py::dict d;
+      for (const auto& [k, v] : j.items()) d[py::str(k)] = to_python(v);
+      return std::move(d);
+    }
+    case nlohmann::json::value_t::array: {
+      py::list l;
+      for (const auto& v : j) l.append(to_python(v));
+      return std::move(l);
+    }
+    case nlohmann::json::value_t::boolean: return py::bool_(j.get<bool>());
+    case nlohmann::json::value_t::number_integer: return py::int_(j.get<std::int64_t>());
+    case nlohmann::json::value_t::number_unsigned: return py::int_(j.get<std::uint64_t>());
+    case nlohmann::json::value_t::number_float: return py::float_(j.get<double>());
+    case nlohmann::json::value_t::string: return py::str(j.get<std::string>());
+    default: return py::none();
+  }
+}
+
+/// Keyword options -> the JSON object read_coordination_options parses (same checks and
+/// messages as the case's "coordination" object).
+nlohmann::json options_json(const nlohmann::json& from_case, const py::kwargs& kwargs) {
+  nlohmann::json o = from_case.is_object() ? from_case : nlohmann::json::object();
+  for (const auto& [key, value] : kwargs) {
+    const std::string k = py::str(key);
+    if (py::isinstance<py::bool_>(value)) {
+      throw InputError("coordination." + k, "must be a number");
+    } else if (py::isinstance<py::int_>(value)) {
+      o[k] = value.cast<std::int64_t>();
+    } else if (py::isinstance<py::float_>(value)) {
+      o[k] = value.cast<double>();
+    } else {
+      throw InputError("coordination." + k, "must be a number");
+    }
+  }
+  return o;
+}
+
+py::array_t<double> array_of(const VectorXd& v) {
+  py::array_t<double> a(v.size());
+  std::copy(v.data(), v.data() + v.size(), a.mutable_data());
+  return a;
+}
+
+/// The step as a dict: the JSON document's content, with household keys as ints and numpy
+/// arrays for the node / branch vectors (case node order; lines then transformers).
+py::dict step_dict(const CaseHandle& h, const StepResult& r) {
+  py::dict d = to_python(step_result_to_json(h.net, h.case_, r));
+  py::dict households;
+  for (auto item : d["households"].cast<py::dict>()) {
+    households[py::int_(std::stoll(py::str(item.first)))] = item.second;
+  }
+  d["households"] = households;
+  d["vm_pu_before"] = array_of(r.power_flow_before.vm_pu);
+  d["vm_pu_after"] = array_of(r.power_flow_after.vm_pu);
+  d["loading_percent_before"] = array_of(r.power_flow_before.loading_percent);
+  d["loading_percent_after"] = array_of(r.power_flow_after.loading_percent);
+  d["socp_vm_pu"] = array_of(r.coordination.socp_vm_pu);
+  d["socp_loading_percent"] = array_of(r.coordination.socp_loading_percent);
+  return d;
+}
+
+}  // namespace
+
+void bind_step(py::module_& m) {
+  m.def(
+      "run_step",
+      [](const CaseHandle& h, py::kwargs kwargs) {
+        StepOptions opt;
+        opt.coordination = read_coordination_options(options_json(h.coordination_raw, kwargs));
+        StepResult r;
+        {
+          py::gil_scoped_release release;
+          r = run_step(h.net, h.case_, opt);
+        }
+        return step_dict(h, r);
+      },
+      py::arg("case"),
+      "One operation step: power flow on the schedules; if a limit is violated, solve the "
+      "coordination SOCP (Ipopt) and re-check with the power flow. Keyword options override "
+      "the case's `coordination` object (tol, max_iter, max_recheck_rounds, slack_penalty, "
+      "...). Returns a dict: households keyed by id (kW / kvar), before / after grid state, "
+      "status, iterations, objective parts (EUR/h), rounds, timings_s, and numpy arrays "
+      "vm_pu_before/after, loading_percent_before/after, socp_vm_pu, socp_loading_percent.");
+  m.def("cost_ev", &ev_curtailment_cost_eur_per_mwh, py::arg("soc"), py::arg("t"),
+        py::arg("t_max") = 96, py::arg("c0") = 1440.0,
+        "EV curtailment cost c0 (1 - SoC) / (T_max - t + 1) (EUR/MWh); SoC clipped to [0, 1], "
+        "denominator at least 1.");
+  m.def(
+      "cost_hp",
+      [](double temp_dev_degc, double band_degc, double c_min, double slope) {
+        const HpRegulationCost c = hp_regulation_cost(temp_dev_degc, band_degc, c_min, slope);
+        return std::make_pair(c.up_eur_per_mwh, c.dn_eur_per_mwh);
+      },
+      py::arg("temp_dev_degc"), py::arg("band_degc") = 5.0, py::arg("c_min") = 10.0,
+      py::arg("slope") = 150.0,
+      "HP regulation costs (up, dn) = (max(c_min, slope dT), max(c_min, -slope dT)) "
+      "(EUR/MWh), dT = temp_dev / band clipped to [-1, 1].");
+}

@@ -1,0 +1,161 @@
+#include "dercoord/ipopt_socp.hpp"
+
+#include <algorithm>
+#include <exception>
+
+#include "IpIpoptApplication.hpp"
+#include "IpSolveStatistics.hpp"
+
+namespace dercoord {
+
+using Ipopt::Index;
+using Ipopt::Number;
+
+SocpTnlp::SocpTnlp(const SocpStructure& structure, const SocpStepData& data, SocpSolution& out)
+    : s_(structure), d_(data), out_(out) {}
+
+bool SocpTnlp::get_nlp_info(Index& n, Index& m, Index& nnz_jac_g, Index& nnz_h_lag,
+                            IndexStyleEnum& index_style) {
+  n = s_.n_vars;
+  m = s_.n_cons;
+  nnz_jac_g = s_.nnz_jacobian();
+  nnz_h_lag = s_.nnz_hessian();
+  index_style = C_STYLE;
+  return true;
+}
+
+bool SocpTnlp::get_bounds_info(Index n, Number* x_l, Number* x_u, Index m, Number* g_l,
+                               Number* g_u) {
+  std::copy(d_.x_lo.begin(), d_.x_lo.begin() + n, x_l);
+  std::copy(d_.x_hi.begin(), d_.x_hi.begin() + n, x_u);
+  std::copy(d_.g_lo.begin(), d_.g_lo.begin() + m, g_l);
+  std::copy(d_.g_hi.begin(), d_.g_hi.begin() + m, g_u);
+  return true;
+}
+
+bool SocpTnlp::get_starting_point(Index n, bool init_x, Number* x, bool init_z, Number*,
+                                  Number*, Index, bool init_lambda, Number*) {
+  // Warm start is off: Ipopt asks for x only.
+  if (init_z || init_lambda || !init_x) return false;
+  std::copy(d_.x_start.begin(), d_.x_start.begin() + n, x);
+  return true;
+}
+
+bool SocpTnlp::eval_f(Index, const Number* x, bool, Number& obj_value) {
+  obj_value = socp_objective(d_, x);
+  return true;
+}
+
+bool SocpTnlp::eval_grad_f(Index, const Number*, bool, Number* grad_f) {
+  socp_objective_gradient(s_, d_, grad_f);
+  return true;
+}
+
+bool SocpTnlp::eval_g(Index, const Number* x, bool, Index, Number* g) {
+  socp_constraints(s_, x, g);
+  return true;
+}
+
+bool SocpTnlp::eval_jac_g(Index, const Number* x, bool, Index, Index nele_jac, Index* iRow,
+                          Index* jCol, Number* values) {
+  if (values == nullptr) {
+    std::copy(s_.jac_row.begin(), s_.jac_row.begin() + nele_jac, iRow);
+    std::copy(s_.jac_col.begin(), s_.jac_col.begin() + nele_jac, jCol);
+  } else {
+    socp_jacobian_values(s_, x, values);
+  }
+  return true;
+}
+
+bool SocpTnlp::eval_h(Index, const Number*, bool, Number, Index, const Number* lambda, bool,
+                      Index nele_hess, Index* iRow, Index* jCol, Number* values) {
+  if (values == nullptr) {
+    std::copy(s_.hess_row.begin(), s_.hess_row.begin() + nele_hess, iRow);
+    std::copy(s_.hess_col.begin(), s_.hess_col.begin() + nele_hess, jCol);
+  } else {
+    // The objective is linear: obj_factor has nothing to multiply.
+    socp_hessian_values(s_, lambda, values);
+  }
+  return true;
+}
+
+void SocpTnlp::finalize_solution(Ipopt::SolverReturn, Index n, const Number* x, const Number*,
+                                 const Number*, Index m, const Number*, const Number* lambda,
+                                 Number, const Ipopt::IpoptData*,
+                                 Ipopt::IpoptCalculatedQuantities*) {
+  out_.x.assign(x, x + n);
+  out_.lambda.assign(lambda, lambda + m);
+  // Evaluated here rather than taken from Ipopt, whose value leaves out the terms of fixed
+  // variables (they become parameters) and may be the scaled one.
+  out_.objective_eur_per_h = socp_objective(d_, x);
+}
+
+SolveStatus solve_status_from_ipopt(int application_return_status) noexcept {
+  switch (static_cast<Ipopt::ApplicationReturnStatus>(application_return_status)) {
+    case Ipopt::Solve_Succeeded: return SolveStatus::Solved;
+    case Ipopt::Solved_To_Acceptable_Level: return SolveStatus::SolvedAcceptable;
+    case Ipopt::Maximum_Iterations_Exceeded:
+    case Ipopt::Maximum_CpuTime_Exceeded: return SolveStatus::MaxIterations;
+    case Ipopt::Restoration_Failed: return SolveStatus::RestorationFailed;
+    case Ipopt::Infeasible_Problem_Detected: return SolveStatus::InfeasibleDetected;
+    case Ipopt::Search_Direction_Becomes_Too_Small:
+    case Ipopt::Diverging_Iterates:
+    case Ipopt::Error_In_Step_Computation:
+    case Ipopt::Not_Enough_Degrees_Of_Freedom:
+    case Ipopt::Invalid_Number_Detected: return SolveStatus::NumericalError;
+    default: return SolveStatus::OtherFailure;
+  }
+}
+
+namespace {
+
+void set_options(Ipopt::IpoptApplication& app, const IpoptSettings& settings, double obj_scale) {
+  Ipopt::OptionsList& o = *app.Options();
+  o.SetNumericValue("tol", settings.tol);
+  o.SetIntegerValue("max_iter", settings.max_iter);
+  o.SetNumericValue("max_cpu_time", settings.max_cpu_time_s);
+  o.SetIntegerValue("print_level", settings.print_level);
+  o.SetStringValue("sb", "yes");  // no banner
+  o.SetStringValue("linear_solver", settings.linear_solver);
+  o.SetStringValue("mu_strategy", settings.mu_strategy);
+  o.SetStringValue("warm_start_init_point", "no");
+  // The model scales its rows itself (socp_model.hpp); the objective is scaled by the largest
+  // device cost here instead of by Ipopt's gradient rule, which would shrink the device costs
+  // by the soft-limit penalty and blunt tol.
+  o.SetStringValue("nlp_scaling_method", "none");
+  o.SetNumericValue("obj_scaling_factor", obj_scale);
+}
+
+}  // namespace
+
+SocpSolution solve_socp(const SocpStructure& structure, const SocpStepData& data,
+                        const IpoptSettings& settings) {
+  SocpSolution out;
+  try {
+    Ipopt::SmartPtr<Ipopt::IpoptApplication> app = IpoptApplicationFactory();
+    set_options(*app, settings, data.objective_scale);
+    Ipopt::ApplicationReturnStatus init = app->Initialize();
+    if (init != Ipopt::Solve_Succeeded) {
+      out.ipopt_status = static_cast<int>(init);
+      out.status = SolveStatus::OtherFailure;
+      out.message = "Ipopt initialisation failed";
+      return out;
+    }
+    Ipopt::SmartPtr<Ipopt::TNLP> tnlp = new SocpTnlp(structure, data, out);
+    const Ipopt::ApplicationReturnStatus rc = app->OptimizeTNLP(tnlp);
+    out.ipopt_status = static_cast<int>(rc);
+    out.status = solve_status_from_ipopt(out.ipopt_status);
+    if (Ipopt::IsValid(app->Statistics())) out.iterations = app->Statistics()->IterationCount();
+  } catch (const std::exception& e) {
+    out.status = SolveStatus::OtherFailure;
+    out.message = e.what();
+  } catch (...) {  // Ipopt's own exceptions do not derive from std::exception
+    out.status = SolveStatus::OtherFailure;
+    out.message = "exception inside Ipopt";
+  }
+  // A "success" without a solution (cannot happen with a conforming Ipopt) is not usable.
+  if (out.x.empty() && solve_usable(out.status)) out.status = SolveStatus::OtherFailure;
+  return out;
+}
+
+}  // namespace dercoord

@@ -1,0 +1,484 @@
+#include "dercoord/socp_model.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <utility>
+
+#include "dercoord/errors.hpp"
+
+namespace dercoord {
+
+std::string to_string(SolveStatus s) {
+  switch (s) {
+    case SolveStatus::NotRun: return "not_run";
+    case SolveStatus::Solved: return "solved";
+    case SolveStatus::SolvedAcceptable: return "solved_acceptable";
+    case SolveStatus::MaxIterations: return "max_iterations";
+    case SolveStatus::RestorationFailed: return "restoration_failed";
+    case SolveStatus::InfeasibleDetected: return "infeasible_detected";
+    case SolveStatus::NumericalError: return "numerical_error";
+    case SolveStatus::OtherFailure: return "other_failure";
+  }
+  return "unknown";
+}
+
+bool solve_usable(SolveStatus s) noexcept {
+  return s == SolveStatus::Solved || s == SolveStatus::SolvedAcceptable;
+}
+
+namespace {
+
+constexpr double kW_per_pu = 1000.0;  // system base 1 MVA
+
+/// Appends variables, rows and terms; turns the terms into Jacobian/Hessian patterns at the end.
+class StructureBuilder {
+ public:
+  explicit StructureBuilder(SocpStructure& s) : s_(s) {}
+  Index variable() { return s_.n_vars++; }
+  Index row() { return s_.n_cons++; }
+  void linear(Index row, Index col, double coef) { s_.linear_terms.push_back({row, col, coef}); }
+  void product(Index row, Index i, Index j, double coef) {
+    s_.product_terms.push_back({row, i, j, coef});
+  }
+  void finish_patterns();
+
+ private:
+  SocpStructure& s_;
+};
+
+void StructureBuilder::finish_patterns() {
+  // Unique (row, col) pairs in row-major order; duplicates of a pair are summed into one entry.
+  std::map<std::pair<Index, Index>, Index> jac_entry;
+  auto jac_index = [&](Index row, Index col) {
+    auto [it, inserted] = jac_entry.try_emplace({row, col}, 0);
+    return it;
+  };
+  for (const LinearTerm& t : s_.linear_terms) jac_index(t.row, t.col);
+  for (const ProductTerm& t : s_.product_terms) {
+    jac_index(t.row, t.i);
+    jac_index(t.row, t.j);
+  }
+  Index k = 0;
+  for (auto& [rc, idx] : jac_entry) {
+    idx = k++;
+    s_.jac_row.push_back(rc.first);
+    s_.jac_col.push_back(rc.second);
+  }
+  s_.jac_const.assign(s_.jac_row.size(), 0.0);
+  for (const LinearTerm& t : s_.linear_terms) s_.jac_const[jac_entry.at({t.row, t.col})] += t.coef;
+  for (const ProductTerm& t : s_.product_terms) {
+    if (t.i == t.j) {  // d(c x^2)/dx = 2 c x
+      s_.jac_products.push_back({jac_entry.at({t.row, t.i}), t.i, 2.0 * t.coef});
+    } else {  // d(c x y)/dx = c y, d/dy = c x
+      s_.jac_products.push_back({jac_entry.at({t.row, t.i}), t.j, t.coef});
+      s_.jac_products.push_back({jac_entry.at({t.row, t.j}), t.i, t.coef});
+    }
+  }
+
+  std::map<std::pair<Index, Index>, Index> hess_entry;
+  for (const ProductTerm& t : s_.product_terms) {
+    hess_entry.try_emplace({std::max(t.i, t.j), std::min(t.i, t.j)}, 0);
+  }
+  k = 0;
+  for (auto& [rc, idx] : hess_entry) {
+    idx = k++;
+    s_.hess_row.push_back(rc.first);
+    s_.hess_col.push_back(rc.second);
+  }
+  for (const ProductTerm& t : s_.product_terms) {
+    const Index e = hess_entry.at({std::max(t.i, t.j), std::min(t.i, t.j)});
+    s_.hess_terms.push_back({e, t.row, t.i == t.j ? 2.0 * t.coef : t.coef});
+  }
+}
+
+/// Squared rating of a branch in pu of the current through its series impedance (the model's
+/// l). That current is the from-node current in pu for a line; behind a transformer's ideal
+/// ratio t it is |t| times the HV-side pu current. The rating is known at both ends; the
+/// tighter one is used, so the SOCP limit matches the power flow's "loading = max over ends".
+double rating_sq_pu(const BranchPu& b) {
+  const double from = b.i_max_from_a / b.i_base_from_a * std::abs(b.ratio);
+  const double to = b.i_max_to_a / b.i_base_to_a;
+  const double rating = std::min(from, to);
+  return rating * rating;
+}
+
+void add_inverter_rows(StructureBuilder& sb, Index p, Index q, double s_kva, double pf_min,
+                       Index& row_disc, Index& row_hi, Index& row_lo) {
+  const double s_pu = s_kva / kW_per_pu;
+  const double tan_max = std::sqrt(1.0 - pf_min * pf_min) / pf_min;
+  row_disc = sb.row();  // (p^2 + q^2) / S^2 <= 1
+  sb.product(row_disc, p, p, 1.0 / (s_pu * s_pu));
+  sb.product(row_disc, q, q, 1.0 / (s_pu * s_pu));
+  row_hi = sb.row();  // (q - p tan) / S <= 0
+  sb.linear(row_hi, q, 1.0 / s_pu);
+  sb.linear(row_hi, p, -tan_max / s_pu);
+  row_lo = sb.row();  // (-q - p tan) / S <= 0
+  sb.linear(row_lo, q, -1.0 / s_pu);
+  sb.linear(row_lo, p, -tan_max / s_pu);
+}
+
+void add_household_variables(StructureBuilder& sb, const Household& h, HouseholdVariables& hv) {
+  if (h.ev) {
+    hv.p_ev = sb.variable();
+    hv.q_ev = sb.variable();
+  }
+  if (h.pv) {
+    hv.p_pv = sb.variable();
+    hv.q_pv = sb.variable();
+  }
+  if (h.hp) {
+    hv.p_hp = sb.variable();
+    hv.p_hp_up = sb.variable();
+    hv.p_hp_dn = sb.variable();
+    hv.tan_hp = std::sqrt(1.0 - h.hp->pf * h.hp->pf) / h.hp->pf;
+  }
+}
+
+void add_household_rows(StructureBuilder& sb, const Household& h, HouseholdVariables& hv) {
+  if (h.ev) {
+    add_inverter_rows(sb, hv.p_ev, hv.q_ev, h.ev->s_kva, h.ev->pf_min, hv.row_ev_disc,
+                      hv.row_ev_wedge_hi, hv.row_ev_wedge_lo);
+  }
+  if (h.pv) {
+    add_inverter_rows(sb, hv.p_pv, hv.q_pv, h.pv->s_kva, h.pv->pf_min, hv.row_pv_disc,
+                      hv.row_pv_wedge_hi, hv.row_pv_wedge_lo);
+  }
+  if (h.hp) {
+    hv.row_hp_up = sb.row();  // p_up - p_hp >= -p_set
+    sb.linear(hv.row_hp_up, hv.p_hp_up, 1.0);
+    sb.linear(hv.row_hp_up, hv.p_hp, -1.0);
+    hv.row_hp_dn = sb.row();  // p_dn + p_hp >= p_set
+    sb.linear(hv.row_hp_dn, hv.p_hp_dn, 1.0);
+    sb.linear(hv.row_hp_dn, hv.p_hp, 1.0);
+  }
+}
+
+/// Device terms of the balance rows: the household's injection with the sign of (12)/(13).
+void add_household_balance_terms(StructureBuilder& sb, const HouseholdVariables& hv, Index row_p,
+                                 Index row_q) {
+  if (hv.p_ev >= 0) {
+    sb.linear(row_p, hv.p_ev, 1.0);
+    sb.linear(row_q, hv.q_ev, -1.0);
+  }
+  if (hv.p_pv >= 0) {
+    sb.linear(row_p, hv.p_pv, -1.0);
+    sb.linear(row_q, hv.q_pv, -1.0);
+  }
+  if (hv.p_hp >= 0) {
+    sb.linear(row_p, hv.p_hp, 1.0);
+    sb.linear(row_q, hv.p_hp, hv.tan_hp);
+  }
+}
+
+std::vector<Index> internal_nodes_of_households(const Network& net,
+                                                const std::vector<Household>& households) {
+  std::vector<Index> out(households.size());
+  for (std::size_t k = 0; k < households.size(); ++k) {
+    const std::string path = "households[" + std::to_string(k) + "].node";
+    out[k] = net.internal_of_node()[net.node_position(households[k].node, path)];
+  }
+  return out;
+}
+
+}  // namespace
+
+SocpStructure build_socp_structure(const Network& net, const std::vector<Household>& households) {
+  SocpStructure s;
+  StructureBuilder sb(s);
+  const Index n_nodes = net.n_nodes();
+  const Index n_br = net.n_branches();
+  const auto& branches = net.branches();
+
+  s.households.resize(households.size());
+  const std::vector<Index> hh_node = internal_nodes_of_households(net, households);
+  for (std::size_t k = 0; k < households.size(); ++k) {
+    s.households[k].node = hh_node[k];
+    add_household_variables(sb, households[k], s.households[k]);
+  }
+  s.var_P.resize(n_br);
+  s.var_Q.resize(n_br);
+  s.var_l.resize(n_br);
+  for (Index b = 0; b < n_br; ++b) {
+    s.var_P[b] = sb.variable();
+    s.var_Q[b] = sb.variable();
+    s.var_l[b] = sb.variable();
+  }
+  s.var_v.resize(n_nodes);
+  for (Index i = 0; i < n_nodes; ++i) s.var_v[i] = sb.variable();
+  s.var_s_lo.assign(n_nodes, -1);
+  s.var_s_hi.assign(n_nodes, -1);
+  for (Index i = 1; i < n_nodes; ++i) {
+    s.var_s_lo[i] = sb.variable();
+    s.var_s_hi[i] = sb.variable();
+  }
+  s.var_s_l.resize(n_br);
+  for (Index b = 0; b < n_br; ++b) s.var_s_l[b] = sb.variable();
+
+  // (12)/(13) node balances. Branch b feeds internal node b + 1.
+  s.row_balance_p.assign(n_nodes, -1);
+  s.row_balance_q.assign(n_nodes, -1);
+  for (Index j = 1; j < n_nodes; ++j) {
+    const Index rp = s.row_balance_p[j] = sb.row();
+    const Index rq = s.row_balance_q[j] = sb.row();
+    const Index parent = j - 1;
+    sb.linear(rp, s.var_P[parent], -1.0);
+    sb.linear(rp, s.var_l[parent], branches[parent].r_pu);
+    sb.linear(rq, s.var_Q[parent], -1.0);
+    sb.linear(rq, s.var_l[parent], branches[parent].x_pu);
+    for (Index child : net.children()[j]) {
+      sb.linear(rp, s.var_P[child], 1.0);
+      sb.linear(rq, s.var_Q[child], 1.0);
+    }
+  }
+  for (const HouseholdVariables& hv : s.households) {
+    if (hv.node == 0) continue;  // the slack absorbs whatever is connected to it
+    add_household_balance_terms(sb, hv, s.row_balance_p[hv.node], s.row_balance_q[hv.node]);
+  }
+
+  // (14) voltage drop, (15) cone, (17) loading, per branch.
+  s.row_voltage_drop.resize(n_br);
+  s.row_cone.resize(n_br);
+  s.row_loading.resize(n_br);
+  s.l_rating_sq_pu.resize(n_br);
+  s.v_from_factor.resize(n_br);
+  for (Index b = 0; b < n_br; ++b) {
+    const BranchPu& br = branches[b];
+    const double a = 1.0 / std::norm(br.ratio);
+    const double l_rating = rating_sq_pu(br);
+    s.v_from_factor[b] = a;
+    s.l_rating_sq_pu[b] = l_rating;
+    const Index rv = s.row_voltage_drop[b] = sb.row();
+    sb.linear(rv, s.var_v[br.to], 1.0);
+    sb.linear(rv, s.var_v[br.from], -a);
+    sb.linear(rv, s.var_P[b], 2.0 * br.r_pu);
+    sb.linear(rv, s.var_Q[b], 2.0 * br.x_pu);
+    sb.linear(rv, s.var_l[b], -(br.r_pu * br.r_pu + br.x_pu * br.x_pu));
+    const Index rc = s.row_cone[b] = sb.row();
+    sb.product(rc, s.var_P[b], s.var_P[b], 1.0 / l_rating);
+    sb.product(rc, s.var_Q[b], s.var_Q[b], 1.0 / l_rating);
+    sb.product(rc, s.var_l[b], s.var_v[br.from], -a / l_rating);
+    const Index rl = s.row_loading[b] = sb.row();
+    sb.linear(rl, s.var_l[b], 1.0 / l_rating);
+    sb.linear(rl, s.var_s_l[b], -1.0);
+  }
+
+  // (16) soft voltage limits.
+  s.row_v_min.assign(n_nodes, -1);
+  s.row_v_max.assign(n_nodes, -1);
+  for (Index i = 1; i < n_nodes; ++i) {
+    const Index lo = s.row_v_min[i] = sb.row();
+    sb.linear(lo, s.var_v[i], 1.0);
+    sb.linear(lo, s.var_s_lo[i], 1.0);
+    const Index hi = s.row_v_max[i] = sb.row();
+    sb.linear(hi, s.var_v[i], 1.0);
+    sb.linear(hi, s.var_s_hi[i], -1.0);
+  }
+
+  for (std::size_t k = 0; k < households.size(); ++k) {
+    add_household_rows(sb, households[k], s.households[k]);
+  }
+  sb.finish_patterns();
+  return s;
+}
+
+EffectiveLimits effective_limits_from(const Network& net, const Limits& limits) {
+  EffectiveLimits e;
+  e.vm_min_pu.assign(net.n_nodes(), limits.v_min_pu);
+  e.vm_max_pu.assign(net.n_nodes(), limits.v_max_pu);
+  e.loading_max_percent.assign(net.n_branches(), limits.loading_max_percent);
+  return e;
+}
+
+namespace {
+
+void set_bounds(std::vector<double>& lo, std::vector<double>& hi, Index k, double l, double h) {
+  lo[k] = l;
+  hi[k] = h;
+}
+
+/// Bounds of an inverter (EV charger or PV) whose active power may range over [0, p_max_pu].
+/// Without headroom (p_max = 0) the wedge |q| <= p tan phi pins q to 0: fix it and drop the
+/// wedges, which would otherwise leave Ipopt an empty interior.
+void set_inverter_bounds(SocpStepData& d, Index p, Index q, Index row_hi, Index row_lo,
+                         double p_max_pu, double s_pu) {
+  set_bounds(d.x_lo, d.x_hi, p, 0.0, p_max_pu);
+  if (p_max_pu > 0.0) {
+    set_bounds(d.x_lo, d.x_hi, q, -s_pu, s_pu);
+  } else {
+    set_bounds(d.x_lo, d.x_hi, q, 0.0, 0.0);
+    set_bounds(d.g_lo, d.g_hi, row_hi, -kSocpInfinity, kSocpInfinity);
+    set_bounds(d.g_lo, d.g_hi, row_lo, -kSocpInfinity, kSocpInfinity);
+  }
+}
+
+void fill_household_step_data(SocpStepData& d, const Household& h, const HouseholdVariables& hv,
+                              const HouseholdCosts& c) {
+  if (h.ev) {
+    const double p_sched = h.ev->p_sched_kw / kW_per_pu;
+    set_inverter_bounds(d, hv.p_ev, hv.q_ev, hv.row_ev_wedge_hi, hv.row_ev_wedge_lo, p_sched,
+                        h.ev->s_kva / kW_per_pu);
+    d.objective_coef[hv.p_ev] = -c.ev_eur_per_mwh;  // c_ev (p_sched - p_ev)
+    d.objective_constant += c.ev_eur_per_mwh * p_sched;
+    d.x_start[hv.p_ev] = p_sched;
+  }
+  if (h.pv) {
+    const double p_fore = h.pv->p_fore_kw / kW_per_pu;
+    set_inverter_bounds(d, hv.p_pv, hv.q_pv, hv.row_pv_wedge_hi, hv.row_pv_wedge_lo, p_fore,
+                        h.pv->s_kva / kW_per_pu);
+    d.objective_coef[hv.p_pv] = -c.pv_eur_per_mwh;  // c_pv (p_fore - p_pv)
+    d.objective_constant += c.pv_eur_per_mwh * p_fore;
+    d.x_start[hv.p_pv] = p_fore;
+  }
+  if (h.hp) {
+    const double p_max = h.hp->p_max_kw / kW_per_pu;
+    const double p_set = h.hp->p_set_kw / kW_per_pu;
+    set_bounds(d.x_lo, d.x_hi, hv.p_hp, 0.0, p_max);
+    set_bounds(d.x_lo, d.x_hi, hv.p_hp_up, 0.0, p_max);
+    set_bounds(d.x_lo, d.x_hi, hv.p_hp_dn, 0.0, p_max);
+    set_bounds(d.g_lo, d.g_hi, hv.row_hp_up, -p_set, kSocpInfinity);
+    set_bounds(d.g_lo, d.g_hi, hv.row_hp_dn, p_set, kSocpInfinity);
+    d.objective_coef[hv.p_hp_up] = c.hp_up_eur_per_mwh;
+    d.objective_coef[hv.p_hp_dn] = c.hp_dn_eur_per_mwh;
+    d.x_start[hv.p_hp] = p_set;
+  }
+}
+
+/// Starting point for the flows: the scheduled injections summed up the tree without losses,
+/// voltages from the linearised drop (LinDistFlow), l from the cone at equality.
+void fill_flow_start(SocpStepData& d, const SocpStructure& s, const Network& net,
+                     const std::vector<double>& p_node_pu, const std::vector<double>& q_node_pu,
+                     double v_slack) {
+  const Index n_br = net.n_branches();
+  std::vector<double> p_flow(n_br, 0.0), q_flow(n_br, 0.0);
+  for (Index b = n_br - 1; b >= 0; --b) {  // children come after parents: reverse is leaves-first
+    const Index j = b + 1;
+    p_flow[b] -= p_node_pu[j];
+    q_flow[b] -= q_node_pu[j];
+    const Index parent_branch = net.branches()[b].from - 1;
+    if (parent_branch >= 0) {
+      p_flow[parent_branch] += p_flow[b];
+      q_flow[parent_branch] += q_flow[b];
+    }
+  }
+  std::vector<double> v(net.n_nodes(), v_slack);
+  for (Index b = 0; b < n_br; ++b) {
+    const BranchPu& br = net.branches()[b];
+    const double drop = 2.0 * (br.r_pu * p_flow[b] + br.x_pu * q_flow[b]);
+    v[br.to] = std::max(0.25, s.v_from_factor[b] * v[br.from] - drop);
+    d.x_start[s.var_P[b]] = p_flow[b];
+    d.x_start[s.var_Q[b]] = q_flow[b];
+    d.x_start[s.var_l[b]] =
+        (p_flow[b] * p_flow[b] + q_flow[b] * q_flow[b]) / (s.v_from_factor[b] * v[br.from]);
+  }
+  for (Index i = 0; i < net.n_nodes(); ++i) d.x_start[s.var_v[i]] = v[i];
+}
+
+}  // namespace
+
+SocpStepData build_socp_step_data(const SocpStructure& s, const Network& net, const Case& c,
+                                  const std::vector<HouseholdCosts>& costs,
+                                  const EffectiveLimits& limits, double slack_penalty) {
+  return build_socp_step_data(s, net, c, costs, limits, slack_penalty,
+                              std::vector<double>(net.n_branches(), c.costs.c_loss));
+}
+
+SocpStepData build_socp_step_data(const SocpStructure& s, const Network& net, const Case& c,
+                                  const std::vector<HouseholdCosts>& costs,
+                                  const EffectiveLimits& limits, double slack_penalty,
+                                  const std::vector<double>& loss_cost_eur_per_mwh) {
+  SocpStepData d;
+  d.x_lo.assign(s.n_vars, -kSocpInfinity);
+  d.x_hi.assign(s.n_vars, kSocpInfinity);
+  d.g_lo.assign(s.n_cons, 0.0);
+  d.g_hi.assign(s.n_cons, 0.0);
+  d.objective_coef.assign(s.n_vars, 0.0);
+  d.x_start.assign(s.n_vars, 0.0);
+
+  // Scheduled injections per internal node (generation positive), for loads and the start.
+  std::vector<double> p_node(net.n_nodes(), 0.0), q_node(net.n_nodes(), 0.0);
+  std::vector<double> p_load(net.n_nodes(), 0.0), q_load(net.n_nodes(), 0.0);
+  for (std::size_t k = 0; k < c.households.size(); ++k) {
+    const Household& h = c.households[k];
+    const HouseholdVariables& hv = s.households[k];
+    fill_household_step_data(d, h, hv, costs[k]);
+    double p_kw = 0.0, q_kvar = 0.0;
+    household_injection(h, scheduled_setpoint(h), p_kw, q_kvar);
+    p_node[hv.node] += p_kw / kW_per_pu;
+    q_node[hv.node] += q_kvar / kW_per_pu;
+    p_load[hv.node] += h.p_load_kw / kW_per_pu;
+    q_load[hv.node] += h.q_load_kvar / kW_per_pu;
+  }
+  for (Index j = 1; j < net.n_nodes(); ++j) {
+    set_bounds(d.g_lo, d.g_hi, s.row_balance_p[j], -p_load[j], -p_load[j]);
+    set_bounds(d.g_lo, d.g_hi, s.row_balance_q[j], -q_load[j], -q_load[j]);
+  }
+
+  const double c_max = largest_cost_eur_per_mwh(costs, c.costs);
+  const double penalty = slack_penalty * c_max;
+  for (Index b = 0; b < net.n_branches(); ++b) {
+    set_bounds(d.x_lo, d.x_hi, s.var_l[b], 0.0, kSocpInfinity);
+    set_bounds(d.x_lo, d.x_hi, s.var_s_l[b], 0.0, kSocpInfinity);
+    d.objective_coef[s.var_l[b]] = loss_cost_eur_per_mwh[b] * net.branches()[b].r_pu;
+    d.objective_coef[s.var_s_l[b]] = penalty;
+    set_bounds(d.g_lo, d.g_hi, s.row_cone[b], -kSocpInfinity, 0.0);
+    const double frac = limits.loading_max_percent[b] / 100.0;
+    set_bounds(d.g_lo, d.g_hi, s.row_loading[b], -kSocpInfinity, frac * frac);
+  }
+  const double v_slack = c.network.slack.vm_pu * c.network.slack.vm_pu;
+  set_bounds(d.x_lo, d.x_hi, s.var_v[0], v_slack, v_slack);
+  for (Index i = 1; i < net.n_nodes(); ++i) {
+    set_bounds(d.x_lo, d.x_hi, s.var_v[i], 0.0, kSocpInfinity);
+    set_bounds(d.x_lo, d.x_hi, s.var_s_lo[i], 0.0, kSocpInfinity);
+    set_bounds(d.x_lo, d.x_hi, s.var_s_hi[i], 0.0, kSocpInfinity);
+    d.objective_coef[s.var_s_lo[i]] = penalty;
+    d.objective_coef[s.var_s_hi[i]] = penalty;
+    const double vmin = limits.vm_min_pu[i], vmax = limits.vm_max_pu[i];
+    set_bounds(d.g_lo, d.g_hi, s.row_v_min[i], vmin * vmin, kSocpInfinity);
+    set_bounds(d.g_lo, d.g_hi, s.row_v_max[i], -kSocpInfinity, vmax * vmax);
+  }
+  // Inverter discs: (p^2 + q^2) / S^2 <= 1; wedges <= 0 unless dropped above.
+  for (const HouseholdVariables& hv : s.households) {
+    for (Index r : {hv.row_ev_disc, hv.row_pv_disc}) {
+      if (r >= 0) set_bounds(d.g_lo, d.g_hi, r, -kSocpInfinity, 1.0);
+    }
+    for (Index r : {hv.row_ev_wedge_hi, hv.row_ev_wedge_lo, hv.row_pv_wedge_hi,
+                    hv.row_pv_wedge_lo}) {
+      if (r >= 0 && d.g_hi[r] < kSocpInfinity) set_bounds(d.g_lo, d.g_hi, r, -kSocpInfinity, 0.0);
+    }
+  }
+  fill_flow_start(d, s, net, p_node, q_node, v_slack);
+  // Ipopt sees the objective divided by the largest device cost: device gradients are then of
+  // order one (so tol applies to relative cost accuracy) and the slack penalty of order
+  // slack_penalty.
+  d.objective_scale = 1.0 / c_max;
+  return d;
+}
+
+double socp_objective(const SocpStepData& d, const double* x) {
+  double f = d.objective_constant;
+  for (std::size_t k = 0; k < d.objective_coef.size(); ++k) f += d.objective_coef[k] * x[k];
+  return f;
+}
+
+void socp_objective_gradient(const SocpStructure& s, const SocpStepData& d, double* grad) {
+  std::copy(d.objective_coef.begin(), d.objective_coef.begin() + s.n_vars, grad);
+}
+
+void socp_constraints(const SocpStructure& s, const double* x, double* g) {
+  std::fill(g, g + s.n_cons, 0.0);
+  for (const LinearTerm& t : s.linear_terms) g[t.row] += t.coef * x[t.col];
+  for (const ProductTerm& t : s.product_terms) g[t.row] += t.coef * x[t.i] * x[t.j];
+}
+
+void socp_jacobian_values(const SocpStructure& s, const double* x, double* values) {
+  std::copy(s.jac_const.begin(), s.jac_const.end(), values);
+  for (const auto& p : s.jac_products) values[p.entry] += p.coef * x[p.var];
+}
+
+void socp_hessian_values(const SocpStructure& s, const double* lambda, double* values) {
+  std::fill(values, values + s.nnz_hessian(), 0.0);
+  for (const auto& t : s.hess_terms) values[t.entry] += t.coef * lambda[t.constraint];
+}
+
+}  // namespace dercoord

@@ -1,0 +1,70 @@
+#include "dercoord/step.hpp"
+
+#include <chrono>
+
+namespace dercoord {
+
+namespace {
+using Clock = std::chrono::steady_clock;
+double seconds_since(Clock::time_point t0) {
+  return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+}  // namespace
+
+GridState grid_state(const Network& net, const PowerFlowResult& pf, const Limits& limits) {
+  GridState g;
+  g.status = pf.status;
+  if (!pf.converged()) return g;
+  power_flow_extremes(net, pf, g.vm_min_pu, g.vm_max_pu, g.loading_max_percent);
+  g.losses_kw = pf.losses_kw;
+  g.violations = check_limits(net, pf, limits);
+  return g;
+}
+
+GridState grid_state(const Network& net, const PowerFlowResult& pf, const Limits& limits,
+                     const CoordinationOptions& opt) {
+  GridState g = grid_state(net, pf, limits);
+  if (pf.converged()) g.violations = significant_violations(net, pf, limits, opt);
+  return g;
+}
+
+StepResult run_step(const Network& net, const Case& c, const StepOptions& opt) {
+  const auto t_start = Clock::now();
+  StepResult r;
+  r.setpoints.reserve(c.households.size());
+  for (const Household& h : c.households) r.setpoints.push_back(scheduled_setpoint(h));
+  r.curtailments.assign(c.households.size(), HouseholdCurtailment{});
+
+  VectorXd p_kw, q_kvar;
+  node_injections(net, c.households, r.setpoints, p_kw, q_kvar);
+  r.power_flow_before = solve_power_flow(net, p_kw, q_kvar, c.power_flow);
+  r.timings.power_flow_before_s = seconds_since(t_start);
+  r.before = grid_state(net, r.power_flow_before, c.limits);
+
+  // A power flow that does not converge is a grid in trouble, not a grid without violations.
+  const bool needs_control = !r.power_flow_before.converged() || !r.before.violations.empty();
+  if (!needs_control) {
+    r.after = r.before;
+    r.power_flow_after = r.power_flow_before;
+    r.timings.total_s = seconds_since(t_start);
+    return r;
+  }
+  r.coordinated = true;
+  r.coordination = coordinate(net, c, opt.coordination);
+  r.setpoints = r.coordination.setpoints;
+  r.curtailments = r.coordination.curtailments;
+  if (r.coordination.rounds.empty() || !solve_usable(r.coordination.status)) {
+    // Nothing usable came back: the schedules stand, and so does their grid state.
+    r.power_flow_after = r.power_flow_before;
+  } else {
+    r.power_flow_after = r.coordination.power_flow;
+  }
+  r.after = grid_state(net, r.power_flow_after, c.limits, opt.coordination);
+  r.timings.model_build_s = r.coordination.timings.model_build_s;
+  r.timings.solve_s = r.coordination.timings.solve_s;
+  r.timings.recheck_s = r.coordination.timings.recheck_s;
+  r.timings.total_s = seconds_since(t_start);
+  return r;
+}
+
+}  // namespace dercoord

@@ -1,0 +1,36 @@
+"""The paper's cost terms (model.md section 4), EUR/MWh.
+
+Thin wrappers over the C++ formulas (``dercoord._core``): one implementation, two entry points
+(the engine uses them inside ``run_step``; the driver and the plots use these).
+"""
+from __future__ import annotations
+
+from dercoord import _core
+
+C_LOSS_EUR_PER_MWH = 32.0
+C_PV_EUR_PER_MWH = 200.0
+
+
+def cost_ev(soc: float, t: int, t_max: int = 96, c0: float = 1440.0) -> float:
+    """EV curtailment cost ``c0 (1 - soc) / (t_max - t + 1)`` (EUR/MWh).
+
+    ``soc`` is clipped to [0, 1]; the denominator is kept >= 1 (a step at or after departure
+    carries the full remaining weight).
+
+    >>> cost_ev(0.25, 1)
+    11.25
+    """
+    return _core.cost_ev(soc, t, t_max, c0)
+
+
+def cost_hp(temp_dev_degc: float, band_degc: float = 5.0, c_min: float = 10.0,
+            slope: float = 150.0) -> tuple[float, float]:
+    """HP regulation costs ``(up, dn)`` (EUR/MWh).
+
+    ``up = max(c_min, slope dT)``, ``dn = max(c_min, -slope dT)`` with the normalised tank
+    deviation ``dT = temp_dev_degc / band_degc`` clipped to [-1, 1].
+
+    >>> cost_hp(2.5)
+    (75.0, 10.0)
+    """
+    return _core.cost_hp(temp_dev_degc, band_degc, c_min, slope)

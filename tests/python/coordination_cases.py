@@ -1,0 +1,118 @@
+"""Cases for the coordination tests and the benchmark (plain case dicts, format v1).
+
+SimBench snapshots at 100% EV / HP / PV penetration, built on the pandapower importer:
+every household gets a 3.68 kVA EV charger, a heat pump and a 4.5 kVA PV system; the
+stress comes from the step's schedules (seeded, so every run sees the same case).
+"""
+from __future__ import annotations
+
+import copy
+import functools
+import math
+
+import numpy as np
+
+WINTER_SEED = 7
+SUMMER_SEED = 11
+
+
+@functools.lru_cache(maxsize=None)
+def simbench_net(code: str):
+    import simbench as sb
+    return sb.get_simbench_net(code)
+
+
+@functools.lru_cache(maxsize=None)
+def _imported(code: str) -> dict:
+    from dercoord.importers.pandapower import from_pandapower
+    return from_pandapower(simbench_net(code))
+
+
+def _with_devices(case: dict, rng, *, load_factor, ev_share, hp_set_kw, pv_fore_kw, dev_span):
+    for h in case["households"]:
+        h["p_load_kw"] = load_factor * h.get("p_load_kw", 0.0)
+        h["q_load_kvar"] = load_factor * h.get("q_load_kvar", 0.0)
+        charging = rng.random() < ev_share
+        h["ev"] = {"s_kva": 3.68, "p_sched_kw": 3.68 if charging else 0.0,
+                   "soc": float(rng.uniform(0.0, 0.8))}
+        h["hp"] = {"p_max_kw": 3.0, "p_set_kw": hp_set_kw, "pf": 0.95,
+                   "temp_dev_degc": float(rng.uniform(-dev_span, dev_span))}
+        h["pv"] = {"s_kva": 4.5, "p_fore_kw": pv_fore_kw}
+    return case
+
+
+def winter_evening(code: str = "1-LV-rural3--2-sw") -> dict:
+    """Evening peak: half the EVs charging at full power, every HP at 1.5 of 3 kW, no sun."""
+    case = copy.deepcopy(_imported(code))
+    case["name"] = f"{code} winter evening"
+    case["step"] = {"t": 40, "t_max": 96}
+    return _with_devices(case, np.random.default_rng(WINTER_SEED), load_factor=0.5,
+                         ev_share=0.5, hp_set_kw=1.5, pv_fore_kw=0.0, dev_span=4.0)
+
+
+def summer_noon(code: str = "1-LV-rural3--2-sw") -> dict:
+    """Clear-sky noon: every PV at 3.8 kW, low load, no EV charging, HPs on hot water only."""
+    case = copy.deepcopy(_imported(code))
+    case["name"] = f"{code} summer noon"
+    case["step"] = {"t": 16, "t_max": 96}
+    case = _with_devices(case, np.random.default_rng(SUMMER_SEED), load_factor=0.15,
+                         ev_share=0.0, hp_set_kw=0.3, pv_fore_kw=3.8, dev_span=2.0)
+    return case
+
+
+def _two_bus(r_ohm: float, x_ohm: float, i_max_a: float, households: list[dict]) -> dict:
+    return {
+        "format": "dercoord-case", "version": 1, "name": "two-bus",
+        "nodes": [{"id": 0, "vn_kv": 0.4}, {"id": 1, "vn_kv": 0.4}],
+        "slack": {"node": 0, "vm_pu": 1.0},
+        "lines": [{"id": 10, "from_node": 0, "to_node": 1, "r_ohm": r_ohm, "x_ohm": x_ohm,
+                   "i_max_a": i_max_a}],
+        "households": households,
+    }
+
+
+def reactive_only() -> dict:
+    """Under-voltage (0.898 pu) behind a reactive line; the EVs (3 kW on 3.68 kVA) lift it
+    with reactive power alone (the C++ test's case)."""
+    hh = [{"id": k + 1, "node": 1, "p_load_kw": 60.5,
+           "ev": {"s_kva": 3.68, "p_sched_kw": 3.0, "soc": 0.0, "pf_min": 0.9}}
+          for k in range(3)]
+    return _two_bus(0.05, 0.2, 1000.0, hh)
+
+
+def infeasible_base_load() -> dict:
+    """80 kW of base load behind a 100 A line (~66 kW): the loading limit cannot be met."""
+    hh = [{"id": 1, "node": 1, "p_load_kw": 80.0,
+           "ev": {"p_sched_kw": 3.68, "soc": 0.0},
+           "hp": {"p_max_kw": 4.0, "p_set_kw": 2.0}}]
+    return _two_bus(0.1, 0.05, 100.0, hh)
+
+
+def quiet(code: str = "1-LV-rural3--2-sw") -> dict:
+    """A mild step with no violation (the no-solve property)."""
+    case = copy.deepcopy(_imported(code))
+    case["name"] = f"{code} quiet"
+    return _with_devices(case, np.random.default_rng(3), load_factor=0.2, ev_share=0.05,
+                         hp_set_kw=0.5, pv_fore_kw=0.5, dev_span=1.0)
+
+
+def apply_setpoints_to_pandapower(code: str, case: dict, households: dict):
+    """A copy of the SimBench net whose loads / sgens carry the households' set-points
+    (households keyed by id, set-points in kW / kvar as run_step returns them)."""
+    import pandapower as pp
+    net = copy.deepcopy(simbench_net(code))
+    net.load["in_service"] = False
+    net.sgen["in_service"] = False
+    for h in case["households"]:
+        sp = households[h["id"]]
+        p_kw = h["p_load_kw"] + sp.get("p_ev_kw", 0.0) + sp.get("p_hp_kw", 0.0)
+        q_kvar = h["q_load_kvar"] - sp.get("q_ev_kvar", 0.0) + sp.get("q_hp_kvar", 0.0)
+        pp.create_load(net, bus=h["node"], p_mw=p_kw / 1000, q_mvar=q_kvar / 1000)
+        if "p_pv_kw" in sp:
+            pp.create_sgen(net, bus=h["node"], p_mw=sp["p_pv_kw"] / 1000,
+                           q_mvar=sp.get("q_pv_kvar", 0.0) / 1000)
+    return net
+
+
+def hp_q_kvar(p_kw: float, pf: float = 0.95) -> float:
+    return p_kw * math.sqrt(1 - pf * pf) / pf

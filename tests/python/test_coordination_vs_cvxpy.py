@@ -1,0 +1,130 @@
+"""run_step (Ipopt, exact derivatives) against an independent CVXPY + Clarabel model of the
+same SOCP, and the re-checked set-points against pandapower's runpp.
+
+Tolerances (measured on this project's machine, see the report in bench/): Clarabel's own
+objective moves by ~2e-6 relative between its default and its tightest settings, so objectives
+are compared to 1e-5 relative with Ipopt at tol 1e-10; node injections to 1e-3 kW / kvar where
+the relaxation is exact (with an inexact relaxation the optimum is not unique in the flows).
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+cp = pytest.importorskip("cvxpy")
+pytest.importorskip("clarabel")
+
+from dercoord import _core  # noqa: E402
+
+import coordination_cases as cases  # noqa: E402
+from reference_socp import ReferenceSocp  # noqa: E402
+
+if not hasattr(_core, "run_step"):
+    pytest.skip("dercoord._core built without step bindings", allow_module_level=True)
+
+OBJ_RTOL = 1e-5
+INJECTION_ATOL_KW = 1e-3
+# In the SimBench snapshot most heat pumps share c_hp_dn = c_min = 10 EUR/MWh: which of them
+# regulates is decided by loss differences alone, a nearly flat optimum (measured: 2.4 W).
+INJECTION_ATOL_FLAT_KW = 5e-3
+SIMBENCH = "1-LV-rural3--2-sw"
+
+
+def run(case: dict, **options) -> dict:
+    return _core.run_step(_core.CaseHandle.from_json(json.dumps(case)), **options)
+
+
+def node_injections(case: dict, households: dict) -> dict[int, np.ndarray]:
+    """Net injection (kW, kvar) per node of the devices at the given set-points."""
+    out: dict[int, np.ndarray] = {}
+    for h in case["households"]:
+        sp = households[h["id"]]
+        p = sp.get("p_pv_kw", 0.0) - sp.get("p_ev_kw", 0.0) - sp.get("p_hp_kw", 0.0)
+        q = sp.get("q_pv_kvar", 0.0) + sp.get("q_ev_kvar", 0.0)
+        out.setdefault(h["node"], np.zeros(2))
+        out[h["node"]] += (p, q)
+    return out
+
+
+def compare_with_reference(case: dict, *, compare_setpoints: bool,
+                           atol_kw: float = INJECTION_ATOL_KW) -> tuple[dict, dict]:
+    ours = run(case, max_recheck_rounds=0, tol=1e-10)
+    ref = ReferenceSocp(case).solve(case)
+    assert ref["status"] in ("optimal", "optimal_inaccurate")
+    assert ours["status"] == "solved"
+    o_ours, o_ref = ours["objective_eur_per_h"]["total"], ref["objective_eur_per_h"]
+    assert abs(o_ours - o_ref) <= OBJ_RTOL * abs(o_ref)
+    if compare_setpoints:
+        mine, theirs = node_injections(case, ours["households"]), node_injections(case, ref["households"])
+        worst = max(np.abs(mine[n] - theirs[n]).max() for n in mine)
+        assert worst <= atol_kw
+    return ours, ref
+
+
+def assert_no_violation_in_pandapower(case: dict, households: dict) -> None:
+    import pandapower as pp
+    net = cases.apply_setpoints_to_pandapower(SIMBENCH, case, households)
+    pp.runpp(net, tolerance_mva=1e-10)
+    lim = {"v_min_pu": 0.9, "v_max_pu": 1.1, "loading_max_percent": 100.0, **case.get("limits", {})}
+    lv = net.bus.index[net.bus.vn_kv < 1.0]
+    vm = net.res_bus.vm_pu.loc[lv]
+    assert vm.min() >= lim["v_min_pu"] - 1e-5
+    assert vm.max() <= lim["v_max_pu"] + 1e-5
+    assert net.res_line.loading_percent.max() <= lim["loading_max_percent"] + 1e-3
+    assert net.res_trafo.loading_percent.max() <= lim["loading_max_percent"] + 1e-3
+
+
+@pytest.mark.parametrize("make_case", [cases.winter_evening], ids=["winter_evening"])
+def test_winter_overload_matches_reference_and_rechecks_clean(make_case):
+    case = make_case()
+    ours, _ = compare_with_reference(case, compare_setpoints=True, atol_kw=INJECTION_ATOL_FLAT_KW)
+    assert ours["before"]["violations"], "the snapshot must be stressed"
+    final = run(case)
+    assert final["after"]["violations"] == []
+    assert final["unmet_limits"] == []
+    assert_no_violation_in_pandapower(case, final["households"])
+
+
+def test_summer_pv_over_voltage_matches_reference_and_rechecks_clean():
+    case = cases.summer_noon()
+    ours, _ = compare_with_reference(case, compare_setpoints=False)
+    assert ours["before"]["violations"]
+    final = run(case)
+    assert final["after"]["violations"] == []
+    assert_no_violation_in_pandapower(case, final["households"])
+
+
+def test_reactive_power_alone_matches_reference():
+    case = cases.reactive_only()
+    ours, _ = compare_with_reference(case, compare_setpoints=True)
+    for sp in ours["households"].values():
+        assert sp["p_ev_dn_kw"] == pytest.approx(0.0, abs=1e-5)
+    assert ours["after"]["violations"] == []
+
+
+def test_infeasible_case_reports_exactly_the_unmet_limit():
+    case = cases.infeasible_base_load()
+    ours, ref = compare_with_reference(case, compare_setpoints=True)
+    unmet = [(u["kind"], u["element"], u["id"]) for u in ours["unmet_limits"]]
+    assert unmet == [("overloading", "line", 10)]
+    # The reference needs a slack on the same limit, and only there.
+    assert ref["s_l"][("line", 10)] > 1e-6
+    assert sum(ref["s_lo"].values()) + sum(ref["s_hi"].values()) < 1e-9
+    assert ours["unmet_limits"][0]["socp_value"] == pytest.approx(
+        ref["loading_percent"][("line", 10)], abs=1e-3)
+
+
+def test_no_violation_changes_nothing_and_solves_nothing():
+    case = cases.quiet()
+    r = run(case)
+    assert r["before"]["violations"] == []
+    assert r["coordinated"] is False
+    assert r["status"] == "not_run"
+    assert r["iterations"] == 0 and r["rounds"] == []
+    for h in case["households"]:
+        sp = r["households"][h["id"]]
+        assert sp["p_ev_kw"] == h["ev"]["p_sched_kw"]
+        assert sp["p_pv_kw"] == h["pv"]["p_fore_kw"]
+        assert sp["p_hp_kw"] == h["hp"]["p_set_kw"]
