@@ -254,6 +254,7 @@ Network Network::build(NetworkData data) {
     sw.y_to_pu.push_back(br.y_to_pu);
     sw.inv_ratio.push_back(1.0 / br.ratio);
     sw.inv_conj_ratio.push_back(1.0 / std::conj(br.ratio));
+    sw.unit_ratio.push_back(br.ratio == Complex(1.0, 0.0));
   }
   return net;
 }

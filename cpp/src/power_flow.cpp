@@ -71,8 +71,13 @@ void backward_sweep(const Network& net, SweepWork& w) {
   for (Index k = n - 1; k >= 1; --k) {
     const Index b = k - 1, from = a.from[b];
     const Complex i_series = w.draw_pu[k] + a.y_to_pu[b] * w.v_pu[k];
-    const Complex v_internal = w.v_pu[from] * a.inv_ratio[b];
-    const Complex i_from = (i_series + a.y_from_pu[b] * v_internal) * a.inv_conj_ratio[b];
+    Complex i_from;
+    if (a.unit_ratio[b]) {
+      i_from = i_series + a.y_from_pu[b] * w.v_pu[from];
+    } else {
+      const Complex v_internal = w.v_pu[from] * a.inv_ratio[b];
+      i_from = (i_series + a.y_from_pu[b] * v_internal) * a.inv_conj_ratio[b];
+    }
     w.i_from_pu[b] = i_from;
     w.draw_pu[from] += i_from;  // the slack's entry is never read
   }
@@ -86,7 +91,8 @@ double forward_sweep(const Network& net, SweepWork& w) {
   for (Index k = 1; k < n; ++k) {
     const Index b = k - 1;
     const Complex i_series = w.draw_pu[k] + a.y_to_pu[b] * w.v_pu[k];
-    const Complex v_new = w.v_pu[a.from[b]] * a.inv_ratio[b] - a.z_pu[b] * i_series;
+    const Complex v_from = a.unit_ratio[b] ? w.v_pu[a.from[b]] : w.v_pu[a.from[b]] * a.inv_ratio[b];
+    const Complex v_new = v_from - a.z_pu[b] * i_series;
     max_change_sq = std::max(max_change_sq, std::norm(v_new - w.v_pu[k]));
     w.v_pu[k] = v_new;
   }

@@ -104,6 +104,7 @@ struct SweepArrays {
   std::vector<Complex> y_to_pu;       ///< pi shunt, to end
   std::vector<Complex> inv_ratio;     ///< 1 / ratio: V_internal = V_from * inv_ratio
   std::vector<Complex> inv_conj_ratio;///< 1 / conj(ratio): I_from = I_internal * inv_conj_ratio
+  std::vector<char> unit_ratio;       ///< ratio == 1 (every line): the sweep skips the ideal transformer
 };
 
 /// An immutable, validated radial network. Safe to share between threads.
