@@ -243,3 +243,17 @@ TEST_F(CliTest, HelpAndVersion) {
 }
 
 }  // namespace
+
+TEST_F(CliTest, StepCurtailsTheEvExactlyToTheLineRating) {
+  const CliRun r = run({"--step", kData + "/cases/two_bus_ev_overload/case.json"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  const nlohmann::json j = nlohmann::json::parse(r.out);
+  EXPECT_TRUE(j.at("coordinated").get<bool>());
+  EXPECT_FALSE(j.at("before").at("violations").empty());
+  EXPECT_TRUE(j.at("after").at("violations").empty());
+  // Hand computation: the current at the rating, V = 1 - r I (pf 1, x = 0), p = V I.
+  const double i_pu = 18.0 / (1000.0 / (std::sqrt(3.0) * 0.4));
+  const double v_pu = 1.0 - 0.625 * i_pu;
+  const double p_ev_kw = 1000.0 * v_pu * i_pu - 10.0;
+  EXPECT_NEAR(j.at("households").at("7").at("p_ev_kw").get<double>(), p_ev_kw, 1e-3);
+}

@@ -17,7 +17,9 @@
 #include <cstring>
 #include <filesystem>
 #include <iostream>
+#include <fstream>
 #include <optional>
+#include <sstream>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -29,6 +31,8 @@
 #include "dercoord/limits.hpp"
 #include "dercoord/network.hpp"
 #include "dercoord/power_flow.hpp"
+#include "dercoord/step.hpp"
+#include "dercoord/step_io.hpp"
 
 #ifndef DERCOORD_VERSION
 #define DERCOORD_VERSION "unknown"
@@ -44,7 +48,7 @@ constexpr int kExitInternal = 4;
 
 constexpr const char* kUsage =
     "usage: dercoord_cli CASE.json [-o FILE] [--tol PU] [--max-iter N] [--v-min PU]\n"
-    "                    [--v-max PU] [--loading-max PERCENT] [--help] [--version]\n"
+    "                    [--v-max PU] [--loading-max PERCENT] [--step] [--help] [--version]\n"
     "\n"
     "Runs the power flow of a dercoord case with every household at its schedule and prints\n"
     "the result (JSON) with the voltage and loading violations.\n"
@@ -56,6 +60,9 @@ constexpr const char* kUsage =
     "  --v-min PU             lower voltage limit, overrides limits.v_min_pu\n"
     "  --v-max PU             upper voltage limit, overrides limits.v_max_pu\n"
     "  --loading-max PERCENT  branch loading limit, overrides limits.loading_max_percent\n"
+    "  --step                 run the real-time step: power flow, and when a limit is violated\n"
+    "                         the coordination SOCP and its power-flow re-check (options from\n"
+    "                         the case's \"coordination\" object)\n"
     "  -h, --help             show this help and exit\n"
     "  --version              show the version and exit\n"
     "\n"
@@ -87,6 +94,7 @@ struct CliOptions {
   std::optional<int> max_iter;
   bool help = false;
   bool version = false;
+  bool step = false;
 };
 
 // ---------------------------------------------------------------------------------------------
@@ -142,6 +150,8 @@ CliOptions parse_args(const std::vector<std::string>& args) {
       o.help = true;
     } else if (a == "--version") {
       o.version = true;
+    } else if (a == "--step") {
+      o.step = true;
     } else if (const auto eq = a.find('='); eq != std::string::npos && a.rfind("--", 0) == 0) {
       if (!set_valued_option(a.substr(0, eq), a.substr(eq + 1), o))
         throw UsageError("unknown option '" + a.substr(0, eq) + "'");
@@ -209,6 +219,31 @@ nlohmann::json run_case(const dercoord::Case& c, const dercoord::Network& net, b
   return out;
 }
 
+/// The coordination options of the case file's "coordination" object.
+dercoord::CoordinationOptions load_coordination_options(const std::string& path) {
+  std::ifstream in(path);
+  std::stringstream text;
+  text << in.rdbuf();
+  try {
+    const nlohmann::json j = dercoord::parse_case_json(text.str(), path);
+    return dercoord::read_coordination_options(dercoord::read_coordination_options_raw(j));
+  } catch (const dercoord::InputError& e) {
+    throw BadInput(path + ": " + e.what());
+  }
+}
+
+/// The real-time step: power flow, coordination when a limit is violated, re-check.
+nlohmann::json run_step_case(const dercoord::Case& c, const dercoord::Network& net,
+                             const std::string& path, bool& converged) {
+  dercoord::StepOptions opt;
+  opt.coordination = load_coordination_options(path);
+  const dercoord::StepResult r = dercoord::run_step(net, c, opt);
+  converged = r.before.status == dercoord::PowerFlowStatus::Converged;
+  nlohmann::json out = dercoord::step_result_to_json(net, c, r);
+  out["case"] = c.name;
+  return out;
+}
+
 // ---------------------------------------------------------------------------------------------
 // Output: stdout, or a temporary file in the target's directory renamed over the target, so a
 // reader of FILE sees either the old content or the complete new one, never a partial write.
@@ -272,7 +307,8 @@ int run(const std::vector<std::string>& args) {
   dercoord::Case c = load_case(o.case_path, net);
   apply_overrides(o, c, *net);
   bool converged = false;
-  emit(run_case(c, *net, converged), o.output_path);
+  emit(o.step ? run_step_case(c, *net, o.case_path, converged) : run_case(c, *net, converged),
+       o.output_path);
   return converged ? kExitOk : kExitNotConverged;
 }
 
