@@ -11,6 +11,9 @@ What each column times (median over ``--repeat`` calls; batch columns: total / s
 - ``ours handle``: ``Case.handle.power_flow(p_kw, q_kvar)`` with numpy inputs (C++ sweep +
   result arrays); ``ours wrapper``: ``dercoord.power_flow(case, p_kw=..., q_kvar=...)``;
   ``ours batch``: ``handle.power_flow_batch`` over ``--steps`` profile steps (a year: 35,136).
+- ``newton handle`` / ``newton batch``: the same calls with ``method="newton"`` (Newton-Raphson
+  on the bus admittance matrix, KLU; a single call does its own symbolic analysis, a batch one
+  for all steps, each step warm-started from the previous one).
 - ``pp nr`` / ``pp bfsw``: ``pandapower.runpp`` (``lightsim2grid=False``, ``numba=False``,
   tolerance 1e-8 MVA), everything included (pandapower's model build, solve, results).
 - ``ls2g ac_pf``: ``lightsim2grid`` ``GridModel.ac_pf`` (model built once with
@@ -168,7 +171,19 @@ def time_ours(grid: BenchGrid, repeat: int, steps: int) -> dict[str, float]:
     batch_ms = (time.perf_counter() - start) * 1e3 / len(batch_p)
     if batch.n_not_converged:
         raise RuntimeError(f"{batch.n_not_converged} batch steps did not converge")
-    return {"ours handle": single, "ours wrapper": wrapper, "ours batch": batch_ms}
+    return {"ours handle": single, "ours wrapper": wrapper, "ours batch": batch_ms,
+            **time_newton(handle, p_kw, q_kvar, batch_p, batch_q, repeat)}
+
+
+def time_newton(handle, p_kw, q_kvar, batch_p, batch_q, repeat: int) -> dict[str, float]:
+    """Newton-KLU: one call (symbolic analysis included) and a batch (per step)."""
+    single = median_ms(lambda: handle.power_flow(p_kw, q_kvar, method="newton"), max(repeat, 200))
+    start = time.perf_counter()
+    batch = handle.power_flow_batch(batch_p, batch_q, method="newton")
+    batch_ms = (time.perf_counter() - start) * 1e3 / len(batch_p)
+    if batch.n_not_converged:
+        raise RuntimeError(f"{batch.n_not_converged} Newton batch steps did not converge")
+    return {"newton handle": single, "newton batch": batch_ms}
 
 
 def set_peer_step(net, grid: BenchGrid, step: int) -> None:
@@ -303,7 +318,8 @@ def bench_grid(grid: BenchGrid, repeat: int, steps: int, peer_steps: int) -> dic
     if isinstance(ours, dict):
         row.update(ours)
     else:
-        row.update({key: ours for key in ("ours handle", "ours wrapper", "ours batch")})
+        row.update({key: ours for key in ("ours handle", "ours wrapper", "ours batch",
+                                          "newton handle", "newton batch")})
     row["pp nr"] = attempt(lambda: time_pandapower(grid, "nr", repeat))
     row["pp bfsw"] = attempt(lambda: time_pandapower(grid, "bfsw", repeat))
     row["ls2g ac_pf"] = attempt(lambda: time_lightsim_single(grid, repeat))
@@ -327,6 +343,7 @@ def speed_ups(row: dict) -> dict:
         "single: x best peer": ratio(best_single, row["ours handle"]),
         "batch: x pp nr": ratio(row["pp nr"], row["ours batch"]),
         "batch: x best peer": ratio(best_batch, row["ours batch"]),
+        "newton batch: x ls2g TS": ratio(row["ls2g TS"], row["newton batch"]),
     }
 
 

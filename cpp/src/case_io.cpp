@@ -287,10 +287,23 @@ void read_step(const json& j, const std::string& path, StepInfo& s) {
   f.opt("t_max", s.t_max);
 }
 
+/// A boolean field of the power_flow object (Fields converts numbers and strings only).
+void read_power_flow_flag(const Fields& f, const char* key, bool& out) {
+  const json* v = f.find(key);
+  if (v == nullptr) return;
+  if (!v->is_boolean()) throw InputError(f.path_of(key), expected("a boolean", *v));
+  out = v->get<bool>();
+}
+
 void read_power_flow(const json& j, const std::string& path, PowerFlowOptions& o) {
-  const Fields f(j, path, {"tol_pu", "max_iter"});
+  const Fields f(j, path, {"tol_pu", "max_iter", "method", "verify", "allow_meshed"});
   f.opt("tol_pu", o.tol_pu);
   f.opt("max_iter", o.max_iter);
+  std::string method = to_string(o.method);
+  f.opt("method", method);
+  o.method = parse_power_flow_method(method, f.path_of("method"));
+  read_power_flow_flag(f, "verify", o.verify);
+  read_power_flow_flag(f, "allow_meshed", o.allow_meshed);
 }
 
 /// `format` and `version` first: a document of another kind or version would otherwise be
@@ -501,7 +514,7 @@ json summary_json(const Network& net, const PowerFlowResult& pf,
 
 Case read_case(const json& j) {
   Case c = read_case_fields(j);
-  const Network net = Network::build(c.network);  // ranges, ids, references, topology
+  const Network net = Network::build(c.network, topology_of(c.power_flow));  // ranges, ids, topology
   validate_case_data(c, net);                     // households, limits, costs, step
   return c;
 }

@@ -117,13 +117,53 @@ void line_pu(const Line& l, double vn_kv, BranchPu& br) {
 
 }  // namespace
 
+/// Every element becomes a branch in element order, oriented as the element itself: the Newton
+/// power flow needs no tree, and this keeps branch_of_element() the identity.
+void Network::build_meshed_branches() {
+  const NetworkData& d = data_;
+  const std::size_t n_lines = d.lines.size();
+  branches_.resize(n_lines + d.transformers.size());
+  children_.assign(d.nodes.size(), {});
+  branch_of_element_.resize(branches_.size());
+  for (std::size_t k = 0; k < branches_.size(); ++k) {
+    BranchPu& br = branches_[k];
+    const bool line = k < n_lines;
+    const Index src = static_cast<Index>(line ? k : k - n_lines);
+    const Index a = node_position_.at(line ? d.lines[src].from_node : d.transformers[src].hv_node);
+    const Index b = node_position_.at(line ? d.lines[src].to_node : d.transformers[src].lv_node);
+    br.from = internal_of_node_[a];
+    br.to = internal_of_node_[b];
+    br.kind = line ? BranchKind::Line : BranchKind::Transformer;
+    br.source = src;
+    br.reversed = false;
+    if (line)
+      line_pu(d.lines[src], d.nodes[a].vn_kv, br);
+    else
+      transformer_pu(d.transformers[src], d.nodes[a].vn_kv, d.nodes[b].vn_kv, br);
+    br.i_base_from_a = kBaseMva * 1000.0 / (std::sqrt(3.0) * vn_kv_[br.from]);
+    br.i_base_to_a = kBaseMva * 1000.0 / (std::sqrt(3.0) * vn_kv_[br.to]);
+    branch_of_element_[k] = static_cast<Index>(k);
+  }
+}
+
+void Network::require_radial(const std::string& who) const {
+  if (is_radial()) return;
+  const Index loops = n_loops();
+  const std::string opening = loops == 1 ? "opening this branch would make it radial"
+                                         : "opening this branch removes one of them";
+  throw TopologyError(loop_branch_, "is on a loop; " + who + " needs a radial network and this "
+                                        "one has " + std::to_string(loops) +
+                                        (loops == 1 ? " loop (" : " independent loops (") +
+                                        opening + ")");
+}
+
 Index Network::node_position(Id id, const std::string& path) const {
   const auto it = node_position_.find(id);
   if (it == node_position_.end()) throw InputError(path, "unknown node id " + std::to_string(id));
   return it->second;
 }
 
-Network Network::build(NetworkData data) {
+Network Network::build(NetworkData data, Topology topology) {
   Network net;
   net.data_ = std::move(data);
   const NetworkData& d = net.data_;
@@ -198,10 +238,15 @@ Network Network::build(NetworkData data) {
       if (edge_used[e]) continue;
       edge_used[e] = 1;
       const Index w = edges[e].a == u ? edges[e].b : edges[e].a;
-      if (net.internal_of_node_[w] >= 0)
-        throw TopologyError(edge_name(d, edges[e]),
-                            "closes a loop (node " + std::to_string(d.nodes[w].id) +
-                                " is reached twice from the slack); the network must be radial");
+      if (net.internal_of_node_[w] >= 0) {
+        if (topology == Topology::RadialOnly)
+          throw TopologyError(edge_name(d, edges[e]),
+                              "closes a loop (node " + std::to_string(d.nodes[w].id) +
+                                  " is reached twice from the slack); the network must be radial");
+        // Meshed on request: the first loop-closing edge is on a cycle, the one to name.
+        if (net.loop_branch_.empty()) net.loop_branch_ = edge_name(d, edges[e]);
+        continue;
+      }
       net.internal_of_node_[w] = static_cast<Index>(net.order_.size());
       net.order_.push_back(w);
       parent_edge[w] = e;
@@ -214,6 +259,10 @@ Network Network::build(NetworkData data) {
 
   net.vn_kv_.resize(n);
   for (Index k = 0; k < n; ++k) net.vn_kv_[k] = d.nodes[net.order_[k]].vn_kv;
+  if (!net.is_radial()) {
+    net.build_meshed_branches();
+    return net;
+  }
 
   // Branch b feeds internal node b + 1.
   net.branches_.resize(n - 1);
@@ -255,6 +304,8 @@ Network Network::build(NetworkData data) {
     sw.inv_ratio.push_back(1.0 / br.ratio);
     sw.inv_conj_ratio.push_back(1.0 / std::conj(br.ratio));
     sw.unit_ratio.push_back(br.ratio == Complex(1.0, 0.0));
+    sw.plain.push_back(sw.unit_ratio.back() && br.y_from_pu == Complex(0.0, 0.0) &&
+                       br.y_to_pu == Complex(0.0, 0.0));
   }
   return net;
 }

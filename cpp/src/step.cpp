@@ -37,7 +37,7 @@ StepResult run_step(const Network& net, const Case& c, const StepOptions& opt) {
 
   VectorXd p_kw, q_kvar;
   node_injections(net, c.households, r.setpoints, p_kw, q_kvar);
-  r.power_flow_before = solve_power_flow(net, p_kw, q_kvar, c.power_flow);
+  r.power_flow_before = solve_power_flow_auto(net, p_kw, q_kvar, c.power_flow);
   r.timings.power_flow_before_s = seconds_since(t_start);
   r.before = grid_state(net, r.power_flow_before, c.limits);
 

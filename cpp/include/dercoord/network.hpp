@@ -17,6 +17,12 @@
 ///
 /// Internally nodes are renumbered in breadth-first order from the slack (`order()`), so each
 /// sweep is a single pass over contiguous arrays; this is computed once in `build`.
+///
+/// Meshed networks (loops, parallel branches) are accepted only on request
+/// (`Topology::AllowMeshed`), for the Newton-Raphson power flow. A meshed network keeps every
+/// branch in element order (lines, then transformers), each oriented as the element itself
+/// (from_node / hv_node is `from`); it has no sweep arrays and no children. The sweep and the
+/// coordination model call `require_radial()`, which names a branch on a loop.
 #include <optional>
 #include <string>
 #include <unordered_map>
@@ -105,13 +111,32 @@ struct SweepArrays {
   std::vector<Complex> inv_ratio;     ///< 1 / ratio: V_internal = V_from * inv_ratio
   std::vector<Complex> inv_conj_ratio;///< 1 / conj(ratio): I_from = I_internal * inv_conj_ratio
   std::vector<char> unit_ratio;       ///< ratio == 1 (every line): the sweep skips the ideal transformer
+  std::vector<char> plain;            ///< unit ratio and no shunts: the sweep's cheapest case
 };
 
-/// An immutable, validated radial network. Safe to share between threads.
+/// What topology `Network::build` accepts. RadialOnly rejects loops (the sweep and the
+/// coordination model need a tree); AllowMeshed keeps them for the Newton power flow.
+enum class Topology : std::uint8_t { RadialOnly = 0, AllowMeshed = 1 };
+
+/// An immutable, validated network (radial unless built with AllowMeshed). Safe to share
+/// between threads.
 class Network {
  public:
-  /// Validate and build. Throws InputError / TopologyError naming the element.
-  static Network build(NetworkData data);
+  /// Validate and build. Throws InputError / TopologyError naming the element. With
+  /// AllowMeshed, a loop is kept (is_radial() false) instead of being a TopologyError; a radial
+  /// network is built the same way under both options.
+  static Network build(NetworkData data, Topology topology = Topology::RadialOnly);
+
+  /// False when the network has a loop (only possible with Topology::AllowMeshed).
+  bool is_radial() const noexcept { return loop_branch_.empty(); }
+  /// Independent loops: branches - nodes + 1 (0 when radial).
+  Index n_loops() const noexcept { return n_branches() - n_nodes() + 1; }
+  /// A branch on a loop, e.g. "lines[7] (id 42)" (the first one breadth-first search from the
+  /// slack finds closing a loop); empty when radial.
+  const std::string& loop_branch() const noexcept { return loop_branch_; }
+  /// Throws TopologyError(loop_branch(), ...) saying that `who` needs a radial network and that
+  /// opening that branch would make it radial (or remove one of the loops). No-op when radial.
+  void require_radial(const std::string& who) const;
 
   const NetworkData& data() const noexcept { return data_; }
   Index n_nodes() const noexcept { return static_cast<Index>(data_.nodes.size()); }
@@ -120,11 +145,13 @@ class Network {
   Index n_transformers() const noexcept { return static_cast<Index>(data_.transformers.size()); }
 
   /// Internal node index -> position in data().nodes. Internal index 0 is the slack; the
-  /// internal order is breadth-first, so a parent always comes before its children.
+  /// internal order is breadth-first, so a parent always comes before its children (meshed: a
+  /// node comes after the node it was first reached from).
   const std::vector<Index>& order() const noexcept { return order_; }
   /// Position in data().nodes -> internal node index.
   const std::vector<Index>& internal_of_node() const noexcept { return internal_of_node_; }
-  /// Branch b feeds internal node b + 1 (every non-slack node has exactly one parent branch).
+  /// Radial: branch b feeds internal node b + 1 (every non-slack node has exactly one parent
+  /// branch). Meshed: element order (lines, then transformers), the element's own orientation.
   const std::vector<BranchPu>& branches() const noexcept { return branches_; }
   /// Position in lines then transformers (lines first) -> branch index.
   const std::vector<Index>& branch_of_element() const noexcept { return branch_of_element_; }
@@ -139,6 +166,9 @@ class Network {
   Index node_position(Id id, const std::string& path) const;
 
  private:
+  /// Meshed: every element becomes a branch, element order and orientation (network.cpp).
+  void build_meshed_branches();
+
   NetworkData data_;
   std::vector<Index> order_;
   std::vector<Index> internal_of_node_;
@@ -148,6 +178,7 @@ class Network {
   std::vector<double> vn_kv_;
   SweepArrays sweep_;
   std::unordered_map<Id, Index> node_position_;
+  std::string loop_branch_;  // empty when radial
 };
 
 }  // namespace dercoord

@@ -9,6 +9,7 @@
 /// 3. stop when the largest voltage change is below `tol_pu`.
 /// The result does not depend on the numbering of the input (the internal order comes from the
 /// topology alone). Non-convergence is a status, and its numbers are flagged as not valid.
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -16,10 +17,27 @@
 
 namespace dercoord {
 
+/// Which engine solves: the sweep (radial only), Newton-Raphson on the bus admittance matrix
+/// (any topology; newton_power_flow.hpp), or auto = sweep on radial networks, Newton on meshed
+/// ones and when the sweep does not converge.
+enum class PowerFlowMethod : std::uint8_t { Auto = 0, Sweep = 1, Newton = 2 };
+std::string to_string(PowerFlowMethod m);
+/// "auto" | "sweep" | "newton"; throws InputError(path, ...) otherwise.
+PowerFlowMethod parse_power_flow_method(const std::string& text, const std::string& path);
+
 struct PowerFlowOptions {
-  double tol_pu = 1e-10;  ///< convergence: max |V(k) - V(k-1)| (pu)
+  double tol_pu = 1e-10;  ///< convergence: max |V(k) - V(k-1)| (pu); Newton also stops when the
+                          ///< largest power mismatch is below it (pu on the 1 MVA base)
   int max_iter = 100;     ///< iteration cap
+  PowerFlowMethod method = PowerFlowMethod::Auto;  ///< used by the *_auto entry points
+  bool verify = false;    ///< *_auto: also solve with the other engine, report the largest |dV|
+  bool allow_meshed = false;  ///< the case's network may have loops (Topology::AllowMeshed)
 };
+
+/// The topology a case's network is built with, from its power-flow options.
+inline Topology topology_of(const PowerFlowOptions& opt) {
+  return opt.allow_meshed ? Topology::AllowMeshed : Topology::RadialOnly;
+}
 
 enum class PowerFlowStatus : std::uint8_t { Converged = 0, IterationLimit = 1, Diverged = 2 };
 std::string to_string(PowerFlowStatus s);
@@ -43,6 +61,10 @@ struct PowerFlowResult {
   double losses_kvar = 0.0;      ///< total reactive losses (kvar)
   double p_slack_kw = 0.0;       ///< active power supplied by the slack (kW)
   double q_slack_kvar = 0.0;     ///< reactive power supplied by the slack (kvar)
+  PowerFlowMethod method_used = PowerFlowMethod::Sweep;  ///< the engine of these numbers
+  std::string method_reason;     ///< why it ran, e.g. "auto: meshed network (2 loops)"
+  double verify_max_dv_pu = std::numeric_limits<double>::quiet_NaN();  ///< options.verify:
+                                 ///< max |V_sweep - V_newton| over nodes (pu); NaN if not run
   bool converged() const noexcept { return status == PowerFlowStatus::Converged; }
 };
 
@@ -68,11 +90,27 @@ struct PowerFlowBatchResult {
   VectorXd losses_kw;                   ///< per step
   VectorXd p_slack_kw;                  ///< per step
   int n_not_converged = 0;
+  std::vector<PowerFlowMethod> method_used;  ///< per step (auto may fall back on some steps)
+  std::string method_reason;            ///< why, for the whole batch (fallbacks counted)
+  VectorXd verify_max_dv_pu;            ///< per step, options.verify (NaN where not run)
+  int n_fallbacks = 0;                  ///< auto: steps the sweep failed and Newton solved
 };
 
 PowerFlowBatchResult solve_power_flow_batch(const Network& net,
                                             const Eigen::Ref<const RowMatrixXd>& p_inj_kw,
                                             const Eigen::Ref<const RowMatrixXd>& q_inj_kvar,
                                             const PowerFlowOptions& opt = {});
+
+/// The entry points that honour `opt.method` and `opt.verify` (power_flow_dispatch.cpp): the
+/// sweep on radial networks, Newton on meshed ones (auto), the sweep's failures retried with
+/// Newton from a flat start (auto), both engines when verifying. Sweep on a meshed network
+/// throws TopologyError naming a branch on a loop.
+PowerFlowResult solve_power_flow_auto(const Network& net, const Eigen::Ref<const VectorXd>& p_inj_kw,
+                                      const Eigen::Ref<const VectorXd>& q_inj_kvar,
+                                      const PowerFlowOptions& opt = {});
+PowerFlowBatchResult solve_power_flow_batch_auto(const Network& net,
+                                                 const Eigen::Ref<const RowMatrixXd>& p_inj_kw,
+                                                 const Eigen::Ref<const RowMatrixXd>& q_inj_kvar,
+                                                 const PowerFlowOptions& opt = {});
 
 }  // namespace dercoord

@@ -69,10 +69,14 @@ py::array_t<Id> id_array(const std::vector<Id>& ids) {
   return a;
 }
 
-PowerFlowOptions pf_options(const CaseHandle& h, py::object tol_pu, py::object max_iter) {
+/// The case's power-flow options with the call's overrides (None keeps the case's value).
+PowerFlowOptions pf_options(const CaseHandle& h, py::object tol_pu, py::object max_iter,
+                            py::object method, py::object verify) {
   PowerFlowOptions opt = h.case_.power_flow;
   if (!tol_pu.is_none()) opt.tol_pu = tol_pu.cast<double>();
   if (!max_iter.is_none()) opt.max_iter = max_iter.cast<int>();
+  if (!method.is_none()) opt.method = parse_power_flow_method(method.cast<std::string>(), "method");
+  if (!verify.is_none()) opt.verify = verify.cast<bool>();
   return opt;
 }
 
@@ -81,7 +85,8 @@ PyPowerFlowResult handle_power_flow(const CaseHandle& h, std::optional<Eigen::Re
                                     const PowerFlowOptions& opt) {
   PyPowerFlowResult r;
   using CRef = Eigen::Ref<const VectorXd>;
-  r.pf = solve_power_flow(h.net, p ? *p : CRef(h.scheduled_p_kw), q ? *q : CRef(h.scheduled_q_kvar), opt);
+  r.pf = solve_power_flow_auto(h.net, p ? *p : CRef(h.scheduled_p_kw),
+                               q ? *q : CRef(h.scheduled_q_kvar), opt);
   if (r.pf.converged()) r.violations = violation_tuples(h.net, check_limits(h.net, r.pf, h.case_.limits));
   return r;
 }
@@ -117,6 +122,12 @@ void bind_power_flow_results(py::module_& m) {
       .def_property_readonly("losses_kvar", [](const PyPowerFlowResult& s) { return s.pf.losses_kvar; })
       .def_property_readonly("p_slack_kw", [](const PyPowerFlowResult& s) { return s.pf.p_slack_kw; })
       .def_property_readonly("q_slack_kvar", [](const PyPowerFlowResult& s) { return s.pf.q_slack_kvar; })
+      .def_property_readonly("method", [](const PyPowerFlowResult& s) { return to_string(s.pf.method_used); },
+                             "The engine of these numbers: sweep | newton.")
+      .def_property_readonly("method_reason", [](const PyPowerFlowResult& s) { return s.pf.method_reason; },
+                             "Why that engine ran (auto rule, fallback) and the cross-check's outcome.")
+      .def_property_readonly("verify_max_dv_pu", [](const PyPowerFlowResult& s) { return s.pf.verify_max_dv_pu; },
+                             "verify=True: max |V_sweep - V_newton| over nodes (pu); NaN if not run.")
       .def_readonly("violations", &PyPowerFlowResult::violations,
                     "[(kind, element, id, value, limit)]: kind under_voltage | over_voltage | "
                     "overloading; element node | line | transformer; value in pu or %");
@@ -142,7 +153,18 @@ void bind_power_flow_results(py::module_& m) {
                             return out;
                           })
       .def_readonly("iterations", &PowerFlowBatchResult::iterations)
-      .def_readonly("n_not_converged", &PowerFlowBatchResult::n_not_converged);
+      .def_readonly("n_not_converged", &PowerFlowBatchResult::n_not_converged)
+      .def_property_readonly("method",
+                             [](const PowerFlowBatchResult& s) {
+                               std::vector<std::string> out;
+                               out.reserve(s.method_used.size());
+                               for (auto m : s.method_used) out.push_back(to_string(m));
+                               return out;
+                             },
+                             "Engine per step: sweep | newton (auto may fall back on some steps).")
+      .def_readonly("method_reason", &PowerFlowBatchResult::method_reason)
+      .def_readonly("n_fallbacks", &PowerFlowBatchResult::n_fallbacks,
+                    "auto: steps the sweep did not converge and Newton re-solved.");
   def_view(b, "vm_pu", &PowerFlowBatchResult::vm_pu, "steps x nodes (pu)");
   def_view(b, "va_deg", &PowerFlowBatchResult::va_deg, "steps x nodes (deg)");
   def_view(b, "loading_percent", &PowerFlowBatchResult::loading_percent, "steps x branches (%)");
@@ -152,6 +174,8 @@ void bind_power_flow_results(py::module_& m) {
   def_view(b, "q_from_kvar", &PowerFlowBatchResult::q_from_kvar, "steps x branches (kvar)");
   def_view(b, "losses_kw", &PowerFlowBatchResult::losses_kw, "per step (kW)");
   def_view(b, "p_slack_kw", &PowerFlowBatchResult::p_slack_kw, "per step (kW)");
+  def_view(b, "verify_max_dv_pu", &PowerFlowBatchResult::verify_max_dv_pu,
+           "per step, verify=True: max |V_sweep - V_newton| (pu); NaN where not compared");
 }
 
 void bind_case_handle(py::module_& m) {
@@ -195,26 +219,31 @@ void bind_case_handle(py::module_& m) {
       .def("power_flow",
            [](const CaseHandle& s, std::optional<Eigen::Ref<const VectorXd>> p_kw,
               std::optional<Eigen::Ref<const VectorXd>> q_kvar, py::object tol_pu,
-              py::object max_iter) {
-             const PowerFlowOptions opt = pf_options(s, tol_pu, max_iter);
+              py::object max_iter, py::object method, py::object verify) {
+             const PowerFlowOptions opt = pf_options(s, tol_pu, max_iter, method, verify);
              py::gil_scoped_release release;
              return handle_power_flow(s, p_kw, q_kvar, opt);
            },
            py::arg("p_kw") = py::none(), py::arg("q_kvar") = py::none(),
            py::arg("tol_pu") = py::none(), py::arg("max_iter") = py::none(),
+           py::arg("method") = py::none(), py::arg("verify") = py::none(),
            "Solve one step from node injections (kW, kvar, generation positive; default: the "
-           "schedules) and check the case's limits.")
+           "schedules) and check the case's limits. method: \"auto\" | \"sweep\" | \"newton\" "
+           "(None: the case's power_flow.method, default auto); verify: also solve with the "
+           "other engine and report verify_max_dv_pu (None: the case's, default False).")
       .def("power_flow_batch",
            [](const CaseHandle& s, Eigen::Ref<const RowMatrixXd> p_kw,
-              Eigen::Ref<const RowMatrixXd> q_kvar, py::object tol_pu, py::object max_iter) {
-             const PowerFlowOptions opt = pf_options(s, tol_pu, max_iter);
+              Eigen::Ref<const RowMatrixXd> q_kvar, py::object tol_pu, py::object max_iter,
+              py::object method, py::object verify) {
+             const PowerFlowOptions opt = pf_options(s, tol_pu, max_iter, method, verify);
              py::gil_scoped_release release;
-             return solve_power_flow_batch(s.net, p_kw, q_kvar, opt);
+             return solve_power_flow_batch_auto(s.net, p_kw, q_kvar, opt);
            },
            py::arg("p_kw"), py::arg("q_kvar"), py::arg("tol_pu") = py::none(),
-           py::arg("max_iter") = py::none(),
+           py::arg("max_iter") = py::none(), py::arg("method") = py::none(),
+           py::arg("verify") = py::none(),
            "Solve steps x nodes injections (kW, kvar) in one call, each step warm-started "
-           "from the previous one.")
+           "from the previous one; method / verify as for power_flow.")
       .def_property_readonly("limits", [](const CaseHandle& s) {
         const Limits& l = s.case_.limits;
         py::dict d;
@@ -230,7 +259,7 @@ void bind_case_handle(py::module_& m) {
 CaseHandle CaseHandle::from_json_text(const std::string& text) {
   const nlohmann::json j = parse_case_json(text);
   CaseHandle h{read_case(j), Network{}, read_coordination_options_raw(j), {}, {}};
-  h.net = Network::build(h.case_.network);
+  h.net = Network::build(h.case_.network, topology_of(h.case_.power_flow));
   std::vector<HouseholdSetpoint> sched;
   sched.reserve(h.case_.households.size());
   for (const Household& hh : h.case_.households) sched.push_back(scheduled_setpoint(hh));

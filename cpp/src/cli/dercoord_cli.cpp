@@ -1,7 +1,7 @@
 /// dercoord_cli: run the uncontrolled power flow of one case and report it as JSON.
 ///
-///   dercoord_cli case.json [-o FILE] [--tol PU] [--max-iter N] [--v-min PU] [--v-max PU]
-///                [--loading-max PERCENT] [--help] [--version]
+///   dercoord_cli case.json [-o FILE] [--tol PU] [--max-iter N] [--method NAME] [--verify]
+///                [--v-min PU] [--v-max PU] [--loading-max PERCENT] [--help] [--version]
 ///
 /// Every household is at its schedule (scheduled_setpoint); the result lists the limit
 /// violations. Exit codes: 0 ok (violations included), 1 bad input or unwritable output,
@@ -47,8 +47,9 @@ constexpr int kExitNotConverged = 3;
 constexpr int kExitInternal = 4;
 
 constexpr const char* kUsage =
-    "usage: dercoord_cli CASE.json [-o FILE] [--tol PU] [--max-iter N] [--v-min PU]\n"
-    "                    [--v-max PU] [--loading-max PERCENT] [--step] [--help] [--version]\n"
+    "usage: dercoord_cli CASE.json [-o FILE] [--tol PU] [--max-iter N] [--method NAME]\n"
+    "                    [--verify] [--v-min PU] [--v-max PU] [--loading-max PERCENT] [--step]\n"
+    "                    [--help] [--version]\n"
     "\n"
     "Runs the power flow of a dercoord case with every household at its schedule and prints\n"
     "the result (JSON) with the voltage and loading violations.\n"
@@ -57,6 +58,9 @@ constexpr const char* kUsage =
     "  -o, --output FILE      write the result to FILE (atomically) instead of stdout\n"
     "  --tol PU               convergence tolerance, overrides power_flow.tol_pu\n"
     "  --max-iter N           iteration cap, overrides power_flow.max_iter\n"
+    "  --method NAME          auto | sweep | newton, overrides power_flow.method (auto: the\n"
+    "                         sweep on radial grids, Newton on meshed ones and as a fallback)\n"
+    "  --verify               also solve with the other engine and report the largest |dV|\n"
     "  --v-min PU             lower voltage limit, overrides limits.v_min_pu\n"
     "  --v-max PU             upper voltage limit, overrides limits.v_max_pu\n"
     "  --loading-max PERCENT  branch loading limit, overrides limits.loading_max_percent\n"
@@ -92,6 +96,8 @@ struct CliOptions {
   std::optional<std::string> output_path;
   std::optional<double> tol_pu, v_min_pu, v_max_pu, loading_max_percent;
   std::optional<int> max_iter;
+  std::optional<dercoord::PowerFlowMethod> method;
+  bool verify = false;
   bool help = false;
   bool version = false;
   bool step = false;
@@ -118,11 +124,20 @@ int parse_count(const std::string& option, const std::string& text) {
   return static_cast<int>(x);
 }
 
+dercoord::PowerFlowMethod parse_method(const std::string& option, const std::string& text) {
+  try {
+    return dercoord::parse_power_flow_method(text, option);
+  } catch (const dercoord::InputError&) {
+    throw UsageError(option + ": expected auto, sweep or newton, got '" + text + "'");
+  }
+}
+
 /// Apply one option that takes a value; false if `name` is not such an option.
 bool set_valued_option(const std::string& name, const std::string& value, CliOptions& o) {
   if (name == "-o" || name == "--output") o.output_path = value;
   else if (name == "--tol") o.tol_pu = parse_real(name, value);
   else if (name == "--max-iter") o.max_iter = parse_count(name, value);
+  else if (name == "--method") o.method = parse_method(name, value);
   else if (name == "--v-min") o.v_min_pu = parse_real(name, value);
   else if (name == "--v-max") o.v_max_pu = parse_real(name, value);
   else if (name == "--loading-max") o.loading_max_percent = parse_real(name, value);
@@ -131,7 +146,8 @@ bool set_valued_option(const std::string& name, const std::string& value, CliOpt
 }
 
 bool is_valued_option(const std::string& name) {
-  for (const char* v : {"-o", "--output", "--tol", "--max-iter", "--v-min", "--v-max", "--loading-max"})
+  for (const char* v : {"-o", "--output", "--tol", "--max-iter", "--method", "--v-min", "--v-max",
+                        "--loading-max"})
     if (name == v) return true;
   return false;
 }
@@ -152,6 +168,8 @@ CliOptions parse_args(const std::vector<std::string>& args) {
       o.version = true;
     } else if (a == "--step") {
       o.step = true;
+    } else if (a == "--verify") {
+      o.verify = true;
     } else if (const auto eq = a.find('='); eq != std::string::npos && a.rfind("--", 0) == 0) {
       if (!set_valued_option(a.substr(0, eq), a.substr(eq + 1), o))
         throw UsageError("unknown option '" + a.substr(0, eq) + "'");
@@ -177,7 +195,7 @@ CliOptions parse_args(const std::vector<std::string>& args) {
 dercoord::Case load_case(const std::string& path, std::optional<dercoord::Network>& net) {
   try {
     dercoord::Case c = dercoord::read_case_file(path);
-    net.emplace(dercoord::Network::build(c.network));
+    net.emplace(dercoord::Network::build(c.network, dercoord::topology_of(c.power_flow)));
     return c;
   } catch (const dercoord::InputError& e) {
     if (e.path() == path) throw BadInput(e.what());  // already names the file (open, syntax)
@@ -192,6 +210,8 @@ dercoord::Case load_case(const std::string& path, std::optional<dercoord::Networ
 void apply_overrides(const CliOptions& o, dercoord::Case& c, const dercoord::Network& net) {
   if (o.tol_pu) c.power_flow.tol_pu = *o.tol_pu;
   if (o.max_iter) c.power_flow.max_iter = *o.max_iter;
+  if (o.method) c.power_flow.method = *o.method;
+  if (o.verify) c.power_flow.verify = true;
   if (o.v_min_pu) c.limits.v_min_pu = *o.v_min_pu;
   if (o.v_max_pu) c.limits.v_max_pu = *o.v_max_pu;
   if (o.loading_max_percent) c.limits.loading_max_percent = *o.loading_max_percent;
@@ -202,6 +222,14 @@ void apply_overrides(const CliOptions& o, dercoord::Case& c, const dercoord::Net
   }
 }
 
+/// Which engine produced the numbers and why; the cross-check's |dV| when it ran (else null).
+void add_method(const dercoord::PowerFlowResult& pf, nlohmann::json& summary) {
+  summary["method"] = dercoord::to_string(pf.method_used);
+  summary["method_reason"] = pf.method_reason;
+  summary["verify_max_dv_pu"] =
+      std::isnan(pf.verify_max_dv_pu) ? nlohmann::json(nullptr) : nlohmann::json(pf.verify_max_dv_pu);
+}
+
 /// Power flow with every household at its schedule, then the limit check.
 nlohmann::json run_case(const dercoord::Case& c, const dercoord::Network& net, bool& converged) {
   std::vector<dercoord::HouseholdSetpoint> setpoints;
@@ -209,12 +237,14 @@ nlohmann::json run_case(const dercoord::Case& c, const dercoord::Network& net, b
   for (const auto& h : c.households) setpoints.push_back(dercoord::scheduled_setpoint(h));
   dercoord::VectorXd p_kw, q_kvar;
   dercoord::node_injections(net, c.households, setpoints, p_kw, q_kvar);
-  const dercoord::PowerFlowResult pf = dercoord::solve_power_flow(net, p_kw, q_kvar, c.power_flow);
+  const dercoord::PowerFlowResult pf =
+      dercoord::solve_power_flow_auto(net, p_kw, q_kvar, c.power_flow);
   converged = pf.converged();
   // check_limits needs a converged result; an unconverged one has no violations to list.
   const auto violations =
       converged ? dercoord::check_limits(net, pf, c.limits) : std::vector<dercoord::Violation>{};
   nlohmann::json out = dercoord::power_flow_result_to_json(net, pf, violations);
+  add_method(pf, out["summary"]);
   out["case"] = c.name;
   return out;
 }

@@ -1,0 +1,76 @@
+#pragma once
+// Input checks and result sizing shared by the Newton engine and the dispatch. The messages are
+// the sweep's own (power_flow.cpp), so a caller sees the same error whichever engine runs.
+#include <cmath>
+#include <limits>
+#include <string>
+
+#include "dercoord/errors.hpp"
+#include "dercoord/power_flow.hpp"
+
+namespace dercoord::detail {
+
+inline void validate_power_flow_options(const PowerFlowOptions& opt) {
+  if (!std::isfinite(opt.tol_pu) || opt.tol_pu <= 0.0)
+    throw InputError("power_flow.tol_pu", "must be finite and > 0");
+  if (opt.max_iter < 1) throw InputError("power_flow.max_iter", "must be >= 1");
+}
+
+template <typename Vec>
+void require_finite_injections(const Network& net, const Vec& p, const Vec& q) {
+  if (p.size() != net.n_nodes())
+    throw InputError("p_inj_kw", "has " + std::to_string(p.size()) + " entries, expected " +
+                                     std::to_string(net.n_nodes()) + " (one per node)");
+  if (q.size() != net.n_nodes())
+    throw InputError("q_inj_kvar", "has " + std::to_string(q.size()) + " entries, expected " +
+                                       std::to_string(net.n_nodes()) + " (one per node)");
+  for (Index i = 0; i < net.n_nodes(); ++i) {
+    if (!std::isfinite(p[i]))
+      throw InputError("p_inj_kw[" + std::to_string(i) + "]",
+                       "is not finite (node id " + std::to_string(net.data().nodes[i].id) + ")");
+    if (!std::isfinite(q[i]))
+      throw InputError("q_inj_kvar[" + std::to_string(i) + "]",
+                       "is not finite (node id " + std::to_string(net.data().nodes[i].id) + ")");
+  }
+}
+
+inline void require_batch_shapes(const Network& net, const Eigen::Ref<const RowMatrixXd>& p,
+                                 const Eigen::Ref<const RowMatrixXd>& q) {
+  const Index n = net.n_nodes();
+  if (p.cols() != n || q.cols() != n || p.rows() != q.rows())
+    throw InputError("p_inj_kw", "shapes must be (steps, " + std::to_string(n) +
+                                     ") for both p and q; got (" + std::to_string(p.rows()) +
+                                     ", " + std::to_string(p.cols()) + ") and (" +
+                                     std::to_string(q.rows()) + ", " + std::to_string(q.cols()) +
+                                     ")");
+  if (!p.allFinite()) throw InputError("p_inj_kw", "contains NaN or inf");
+  if (!q.allFinite()) throw InputError("q_inj_kvar", "contains NaN or inf");
+}
+
+/// Every array of a batch result sized for `steps`; verify_max_dv_pu NaN (not run).
+inline PowerFlowBatchResult sized_batch_result(const Network& net, Eigen::Index steps) {
+  PowerFlowBatchResult r;
+  const Index n = net.n_nodes(), nb = net.n_branches();
+  r.status.resize(steps);
+  r.iterations.resize(steps);
+  r.vm_pu.resize(steps, n);
+  r.va_deg.resize(steps, n);
+  for (RowMatrixXd* m : {&r.loading_percent, &r.i_from_a, &r.i_to_a, &r.p_from_kw, &r.q_from_kvar})
+    m->resize(steps, nb);
+  r.losses_kw.resize(steps);
+  r.p_slack_kw.resize(steps);
+  r.verify_max_dv_pu = VectorXd::Constant(steps, std::numeric_limits<double>::quiet_NaN());
+  return r;
+}
+
+/// A step that did not converge: NaN rows (its numbers are not a result), counted.
+inline void mark_step_not_converged(Eigen::Index t, PowerFlowBatchResult& r) {
+  ++r.n_not_converged;
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  for (RowMatrixXd* m : {&r.vm_pu, &r.va_deg, &r.loading_percent, &r.i_from_a, &r.i_to_a,
+                         &r.p_from_kw, &r.q_from_kvar})
+    m->row(t).setConstant(nan);
+  r.losses_kw[t] = r.p_slack_kw[t] = nan;
+}
+
+}  // namespace dercoord::detail
