@@ -4,6 +4,7 @@
 #include <limits>
 
 #include "dercoord/errors.hpp"
+#include "power_flow_checks.hpp"
 
 namespace dercoord {
 namespace {
@@ -13,14 +14,17 @@ constexpr double kRadToDeg = 57.29577951308232;
 /// Scratch space of one sweep; sized once per call (or once per batch).
 struct SweepWork {
   std::vector<Complex> s_pu;        // injection per internal node
+  std::vector<char> loaded;         // per internal node: non-zero injection (slack excluded)
   std::vector<Complex> v_pu;        // voltage per internal node
   std::vector<Complex> draw_pu;     // current each internal node draws from its parent branch
+  std::vector<Complex> children_pu; // backward-sweep accumulator: sum of the children's currents
   std::vector<Complex> i_from_pu;   // branch current leaving the from node
   std::vector<double> flat_angle_rad;  // slack angle minus the shifts on the path (unwrapped)
   std::vector<Complex> flat_unrotate;  // exp(-j flat_angle): brings V back near the real axis
 
   explicit SweepWork(const Network& net)
-      : s_pu(net.n_nodes()), v_pu(net.n_nodes()), draw_pu(net.n_nodes()),
+      : s_pu(net.n_nodes()), loaded(net.n_nodes(), 0), v_pu(net.n_nodes()), draw_pu(net.n_nodes()),
+        children_pu(net.n_nodes()),
         i_from_pu(net.n_branches()), flat_angle_rad(net.n_nodes()),
         flat_unrotate(net.n_nodes()) {}
 };
@@ -38,38 +42,33 @@ void flat_start(const Network& net, SweepWork& w) {
 }
 
 template <typename Vec>
-void require_finite_sizes(const Network& net, const Vec& p, const Vec& q) {
-  if (p.size() != net.n_nodes())
-    throw InputError("p_inj_kw", "has " + std::to_string(p.size()) + " entries, expected " +
-                                     std::to_string(net.n_nodes()) + " (one per node)");
-  if (q.size() != net.n_nodes())
-    throw InputError("q_inj_kvar", "has " + std::to_string(q.size()) + " entries, expected " +
-                                       std::to_string(net.n_nodes()) + " (one per node)");
-  for (Index i = 0; i < net.n_nodes(); ++i) {
-    if (!std::isfinite(p[i]))
-      throw InputError("p_inj_kw[" + std::to_string(i) + "]",
-                       "is not finite (node id " + std::to_string(net.data().nodes[i].id) + ")");
-    if (!std::isfinite(q[i]))
-      throw InputError("q_inj_kvar[" + std::to_string(i) + "]",
-                       "is not finite (node id " + std::to_string(net.data().nodes[i].id) + ")");
-  }
-}
-
-template <typename Vec>
 void load_injections(const Network& net, const Vec& p_kw, const Vec& q_kvar, SweepWork& w) {
   const auto& order = net.order();
-  for (Index k = 0; k < net.n_nodes(); ++k)
+  for (Index k = 0; k < net.n_nodes(); ++k) {
     w.s_pu[k] = Complex(p_kw[order[k]], q_kvar[order[k]]) * (1e-3 / kBaseMva);
+    w.loaded[k] = k > 0 && w.s_pu[k] != Complex(0.0, 0.0);
+  }
 }
 
 /// One backward sweep: branch currents from the leaves to the slack at the current voltages.
 void backward_sweep(const Network& net, SweepWork& w) {
   const Index n = net.n_nodes();
   const SweepArrays& a = net.sweep_arrays();
-  // Constant-power draw: conj(s / v) = conj(s) v / |v|^2 (cheaper than a complex division).
-  for (Index k = 1; k < n; ++k) w.draw_pu[k] = -std::conj(w.s_pu[k]) * w.v_pu[k] / std::norm(w.v_pu[k]);
+  // children_pu[k] collects the children's currents before k is reached (children come later
+  // in the breadth-first order) and is emptied as k consumes it, so no pass has to clear it;
+  // k's own constant-power draw, conj(s / v) = conj(s) v / |v|^2, is added only for loaded
+  // nodes (most feeder nodes carry none).
   for (Index k = n - 1; k >= 1; --k) {
     const Index b = k - 1, from = a.from[b];
+    Complex draw = w.children_pu[k];
+    w.children_pu[k] = Complex(0.0, 0.0);
+    if (w.loaded[k]) draw -= std::conj(w.s_pu[k]) * w.v_pu[k] / std::norm(w.v_pu[k]);
+    w.draw_pu[k] = draw;
+    if (a.plain[b]) {
+      w.i_from_pu[b] = draw;
+      w.children_pu[from] += draw;
+      continue;
+    }
     const Complex i_series = w.draw_pu[k] + a.y_to_pu[b] * w.v_pu[k];
     Complex i_from;
     if (a.unit_ratio[b]) {
@@ -79,8 +78,9 @@ void backward_sweep(const Network& net, SweepWork& w) {
       i_from = (i_series + a.y_from_pu[b] * v_internal) * a.inv_conj_ratio[b];
     }
     w.i_from_pu[b] = i_from;
-    w.draw_pu[from] += i_from;  // the slack's entry is never read
+    w.children_pu[from] += i_from;
   }
+  w.children_pu[0] = Complex(0.0, 0.0);  // the slack's total is not needed
 }
 
 /// One forward sweep; returns the largest voltage change (pu).
@@ -90,9 +90,10 @@ double forward_sweep(const Network& net, SweepWork& w) {
   const Index n = net.n_nodes();
   for (Index k = 1; k < n; ++k) {
     const Index b = k - 1;
-    const Complex i_series = w.draw_pu[k] + a.y_to_pu[b] * w.v_pu[k];
-    const Complex v_from = a.unit_ratio[b] ? w.v_pu[a.from[b]] : w.v_pu[a.from[b]] * a.inv_ratio[b];
-    const Complex v_new = v_from - a.z_pu[b] * i_series;
+    const Complex v_new =
+        a.plain[b] ? w.v_pu[a.from[b]] - a.z_pu[b] * w.draw_pu[k]
+                   : (a.unit_ratio[b] ? w.v_pu[a.from[b]] : w.v_pu[a.from[b]] * a.inv_ratio[b]) -
+                         a.z_pu[b] * (w.draw_pu[k] + a.y_to_pu[b] * w.v_pu[k]);
     max_change_sq = std::max(max_change_sq, std::norm(v_new - w.v_pu[k]));
     w.v_pu[k] = v_new;
   }
@@ -144,12 +145,6 @@ SweepOutcome sweep(const Network& net, SweepWork& w, const PowerFlowOptions& opt
   return out;
 }
 
-void validate_options(const PowerFlowOptions& opt) {
-  if (!std::isfinite(opt.tol_pu) || opt.tol_pu <= 0.0)
-    throw InputError("power_flow.tol_pu", "must be finite and > 0");
-  if (opt.max_iter < 1) throw InputError("power_flow.max_iter", "must be >= 1");
-}
-
 /// Quantities of one branch in the element's own orientation (from_node / hv_node first).
 struct BranchState {
   double i_from_a, i_to_a, loading_percent;
@@ -182,8 +177,9 @@ std::string to_string(PowerFlowStatus s) {
 PowerFlowResult solve_power_flow(const Network& net, const Eigen::Ref<const VectorXd>& p_inj_kw,
                                  const Eigen::Ref<const VectorXd>& q_inj_kvar,
                                  const PowerFlowOptions& opt) {
-  validate_options(opt);
-  require_finite_sizes(net, p_inj_kw, q_inj_kvar);
+  net.require_radial("the backward-forward sweep (power-flow method \"sweep\")");
+  detail::validate_power_flow_options(opt);
+  detail::require_finite_injections(net, p_inj_kw, q_inj_kvar);
   SweepWork w(net);
   load_injections(net, p_inj_kw, q_inj_kvar, w);
   flat_start(net, w);
@@ -229,37 +225,48 @@ PowerFlowResult solve_power_flow(const Network& net, const Eigen::Ref<const Vect
   return r;
 }
 
+namespace {
+
+void write_step(const Network& net, const SweepWork& w, PowerFlowBatchResult& r, Eigen::Index t) {
+  const auto& order = net.order();
+  for (Index k = 0; k < net.n_nodes(); ++k) {
+    r.vm_pu(t, order[k]) = magnitude(w.v_pu[k]);
+    r.va_deg(t, order[k]) = angle_deg(w, k);
+  }
+  const auto& element_of = net.branch_of_element();
+  Complex slack(0.0, 0.0);
+  for (Index e = 0; e < net.n_branches(); ++e) {
+    const Index b = element_of[e];
+    const BranchPu& br = net.branches()[b];
+    const BranchState st = branch_state(br, b, w);
+    r.loading_percent(t, e) = st.loading_percent;
+    r.i_from_a(t, e) = st.i_from_a;
+    r.i_to_a(t, e) = st.i_to_a;
+    r.p_from_kw(t, e) = st.s_from_pu.real() * 1000.0 * kBaseMva;
+    r.q_from_kvar(t, e) = st.s_from_pu.imag() * 1000.0 * kBaseMva;
+    if (br.from == 0) slack += w.v_pu[0] * std::conj(w.i_from_pu[b]);
+  }
+  // Power balance: what the slack sends out plus every injection is lost in the branches.
+  double injected = 0.0;
+  for (const Complex& s_pu : w.s_pu) injected += s_pu.real();
+  r.losses_kw[t] = (slack.real() + injected) * 1000.0 * kBaseMva;
+  r.p_slack_kw[t] = (slack.real() - w.s_pu[0].real()) * 1000.0 * kBaseMva;
+}
+
+}  // namespace
+
 PowerFlowBatchResult solve_power_flow_batch(const Network& net,
                                             const Eigen::Ref<const RowMatrixXd>& p_inj_kw,
                                             const Eigen::Ref<const RowMatrixXd>& q_inj_kvar,
                                             const PowerFlowOptions& opt) {
-  validate_options(opt);
-  const Index n = net.n_nodes(), nb = net.n_branches();
-  if (p_inj_kw.cols() != n || q_inj_kvar.cols() != n || p_inj_kw.rows() != q_inj_kvar.rows())
-    throw InputError("p_inj_kw", "shapes must be (steps, " + std::to_string(n) +
-                                     ") for both p and q; got (" +
-                                     std::to_string(p_inj_kw.rows()) + ", " +
-                                     std::to_string(p_inj_kw.cols()) + ") and (" +
-                                     std::to_string(q_inj_kvar.rows()) + ", " +
-                                     std::to_string(q_inj_kvar.cols()) + ")");
-  if (!p_inj_kw.allFinite()) throw InputError("p_inj_kw", "contains NaN or inf");
-  if (!q_inj_kvar.allFinite()) throw InputError("q_inj_kvar", "contains NaN or inf");
+  net.require_radial("the backward-forward sweep (power-flow method \"sweep\")");
+  detail::validate_power_flow_options(opt);
+  detail::require_batch_shapes(net, p_inj_kw, q_inj_kvar);
   const Eigen::Index steps = p_inj_kw.rows();
 
-  PowerFlowBatchResult r;
-  r.status.resize(steps);
-  r.iterations.resize(steps);
-  r.vm_pu.resize(steps, n);
-  r.va_deg.resize(steps, n);
-  for (RowMatrixXd* m : {&r.loading_percent, &r.i_from_a, &r.i_to_a, &r.p_from_kw, &r.q_from_kvar})
-    m->resize(steps, nb);
-  r.losses_kw.resize(steps);
-  r.p_slack_kw.resize(steps);
-
+  PowerFlowBatchResult r = detail::sized_batch_result(net, steps);
   SweepWork w(net);
   flat_start(net, w);
-  const auto& order = net.order();
-  const auto& element_of = net.branch_of_element();
   for (Eigen::Index t = 0; t < steps; ++t) {
     load_injections(net, p_inj_kw.row(t), q_inj_kvar.row(t), w);
     SweepOutcome outcome = sweep(net, w, opt);
@@ -269,37 +276,12 @@ PowerFlowBatchResult solve_power_flow_batch(const Network& net,
     }
     r.status[t] = outcome.status;
     r.iterations[t] = outcome.iterations;
-    if (outcome.status != PowerFlowStatus::Converged) {
-      ++r.n_not_converged;
-      const double nan = std::numeric_limits<double>::quiet_NaN();
-      r.vm_pu.row(t).setConstant(nan);
-      r.va_deg.row(t).setConstant(nan);
-      for (RowMatrixXd* m :
-           {&r.loading_percent, &r.i_from_a, &r.i_to_a, &r.p_from_kw, &r.q_from_kvar})
-        m->row(t).setConstant(nan);
-      r.losses_kw[t] = r.p_slack_kw[t] = nan;
+    if (outcome.status == PowerFlowStatus::Converged) {
+      write_step(net, w, r, t);
+    } else {
+      detail::mark_step_not_converged(t, r);
       flat_start(net, w);
-      continue;
     }
-    for (Index k = 0; k < n; ++k) {
-      r.vm_pu(t, order[k]) = magnitude(w.v_pu[k]);
-      r.va_deg(t, order[k]) = angle_deg(w, k);
-    }
-    double losses = 0.0, slack = -w.s_pu[0].real();
-    for (Index e = 0; e < nb; ++e) {
-      const Index b = element_of[e];
-      const BranchPu& br = net.branches()[b];
-      const BranchState st = branch_state(br, b, w);
-      r.loading_percent(t, e) = st.loading_percent;
-      r.i_from_a(t, e) = st.i_from_a;
-      r.i_to_a(t, e) = st.i_to_a;
-      r.p_from_kw(t, e) = st.s_from_pu.real() * 1000.0 * kBaseMva;
-      r.q_from_kvar(t, e) = st.s_from_pu.imag() * 1000.0 * kBaseMva;
-      losses += (st.s_from_pu + st.s_to_pu).real();
-      if (br.from == 0) slack += (w.v_pu[0] * std::conj(w.i_from_pu[b])).real();
-    }
-    r.losses_kw[t] = losses * 1000.0 * kBaseMva;
-    r.p_slack_kw[t] = slack * 1000.0 * kBaseMva;
   }
   return r;
 }
