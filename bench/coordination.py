@@ -6,7 +6,12 @@ For each grid (stressed winter-evening snapshot, 100% EV/HP/PV, tests/python/coo
 - CVXPY + Clarabel: first solve including canonicalisation, and a DPP re-solve with new
   parameter values (same grid);
 and prints medians, ratios, Ipopt iterations, grid size, machine, next to the paper's 4 s.
-No timing is asserted anywhere. Usage: python bench/coordination.py [--repeat N]
+No timing is asserted anywhere. Also the IEEE European LV feeder (pandapower's ieee_european_lv_asymmetric('on_peak_566'),
+positive-sequence via dercoord.importers.pandapower.balanced_equivalent, the same devices), and
+pandapower's runopp on an active-power-only version of the SimBench problem where practical
+(controllable EV / HP loads, same limits; its own AC OPF, not the same model: a reference for
+the order of magnitude only). Writes the table to bench/results/<machine>/<date>-coordination.md.
+Usage: python bench/coordination.py [--repeat N] [--no-runopp]
 """
 from __future__ import annotations
 
@@ -26,7 +31,7 @@ from reference_socp import ReferenceSocp  # noqa: E402
 
 from dercoord import _core  # noqa: E402
 
-GRIDS = ["1-LV-rural2--2-sw", "1-LV-rural3--2-sw", "1-LV-semiurb4--2-sw"]
+GRIDS = ["1-LV-rural2--2-sw", "1-LV-rural3--2-sw", "1-LV-semiurb4--2-sw", "ieee-eu-lv"]
 PAPER_OPT_S = 4.0
 
 
@@ -40,8 +45,59 @@ def machine() -> str:
     return f"{cpu}, {os.cpu_count()} cpus, {platform.system()} {platform.release()}, load {os.getloadavg()[0]:.1f}"
 
 
-def bench_grid(code: str, repeat: int) -> dict:
-    case = cases.winter_evening(code)
+def ieee_winter_evening() -> dict:
+    """The IEEE European LV feeder, balanced equivalent, with the winter-evening devices."""
+    import copy
+    import numpy as np
+    import pandapower.networks as pn
+    from dercoord.importers.pandapower import balanced_equivalent, from_pandapower
+    case = from_pandapower(balanced_equivalent(pn.ieee_european_lv_asymmetric("on_peak_566")))
+    case = copy.deepcopy(case)
+    case["name"] = "IEEE European LV winter evening"
+    case["step"] = {"t": 40, "t_max": 96}
+    # The feeder's loads are light (on-peak 566, ~1 kW each) and its cables strong: every EV
+    # charging and 3x the base load make it violate.
+    return cases._with_devices(case, np.random.default_rng(cases.WINTER_SEED), load_factor=3.0,
+                               ev_share=1.0, hp_set_kw=1.5, pv_fore_kw=0.0, dev_span=4.0)
+
+
+def runopp_s(code: str, case: dict, repeat: int) -> float | None:
+    """Median pandapower runopp time on an active-power-only version of the problem: each
+    household's EV and HP as one controllable load between 0 and its schedule (cost = its
+    curtailment cost), fixed loads as they are, the same voltage / loading limits."""
+    try:
+        import pandapower as pp
+        net = cases.apply_setpoints_to_pandapower(code, case, {
+            h["id"]: {"p_ev_kw": 0.0, "q_ev_kvar": 0.0, "p_hp_kw": 0.0, "q_hp_kvar": 0.0,
+                      "p_pv_kw": 0.0, "q_pv_kvar": 0.0} for h in case["households"]})
+        lim = case.get("limits", {})
+        net.bus["min_vm_pu"] = lim.get("v_min_pu", 0.9)
+        net.bus["max_vm_pu"] = lim.get("v_max_pu", 1.1)
+        net.line["max_loading_percent"] = lim.get("loading_max_percent", 100.0)
+        net.trafo["max_loading_percent"] = lim.get("loading_max_percent", 100.0)
+        net.ext_grid["controllable"] = True
+        bus_of = {n["id"]: n["id"] for n in case["nodes"]}
+        for h in case["households"]:
+            p = h["ev"]["p_sched_kw"] + h["hp"]["p_set_kw"]
+            if p <= 0:
+                continue
+            k = pp.create_load(net, bus_of[h["node"]], p_mw=p / 1e3, controllable=True,
+                               min_p_mw=0.0, max_p_mw=p / 1e3, min_q_mvar=0.0, max_q_mvar=0.0)
+            pp.create_poly_cost(net, k, "load", cp1_eur_per_mw=-100.0)
+        pp.create_poly_cost(net, net.ext_grid.index[0], "ext_grid", cp1_eur_per_mw=0.0)
+        ts = []
+        for _ in range(max(1, min(repeat, 5))):
+            t = time.perf_counter()
+            pp.runopp(net, verbose=False)
+            ts.append(time.perf_counter() - t)
+        return statistics.median(ts)
+    except Exception as e:  # noqa: BLE001 -- a reference only: report, do not fail the bench
+        print(f"  runopp on {code}: not run ({type(e).__name__}: {e})")
+        return None
+
+
+def bench_grid(code: str, repeat: int, with_runopp: bool) -> dict:
+    case = ieee_winter_evening() if code == "ieee-eu-lv" else cases.winter_evening(code)
     handle = _core.CaseHandle.from_json(json.dumps(case))
     solve_s, e2e_s, iters = [], [], 0
     for _ in range(repeat):
@@ -64,6 +120,7 @@ def bench_grid(code: str, repeat: int) -> dict:
         "status": r["status"], "rounds": len(r["rounds"]), "iterations": iters,
         "solve_s": statistics.median(solve_s), "e2e_s": statistics.median(e2e_s),
         "cvx_first_s": cvx_first, "cvx_dpp_s": statistics.median(cvx_resolve),
+        "runopp_s": runopp_s(code, case, repeat) if with_runopp and code != "ieee-eu-lv" else None,
     }
 
 
@@ -71,16 +128,36 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--grids", nargs="*", default=GRIDS)
+    ap.add_argument("--no-runopp", action="store_true")
+    ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
-    print(f"machine: {machine()}; dercoord {_core.__version__}; Ipopt 3.11 + MUMPS")
-    print(f"{'grid':22} {'nodes':>5} {'hh':>4} {'it':>4} {'rnd':>3} {'solve ms':>9} {'e2e ms':>8} "
-          f"{'cvx ms':>8} {'dpp ms':>8} {'cvx/e2e':>7} {'4s/e2e':>7}")
+    lines = [f"machine: {machine()}; dercoord {_core.__version__}; Ipopt 3.11 + MUMPS; "
+             f"repeat {args.repeat}",
+             "",
+             "| grid | nodes | hh | Ipopt it | rounds | solve ms | e2e ms | cvx first ms | "
+             "cvx DPP ms | runopp ms | cvx first/e2e | DPP/e2e | 4 s/e2e |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    print(lines[0])
     for code in args.grids:
-        b = bench_grid(code, args.repeat)
-        print(f"{b['grid']:22} {b['nodes']:5d} {b['households']:4d} {b['iterations']:4d} "
-              f"{b['rounds']:3d} {1e3 * b['solve_s']:9.1f} {1e3 * b['e2e_s']:8.1f} "
-              f"{1e3 * b['cvx_first_s']:8.1f} {1e3 * b['cvx_dpp_s']:8.1f} "
-              f"{b['cvx_dpp_s'] / b['e2e_s']:7.2f} {PAPER_OPT_S / b['e2e_s']:7.0f}")
+        b = bench_grid(code, args.repeat, not args.no_runopp)
+        ro = f"{1e3 * b['runopp_s']:.0f}" if b["runopp_s"] else "-"
+        row = (f"| {b['grid']} | {b['nodes']} | {b['households']} | {b['iterations']} | "
+               f"{b['rounds']} | {1e3 * b['solve_s']:.1f} | {1e3 * b['e2e_s']:.1f} | "
+               f"{1e3 * b['cvx_first_s']:.1f} | {1e3 * b['cvx_dpp_s']:.1f} | {ro} | "
+               f"{b['cvx_first_s'] / b['e2e_s']:.2f} | {b['cvx_dpp_s'] / b['e2e_s']:.2f} | "
+               f"{PAPER_OPT_S / b['e2e_s']:.0f} |")
+        print(row, flush=True)
+        lines.append(row)
+    lines.append(f"\nload at the end: {os.getloadavg()[0]:.1f}")
+    if not args.no_write:
+        import datetime
+        host = platform.node() or "machine"
+        out = os.path.join(HERE, "results", host)
+        os.makedirs(out, exist_ok=True)
+        path = os.path.join(out, f"{datetime.date.today().isoformat()}-coordination.md")
+        with open(path, "w") as f:
+            f.write("# Coordination step benchmark\n\n" + "\n".join(lines) + "\n")
+        print(f"wrote {path}")
 
 
 if __name__ == "__main__":

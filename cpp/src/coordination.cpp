@@ -40,7 +40,9 @@ Index branch_element_position(const Network& net, const BranchPu& br) {
 double value_or_zero(const std::vector<double>& x, Index k) { return k >= 0 ? x[k] : 0.0; }
 
 /// Set-points (kW, kvar) of every household from a solution vector.
-std::vector<HouseholdSetpoint> setpoints_from(const SocpStructure& s, const std::vector<double>& x) {
+std::vector<HouseholdSetpoint> setpoints_from(const SocpStructure& s,
+                                              const std::vector<Household>& households,
+                                              const std::vector<double>& x) {
   std::vector<HouseholdSetpoint> out(s.households.size());
   for (std::size_t k = 0; k < s.households.size(); ++k) {
     const HouseholdVariables& hv = s.households[k];
@@ -49,7 +51,10 @@ std::vector<HouseholdSetpoint> setpoints_from(const SocpStructure& s, const std:
     sp.q_ev_kvar = kW_per_pu * value_or_zero(x, hv.q_ev);
     sp.p_pv_kw = kW_per_pu * value_or_zero(x, hv.p_pv);
     sp.q_pv_kvar = kW_per_pu * value_or_zero(x, hv.q_pv);
-    sp.p_hp_kw = kW_per_pu * value_or_zero(x, hv.p_hp);
+    if (households[k].hp) {  // p_hp = p_set + up - dn, inside [0, p_max] by the bounds
+      sp.p_hp_kw = std::max(0.0, households[k].hp->p_set_kw +
+                                     kW_per_pu * (x[hv.p_hp_up] - x[hv.p_hp_dn]));
+    }
     sp.q_hp_kvar = sp.p_hp_kw * hv.tan_hp;
   }
   return out;
@@ -81,8 +86,8 @@ ObjectiveParts objective_parts(const SocpStructure& s, const SocpStepData& d, co
   for (std::size_t k = 0; k < c.households.size(); ++k) {
     const Household& h = c.households[k];
     const HouseholdVariables& hv = s.households[k];
-    if (h.ev) o.ev_eur_per_h += costs[k].ev_eur_per_mwh * (h.ev->p_sched_kw / kW_per_pu - x[hv.p_ev]);
-    if (h.pv) o.pv_eur_per_h += costs[k].pv_eur_per_mwh * (h.pv->p_fore_kw / kW_per_pu - x[hv.p_pv]);
+    if (hv.p_ev >= 0) o.ev_eur_per_h += costs[k].ev_eur_per_mwh * (h.ev->p_sched_kw / kW_per_pu - x[hv.p_ev]);
+    if (hv.p_pv >= 0) o.pv_eur_per_h += costs[k].pv_eur_per_mwh * (h.pv->p_fore_kw / kW_per_pu - x[hv.p_pv]);
     if (h.hp) {
       o.hp_up_eur_per_h += costs[k].hp_up_eur_per_mwh * x[hv.p_hp_up];
       o.hp_dn_eur_per_h += costs[k].hp_dn_eur_per_mwh * x[hv.p_hp_dn];
@@ -127,12 +132,22 @@ void relaxation_gap(const std::vector<double>& gaps, double& gap_max, Index& bra
 /// branch (raising them only where the gap shows moves the fictitious losses to the other
 /// branches, typically the transformer, whose large x/r makes them most effective there).
 /// Returns whether it raised them.
+/// A branch counts as inexact when its (row-scaled) gap exceeds tol_relative AND the cone row
+/// is inactive by the primal-dual indicator: its slack (the scaled gap) is larger than its
+/// multiplier. An interior point stops with slack x multiplier ~ mu > 0 on every cone, so
+/// an exact (active) cone is left with a small gap ~ mu / lambda; only a cone whose multiplier
+/// goes to zero has a real gap. (Measured at tol 1e-8 on the SimBench snapshots: exact cones
+/// leave scaled gaps 1e-5..1e-4 with multipliers 1e-3..1e-1; at tol 1e-11 the same gaps are
+/// below 1e-6.)
 bool raise_loss_weights_if_inexact(const SocpStructure& s, const std::vector<double>& gaps,
-                                   double tol_relative, double raised_cost,
-                                   std::vector<double>& loss_cost, int& n_inexact) {
+                                   const std::vector<double>& lambda, double tol_relative,
+                                   double raised_cost, std::vector<double>& loss_cost,
+                                   int& n_inexact) {
   n_inexact = 0;
   for (std::size_t b = 0; b < gaps.size(); ++b) {
-    if (gaps[b] > tol_relative * s.l_rating_sq_pu[b]) ++n_inexact;
+    const double scaled_gap = gaps[b] / s.l_rating_sq_pu[b];
+    const double multiplier = std::abs(lambda[s.row_cone[b]]);
+    if (scaled_gap > tol_relative && scaled_gap > multiplier) ++n_inexact;
   }
   const bool already = std::all_of(loss_cost.begin(), loss_cost.end(),
                                    [&](double c) { return c >= raised_cost; });
@@ -214,7 +229,7 @@ PowerFlowResult power_flow_at(const Network& net, const Case& c,
                               const std::vector<HouseholdSetpoint>& sp) {
   VectorXd p_kw, q_kvar;
   node_injections(net, c.households, sp, p_kw, q_kvar);
-  return solve_power_flow(net, p_kw, q_kvar, c.power_flow);
+  return solve_power_flow_auto(net, p_kw, q_kvar, c.power_flow);
 }
 
 }  // namespace
@@ -255,10 +270,18 @@ CoordinationResult coordinate(const Network& net, const Case& c, const Coordinat
   return r;
 }
 
-CoordinationResult coordinate(const Network& net, const Case& c, const SocpStructure& s,
+CoordinationResult coordinate(const Network& net, const Case& c, const SocpStructure& given,
                               const CoordinationOptions& opt) {
+  net.require_radial("the coordination model (its branch-flow SOCP is exact only on radial networks)");
   const auto t_start = Clock::now();
+  // Which devices have variables depends on the step (no headroom, no variable): a structure
+  // from another step is used only if it fits.
+  SocpStructure rebuilt;
+  if (!socp_structure_fits(given, c.households)) rebuilt = build_socp_structure(net, c.households);
+  const SocpStructure& s = rebuilt.n_vars > 0 ? rebuilt : given;
+  const double rebuild_s = seconds_since(t_start);
   CoordinationResult r;
+  r.timings.model_build_s += rebuild_s;
   // Until a solve succeeds, the answer is "keep the schedules".
   r.setpoints.reserve(c.households.size());
   for (const Household& h : c.households) r.setpoints.push_back(scheduled_setpoint(h));
@@ -301,7 +324,7 @@ CoordinationResult coordinate(const Network& net, const Case& c, const SocpStruc
     rep.unmet = unmet_limits(s, net, lim, sol.x, opt.unmet_slack_tol);
 
     t = Clock::now();
-    std::vector<HouseholdSetpoint> sp = setpoints_from(s, sol.x);
+    std::vector<HouseholdSetpoint> sp = setpoints_from(s, c.households, sol.x);
     PowerFlowResult pf = power_flow_at(net, c, sp);
     rep.pf_status = pf.status;
     if (pf.converged()) {
@@ -334,7 +357,8 @@ CoordinationResult coordinate(const Network& net, const Case& c, const SocpStruc
       break;
     }
     rep.loss_weight_raised = raise_loss_weights_if_inexact(
-        s, gaps, opt.gap_tol_relative, raised_loss_cost, loss_cost, rep.inexact_branches);
+        s, gaps, sol.lambda, opt.gap_tol_relative, raised_loss_cost, loss_cost,
+        rep.inexact_branches);
     if (!rep.loss_weight_raised) {
       for (const Violation& v : to_chase) tighten(net, v, opt, lim);
     }

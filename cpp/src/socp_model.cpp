@@ -119,16 +119,16 @@ void add_inverter_rows(StructureBuilder& sb, Index p, Index q, double s_kva, dou
 }
 
 void add_household_variables(StructureBuilder& sb, const Household& h, HouseholdVariables& hv) {
-  if (h.ev) {
+  if (ev_in_model(h)) {
     hv.p_ev = sb.variable();
     hv.q_ev = sb.variable();
   }
-  if (h.pv) {
+  if (pv_in_model(h)) {
     hv.p_pv = sb.variable();
     hv.q_pv = sb.variable();
   }
   if (h.hp) {
-    hv.p_hp = sb.variable();
+    // p_hp = p_set + p_up - p_dn is substituted (no p_hp variable, no rows (10)/(11)).
     hv.p_hp_up = sb.variable();
     hv.p_hp_dn = sb.variable();
     hv.tan_hp = std::sqrt(1.0 - h.hp->pf * h.hp->pf) / h.hp->pf;
@@ -136,21 +136,13 @@ void add_household_variables(StructureBuilder& sb, const Household& h, Household
 }
 
 void add_household_rows(StructureBuilder& sb, const Household& h, HouseholdVariables& hv) {
-  if (h.ev) {
+  if (hv.p_ev >= 0) {
     add_inverter_rows(sb, hv.p_ev, hv.q_ev, h.ev->s_kva, h.ev->pf_min, hv.row_ev_disc,
                       hv.row_ev_wedge_hi, hv.row_ev_wedge_lo);
   }
-  if (h.pv) {
+  if (hv.p_pv >= 0) {
     add_inverter_rows(sb, hv.p_pv, hv.q_pv, h.pv->s_kva, h.pv->pf_min, hv.row_pv_disc,
                       hv.row_pv_wedge_hi, hv.row_pv_wedge_lo);
-  }
-  if (h.hp) {
-    hv.row_hp_up = sb.row();  // p_up - p_hp >= -p_set
-    sb.linear(hv.row_hp_up, hv.p_hp_up, 1.0);
-    sb.linear(hv.row_hp_up, hv.p_hp, -1.0);
-    hv.row_hp_dn = sb.row();  // p_dn + p_hp >= p_set
-    sb.linear(hv.row_hp_dn, hv.p_hp_dn, 1.0);
-    sb.linear(hv.row_hp_dn, hv.p_hp, 1.0);
   }
 }
 
@@ -165,11 +157,33 @@ void add_household_balance_terms(StructureBuilder& sb, const HouseholdVariables&
     sb.linear(row_p, hv.p_pv, -1.0);
     sb.linear(row_q, hv.q_pv, -1.0);
   }
-  if (hv.p_hp >= 0) {
-    sb.linear(row_p, hv.p_hp, 1.0);
-    sb.linear(row_q, hv.p_hp, hv.tan_hp);
+  if (hv.p_hp_up >= 0) {  // p_hp - p_set = p_up - p_dn; the p_set part is in the row bounds
+    sb.linear(row_p, hv.p_hp_up, 1.0);
+    sb.linear(row_q, hv.p_hp_up, hv.tan_hp);
+    sb.linear(row_p, hv.p_hp_dn, -1.0);
+    sb.linear(row_q, hv.p_hp_dn, -hv.tan_hp);
   }
 }
+
+}  // namespace
+
+bool ev_in_model(const Household& h) noexcept { return h.ev && h.ev->p_sched_kw > 0.0; }
+bool pv_in_model(const Household& h) noexcept { return h.pv && h.pv->p_fore_kw > 0.0; }
+
+bool socp_structure_fits(const SocpStructure& s, const std::vector<Household>& households) {
+  if (s.households.size() != households.size()) return false;
+  for (std::size_t k = 0; k < households.size(); ++k) {
+    const Household& h = households[k];
+    const HouseholdVariables& hv = s.households[k];
+    if (ev_in_model(h) != (hv.p_ev >= 0) || pv_in_model(h) != (hv.p_pv >= 0) ||
+        static_cast<bool>(h.hp) != (hv.p_hp_up >= 0)) {
+      return false;
+    }
+  }
+  return true;
+}
+
+namespace {
 
 std::vector<Index> internal_nodes_of_households(const Network& net,
                                                 const std::vector<Household>& households) {
@@ -184,6 +198,7 @@ std::vector<Index> internal_nodes_of_households(const Network& net,
 }  // namespace
 
 SocpStructure build_socp_structure(const Network& net, const std::vector<Household>& households) {
+  net.require_radial("the coordination model (its branch-flow SOCP is exact only on radial networks)");
   SocpStructure s;
   StructureBuilder sb(s);
   const Index n_nodes = net.n_nodes();
@@ -263,16 +278,15 @@ SocpStructure build_socp_structure(const Network& net, const std::vector<Househo
     sb.linear(rl, s.var_s_l[b], -1.0);
   }
 
-  // (16) soft voltage limits.
-  s.row_v_min.assign(n_nodes, -1);
-  s.row_v_max.assign(n_nodes, -1);
+  // (16) soft voltage limits, both in one range row: v_min^2 <= v + s_lo - s_hi <= v_max^2.
+  // Same optimum as the two rows v + s_lo >= v_min^2, v - s_hi <= v_max^2: with a positive
+  // penalty at most one slack is non-zero, and each then takes exactly the violation.
+  s.row_v_band.assign(n_nodes, -1);
   for (Index i = 1; i < n_nodes; ++i) {
-    const Index lo = s.row_v_min[i] = sb.row();
-    sb.linear(lo, s.var_v[i], 1.0);
-    sb.linear(lo, s.var_s_lo[i], 1.0);
-    const Index hi = s.row_v_max[i] = sb.row();
-    sb.linear(hi, s.var_v[i], 1.0);
-    sb.linear(hi, s.var_s_hi[i], -1.0);
+    const Index r = s.row_v_band[i] = sb.row();
+    sb.linear(r, s.var_v[i], 1.0);
+    sb.linear(r, s.var_s_lo[i], 1.0);
+    sb.linear(r, s.var_s_hi[i], -1.0);
   }
 
   for (std::size_t k = 0; k < households.size(); ++k) {
@@ -314,7 +328,7 @@ void set_inverter_bounds(SocpStepData& d, Index p, Index q, Index row_hi, Index 
 
 void fill_household_step_data(SocpStepData& d, const Household& h, const HouseholdVariables& hv,
                               const HouseholdCosts& c) {
-  if (h.ev) {
+  if (hv.p_ev >= 0) {
     const double p_sched = h.ev->p_sched_kw / kW_per_pu;
     set_inverter_bounds(d, hv.p_ev, hv.q_ev, hv.row_ev_wedge_hi, hv.row_ev_wedge_lo, p_sched,
                         h.ev->s_kva / kW_per_pu);
@@ -322,7 +336,7 @@ void fill_household_step_data(SocpStepData& d, const Household& h, const Househo
     d.objective_constant += c.ev_eur_per_mwh * p_sched;
     d.x_start[hv.p_ev] = p_sched;
   }
-  if (h.pv) {
+  if (hv.p_pv >= 0) {
     const double p_fore = h.pv->p_fore_kw / kW_per_pu;
     set_inverter_bounds(d, hv.p_pv, hv.q_pv, hv.row_pv_wedge_hi, hv.row_pv_wedge_lo, p_fore,
                         h.pv->s_kva / kW_per_pu);
@@ -333,14 +347,11 @@ void fill_household_step_data(SocpStepData& d, const Household& h, const Househo
   if (h.hp) {
     const double p_max = h.hp->p_max_kw / kW_per_pu;
     const double p_set = h.hp->p_set_kw / kW_per_pu;
-    set_bounds(d.x_lo, d.x_hi, hv.p_hp, 0.0, p_max);
-    set_bounds(d.x_lo, d.x_hi, hv.p_hp_up, 0.0, p_max);
-    set_bounds(d.x_lo, d.x_hi, hv.p_hp_dn, 0.0, p_max);
-    set_bounds(d.g_lo, d.g_hi, hv.row_hp_up, -p_set, kSocpInfinity);
-    set_bounds(d.g_lo, d.g_hi, hv.row_hp_dn, p_set, kSocpInfinity);
+    // 0 <= p_set + up - dn <= p_max with up, dn >= 0 and (costs >= 0) never both positive.
+    set_bounds(d.x_lo, d.x_hi, hv.p_hp_up, 0.0, std::max(0.0, p_max - p_set));
+    set_bounds(d.x_lo, d.x_hi, hv.p_hp_dn, 0.0, p_set);
     d.objective_coef[hv.p_hp_up] = c.hp_up_eur_per_mwh;
     d.objective_coef[hv.p_hp_dn] = c.hp_dn_eur_per_mwh;
-    d.x_start[hv.p_hp] = p_set;
   }
 }
 
@@ -408,6 +419,10 @@ SocpStepData build_socp_step_data(const SocpStructure& s, const Network& net, co
     q_node[hv.node] += q_kvar / kW_per_pu;
     p_load[hv.node] += h.p_load_kw / kW_per_pu;
     q_load[hv.node] += h.q_load_kvar / kW_per_pu;
+    if (h.hp) {  // the scheduled HP power is a fixed load; up / dn are the variables
+      p_load[hv.node] += h.hp->p_set_kw / kW_per_pu;
+      q_load[hv.node] += hv.tan_hp * h.hp->p_set_kw / kW_per_pu;
+    }
   }
   for (Index j = 1; j < net.n_nodes(); ++j) {
     set_bounds(d.g_lo, d.g_hi, s.row_balance_p[j], -p_load[j], -p_load[j]);
@@ -434,8 +449,7 @@ SocpStepData build_socp_step_data(const SocpStructure& s, const Network& net, co
     d.objective_coef[s.var_s_lo[i]] = penalty;
     d.objective_coef[s.var_s_hi[i]] = penalty;
     const double vmin = limits.vm_min_pu[i], vmax = limits.vm_max_pu[i];
-    set_bounds(d.g_lo, d.g_hi, s.row_v_min[i], vmin * vmin, kSocpInfinity);
-    set_bounds(d.g_lo, d.g_hi, s.row_v_max[i], -kSocpInfinity, vmax * vmax);
+    set_bounds(d.g_lo, d.g_hi, s.row_v_band[i], vmin * vmin, vmax * vmax);
   }
   // Inverter discs: (p^2 + q^2) / S^2 <= 1; wedges <= 0 unless dropped above.
   for (const HouseholdVariables& hv : s.households) {

@@ -66,12 +66,17 @@ void expect_close(double analytic, double numeric, const char* what, Index r, In
 TEST(SocpModel, SizesMatchTheDevicesPresent) {
   const Model m = build_mixed_model();
   Index device_vars = 0;
-  for (const Household& h : m.c.households) device_vars += 2 * !!h.ev + 2 * !!h.pv + 3 * !!h.hp;
+  // Devices without headroom have no variables; the HP's p_hp is substituted (up, dn only).
+  for (const Household& h : m.c.households) {
+    device_vars += 2 * ev_in_model(h) + 2 * pv_in_model(h) + 2 * !!h.hp;
+  }
   const Index n_nodes = m.net.n_nodes(), n_br = m.net.n_branches();
   EXPECT_EQ(m.s.n_vars, device_vars + 3 * n_br + n_nodes + 2 * (n_nodes - 1) + n_br);
   Index device_rows = 0;
-  for (const Household& h : m.c.households) device_rows += 3 * !!h.ev + 3 * !!h.pv + 2 * !!h.hp;
-  EXPECT_EQ(m.s.n_cons, 2 * (n_nodes - 1) + 3 * n_br + 2 * (n_nodes - 1) + device_rows);
+  for (const Household& h : m.c.households) device_rows += 3 * ev_in_model(h) + 3 * pv_in_model(h);
+  // Balances P, Q per non-slack node; drop, cone, loading per branch; one voltage band row.
+  EXPECT_EQ(m.s.n_cons, 2 * (n_nodes - 1) + 3 * n_br + (n_nodes - 1) + device_rows);
+  EXPECT_TRUE(socp_structure_fits(m.s, m.c.households));
 }
 
 TEST(SocpModel, PatternsAreUniqueAndHessianIsLowerTriangular) {

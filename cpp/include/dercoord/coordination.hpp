@@ -49,7 +49,9 @@ struct CoordinationOptions {
   double tighten_margin_loading_percent = 1e-3;  ///< extra loading tightening per round
   double unmet_slack_tol = 1e-7;    ///< a soft-limit slack above this means "limit not met"
   /// A branch whose relaxation gap (a l v - P^2 - Q^2) exceeds this fraction of its squared
-  /// rating is "not exact".
+  /// rating, and whose cone row is inactive by the primal-dual indicator (scaled gap larger
+  /// than the row's multiplier: an interior point leaves gap ~ mu / multiplier on exact,
+  /// active cones), is "not exact" (docs/coordination.md).
   double gap_tol_relative = 1e-5;
   /// Re-check rounds weigh the losses of inexact branches with this multiple of the largest
   /// device cost (see the header block).

@@ -10,22 +10,33 @@
 /// (a = 1 for lines and nominal taps, which gives the paper's equations unchanged).
 ///
 /// Variables (only for the devices a household has):
-///   household j: p_ev, q_ev, p_pv, q_pv, p_hp, p_hp_up, p_hp_dn      (q_hp = p_hp tan phi_hp)
+///   household j: p_ev, q_ev (only if p_ev_sched > 0), p_pv, q_pv (only if p_pv_fore > 0),
+///                p_hp_up, p_hp_dn; p_hp = p_set + p_hp_up - p_hp_dn is substituted
+///                (q_hp = p_hp tan phi_hp). A device without headroom (schedule / forecast 0)
+///                is pinned to p = q = 0 by (7)/(8) and the wedges, so it is left out: a
+///                constant, not a variable. This, the substitution and the merged voltage
+///                rows below leave the optimum exactly the paper's; they only shrink the
+///                KKT system Ipopt factorises every iteration (docs/coordination.md).
 ///   branch b (from i to j): P_b, Q_b (sending end), l_b
 ///   node i: v_i (slack fixed at vm_slack^2)
 ///   soft limits: s_lo_i, s_hi_i (pu^2 of voltage squared) per non-slack node,
 ///                s_l_b (fraction of the branch's rating squared) per branch; all >= 0.
 /// Constraints (rows), each written so that its values are of order one:
 ///   (12)/(13) node balance P and Q at every non-slack node j:
-///        sum_k P_jk - P_ij + r l - sum p_pv + sum p_ev + sum p_hp          = -p_load_j
-///        sum_k Q_jk - Q_ij + x l - sum q_pv - sum q_ev + sum tan_hp p_hp   = -q_load_j
+///        sum_k P_jk - P_ij + r l - sum p_pv + sum p_ev + sum (p_up - p_dn)
+///                                                   = -p_load_j - sum p_set
+///        sum_k Q_jk - Q_ij + x l - sum q_pv - sum q_ev + sum tan_hp (p_up - p_dn)
+///                                                   = -q_load_j - sum tan_hp p_set
 ///   (14) voltage drop: v_j - a v_i + 2 (r P + x Q) - (r^2 + x^2) l = 0
 ///   (15) cone (the relaxation), divided by l_rating: (P^2 + Q^2 - a l v_i) / l_rating <= 0
-///   (16) v_j + s_lo_j >= v_min^2 and v_j - s_hi_j <= v_max^2
+///   (16) v_min^2 <= v_j + s_lo_j - s_hi_j <= v_max^2 (one range row; same optimum as the
+///        paper's two rows v + s_lo >= v_min^2, v - s_hi <= v_max^2)
 ///   (17) l / l_rating - s_l <= (loading_max / 100)^2
 ///   (3),(5) disc: (p^2 + q^2) / S^2 <= 1 ; (4),(6) wedges: (+-q - p tan phi_max) / S <= 0
-///   (10)/(11) HP: p_up - p_hp >= -p_set ; p_dn + p_hp >= p_set
-/// Bounds (7)-(9): 0 <= p_ev <= p_ev_sched, 0 <= p_pv <= p_pv_fore, 0 <= p_hp <= p_hp_max,
+///   (10)/(11) HP: with p_hp substituted, 0 <= p_up <= p_max - p_set, 0 <= p_dn <= p_set
+///        (the paper's p_up >= p_hp - p_set, p_dn >= p_set - p_hp, 0 <= p_hp <= p_max have the
+///        same optimum: costs are >= 0, so at most one of p_up, p_dn is positive)
+/// Bounds (7)-(9): 0 <= p_ev <= p_ev_sched, 0 <= p_pv <= p_pv_fore,
 ///   |q| <= S, l >= 0, v >= 0.
 /// Objective (1) in EUR/h (costs EUR/MWh x powers MW): c_loss sum r l + sum_j (c_ev (p_ev_sched -
 ///   p_ev) + c_pv (p_pv_fore - p_pv) + c_up p_up + c_dn p_dn) + penalty (sum s_lo + s_hi + s_l).
@@ -77,10 +88,9 @@ struct ProductTerm {
 struct HouseholdVariables {
   Index p_ev = -1, q_ev = -1;
   Index p_pv = -1, q_pv = -1;
-  Index p_hp = -1, p_hp_up = -1, p_hp_dn = -1;
+  Index p_hp_up = -1, p_hp_dn = -1;  ///< p_hp = p_set + p_hp_up - p_hp_dn (no variable)
   Index row_ev_disc = -1, row_ev_wedge_hi = -1, row_ev_wedge_lo = -1;
   Index row_pv_disc = -1, row_pv_wedge_hi = -1, row_pv_wedge_lo = -1;
-  Index row_hp_up = -1, row_hp_dn = -1;
   Index node = 0;       ///< internal node index it feeds
   double tan_hp = 0.0;  ///< q_hp / p_hp of the heat pump (fixed power factor)
 };
@@ -99,7 +109,7 @@ struct SocpStructure {
 
   std::vector<Index> row_balance_p, row_balance_q;  ///< per internal node (-1 for the slack)
   std::vector<Index> row_voltage_drop, row_cone, row_loading;  ///< per branch
-  std::vector<Index> row_v_min, row_v_max;     ///< per internal node (-1 for the slack)
+  std::vector<Index> row_v_band;               ///< per internal node (-1 for the slack)
 
   std::vector<double> l_rating_sq_pu;  ///< per branch: (rating / current base)^2 at 100 %
   std::vector<double> v_from_factor;   ///< per branch: a = 1 / |ratio|^2
@@ -134,6 +144,15 @@ struct SocpStructure {
 
 /// Build the structure. Throws InputError if a household's node is unknown.
 SocpStructure build_socp_structure(const Network& net, const std::vector<Household>& households);
+
+/// Whether a device has variables in the model: an EV charging (p_sched > 0), a PV producing
+/// (p_fore > 0). Without headroom the device is fixed at p = q = 0 and left out.
+bool ev_in_model(const Household& h) noexcept;
+bool pv_in_model(const Household& h) noexcept;
+
+/// Whether `s` was built for households with the same devices in the model (a structure kept
+/// from an earlier step is reusable only then; `coordinate` rebuilds otherwise).
+bool socp_structure_fits(const SocpStructure& s, const std::vector<Household>& households);
 
 /// Limits the model enforces this solve, per internal node / branch. Start from the case's
 /// limits (`effective_limits_from`); the re-check rounds tighten them.
