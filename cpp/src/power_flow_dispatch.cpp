@@ -1,4 +1,5 @@
 // Method choice (auto | sweep | newton), the auto fallback and the cross-check of the engines.
+#include <cstdio>
 #include <cmath>
 #include <limits>
 
@@ -9,6 +10,14 @@
 
 namespace dercoord {
 namespace {
+
+/// A |dV| in the reason text: std::to_string would print 1e-13 as 0.000000.
+std::string scientific(double x) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.2e", x);
+  return buf;
+}
+
 
 constexpr double kDegToRad = 0.017453292519943295;
 const char* const kSweepNeeds = "the backward-forward sweep (power-flow method \"sweep\")";
@@ -79,7 +88,7 @@ void cross_check(const Network& net, const Eigen::Ref<const VectorXd>& p,
   }
   r.verify_max_dv_pu = max_dv_pu(r.vm_pu, r.va_deg, check.vm_pu, check.va_deg);
   r.method_reason += "; verify: " + to_string(other) + " agrees within max |dV| " +
-                     std::to_string(r.verify_max_dv_pu) + " pu";
+                     scientific(r.verify_max_dv_pu) + " pu";
 }
 
 /// Row t of a batch from a single-step result (a step the auto fallback re-solved).
@@ -161,7 +170,7 @@ void cross_check_batch(const Network& net, const Eigen::Ref<const RowMatrixXd>& 
     ++compared;
   }
   r.method_reason += "; verify: " + to_string(other) + " on " + std::to_string(compared) + " of " +
-                     std::to_string(p.rows()) + " steps, max |dV| " + std::to_string(worst) +
+                     std::to_string(p.rows()) + " steps, max |dV| " + scientific(worst) +
                      " pu";
 }
 

@@ -39,7 +39,8 @@ class PowerFlowNotConverged(Error):
 
 
 def power_flow(case, *, p_kw=None, q_kvar=None, tol_pu: float = 1e-10,
-               max_iter: int = 100) -> PowerFlowResult:
+               max_iter: int = 100, method: str | None = None,
+               verify: bool | None = None) -> PowerFlowResult:
     """Solve one power flow.
 
     Parameters
@@ -54,6 +55,11 @@ def power_flow(case, *, p_kw=None, q_kvar=None, tol_pu: float = 1e-10,
         Convergence tolerance on the largest voltage update (pu).
     max_iter : int, default 100
         Iteration cap.
+    method : {"auto", "sweep", "newton"}, optional
+        Default: the case's ``power_flow.method`` ("auto": sweep on radial grids with Newton as
+        fallback, Newton on meshed ones). ``result.method`` says which ran and why.
+    verify : bool, optional
+        Also solve with the other engine and report ``result.verify_max_dv_pu``.
 
     Returns
     -------
@@ -61,12 +67,14 @@ def power_flow(case, *, p_kw=None, q_kvar=None, tol_pu: float = 1e-10,
     """
     case = as_case(case)
     p_kw, q_kvar = _node_vectors(case, p_kw, q_kvar)
-    core = case.handle.power_flow(p_kw, q_kvar, tol_pu=tol_pu, max_iter=max_iter)
+    core = case.handle.power_flow(p_kw, q_kvar, tol_pu=tol_pu, max_iter=max_iter,
+                                  method=method, verify=verify)
     return PowerFlowResult(core, case)
 
 
 def power_flow_batch(case, p_kw, q_kvar, *, tol_pu: float = 1e-10, max_iter: int = 100,
-                     index=None) -> PowerFlowBatchResult:
+                     index=None, method: str | None = None,
+                     verify: bool | None = None) -> PowerFlowBatchResult:
     """Solve many steps of one network in one call (each step starts from the previous one).
 
     Parameters
@@ -78,6 +86,8 @@ def power_flow_batch(case, p_kw, q_kvar, *, tol_pu: float = 1e-10, max_iter: int
     max_iter : int, default 100
     index : array_like, optional
         Row labels (e.g. time stamps) for the frames; default ``0 ... steps-1``.
+    method, verify
+        As for :func:`power_flow`.
 
     Returns
     -------
@@ -85,7 +95,8 @@ def power_flow_batch(case, p_kw, q_kvar, *, tol_pu: float = 1e-10, max_iter: int
     """
     case = as_case(case)
     p_kw, q_kvar = _step_matrices(case, p_kw, q_kvar)
-    core = case.handle.power_flow_batch(p_kw, q_kvar, tol_pu=tol_pu, max_iter=max_iter)
+    core = case.handle.power_flow_batch(p_kw, q_kvar, tol_pu=tol_pu, max_iter=max_iter,
+                                        method=method, verify=verify)
     return PowerFlowBatchResult(core, case, index)
 
 
@@ -182,6 +193,10 @@ class PowerFlowResult:
     q_slack_kvar = property(lambda self: float(self.core.q_slack_kvar), doc="Slack Q (kvar).")
     violations = property(lambda self: list(self.core.violations),
                           doc="(kind, element, id, value, limit) tuples.")
+    method = property(lambda self: self.core.method, doc="Engine that ran: sweep or newton.")
+    method_reason = property(lambda self: self.core.method_reason, doc="Why that engine ran.")
+    verify_max_dv_pu = property(lambda self: float(self.core.verify_max_dv_pu),
+                                doc="Largest |dV| against the other engine (pu); NaN if not run.")
 
     def _require_converged(self, table: str) -> None:
         if not self.converged:
