@@ -35,7 +35,9 @@ target_link_libraries(dercoord_core PUBLIC Eigen3::Eigen nlohmann_json::nlohmann
 dercoord_set_warnings(dercoord_core)
 # Complex arithmetic without the C99 inf/nan recovery calls (__muldc3/__divdc3): the sweep's
 # values are finite by construction (checked every iteration), and this halves its cost.
-if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+include(CheckCXXCompilerFlag)
+check_cxx_compiler_flag(-fcx-limited-range DERCOORD_HAVE_CX_LIMITED_RANGE)  # clang 14 lacks it
+if(DERCOORD_HAVE_CX_LIMITED_RANGE)
   target_compile_options(dercoord_core PRIVATE -fcx-limited-range)
 endif()
 
@@ -63,4 +65,11 @@ endif()
 if(DERCOORD_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
+endif()
+
+# Sanitizers and fuzzers (cmake/dercoord_sanitizers.cmake), applied once every target exists.
+include(cmake/dercoord_sanitizers.cmake)
+dercoord_apply_sanitizers(dercoord_core dercoord_cli dercoord_cpp_tests)
+if(DERCOORD_BUILD_FUZZERS)
+  add_subdirectory(fuzz)
 endif()

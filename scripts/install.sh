@@ -13,7 +13,8 @@ $SUDO apt-get update -qq
 $SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
   build-essential cmake ninja-build pkg-config git \
   libeigen3-dev coinor-libipopt-dev libsuitesparse-dev nlohmann-json3-dev libgtest-dev \
-  python3 python3-dev python3-venv python3-pip > /dev/null
+  python3 python3-dev python3-venv python3-pip \
+  clang libclang-rt-14-dev > /dev/null
 
 if [[ ! -x .venv/bin/python ]]; then python3 -m venv .venv; fi
 .venv/bin/python -m pip install -q --upgrade pip
