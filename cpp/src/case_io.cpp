@@ -347,6 +347,9 @@ Case read_case_fields(const json& j) {
 // Parsing. nlohmann keeps the last of duplicate keys silently; a case with two `r_ohm` is
 // ambiguous, so a parser callback tracks the JSON path and rejects them.
 
+/// Deepest nesting of arrays and objects a case document may have.
+constexpr std::size_t kMaxJsonNesting = 64;
+
 class DuplicateKeyCheck {
  public:
   bool operator()(int /*depth*/, json::parse_event_t event, json& parsed) {
@@ -375,6 +378,12 @@ class DuplicateKeyCheck {
   }
   void enter(bool is_array) {
     next_element();
+    // Deeper documents are refused here, while they are parsed: nlohmann copies and destroys
+    // values recursively, and a million nested arrays overflow the stack.
+    if (frames_.size() >= kMaxJsonNesting)
+      throw InputError(path_of_top().empty() ? "<input>" : path_of_top(),
+                       "nested deeper than " + std::to_string(kMaxJsonNesting) +
+                           " levels (a case needs at most 5)");
     frames_.push_back(Frame{is_array, 0, {}, {}});
   }
   void on_key(const std::string& key) {

@@ -420,15 +420,42 @@ def _first_duplicate_key(value: Any, parts: List[Union[str, int]]) -> Optional[s
     return None
 
 
+#: Deepest nesting of arrays and objects a case document may have (as the C++ reader).
+MAX_JSON_NESTING = 64
+
+
+def _nesting_depth(value: Any) -> int:
+    """Depth of nested lists/dicts, without recursion (a hostile document may be deep)."""
+    deepest, stack = 0, [(value, 0)]
+    while stack:
+        item, depth = stack.pop()
+        if isinstance(item, dict):
+            children = item.values()
+        elif isinstance(item, list):
+            children = item
+        else:
+            continue
+        deepest = max(deepest, depth + 1)
+        if deepest > MAX_JSON_NESTING:
+            return deepest
+        stack.extend((child, depth + 1) for child in children)
+    return deepest
+
+
 def _parse_json(text: str, source: str) -> Any:
+    too_deep = f"nested deeper than {MAX_JSON_NESTING} levels (a case needs at most 5)"
     try:
         value = json.loads(text, object_pairs_hook=_object_hook, parse_constant=_reject_constant,
                            parse_float=_finite_float)
+    except RecursionError:
+        raise _input_error([(source, too_deep)]) from None
     except json.JSONDecodeError as e:
         raise _input_error([(source, f"parse error at line {e.lineno}, column {e.colno}: {e.msg}")]) from None
     except _NotJson as e:
         line, column = _position(text, e.token)
         raise _input_error([(source, f"parse error at line {line}, column {column}: {e.reason}")]) from None
+    if _nesting_depth(value) > MAX_JSON_NESTING:
+        raise _input_error([(source, too_deep)])
     duplicate = _first_duplicate_key(value, [])
     if duplicate:
         raise _input_error([(duplicate, "duplicate key")])
