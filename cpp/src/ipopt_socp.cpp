@@ -1,6 +1,7 @@
 #include "dercoord/ipopt_socp.hpp"
 
 #include <algorithm>
+#include <mutex>
 #include <exception>
 
 #include "IpIpoptApplication.hpp"
@@ -126,6 +127,12 @@ void set_options(Ipopt::IpoptApplication& app, const IpoptSettings& settings, do
   o.SetNumericValue("obj_scaling_factor", obj_scale);
 }
 
+/// The one lock around MUMPS (see solve_socp).
+std::mutex& mumps_mutex() {
+  static std::mutex m;
+  return m;
+}
+
 }  // namespace
 
 SocpSolution solve_socp(const SocpStructure& structure, const SocpStepData& data,
@@ -142,7 +149,12 @@ SocpSolution solve_socp(const SocpStructure& structure, const SocpStepData& data
       return out;
     }
     Ipopt::SmartPtr<Ipopt::TNLP> tnlp = new SocpTnlp(structure, data, out);
+    // Debian's sequential MUMPS keeps Fortran module state: two solves at once corrupt each
+    // other's memory (seen as "PB allocation in DMUMPS_LOAD_INIT" and heap aborts), so solves
+    // are serialised process-wide. Power flows and everything else still run in parallel.
+    std::unique_lock<std::mutex> lock(mumps_mutex());
     const Ipopt::ApplicationReturnStatus rc = app->OptimizeTNLP(tnlp);
+    lock.unlock();
     out.ipopt_status = static_cast<int>(rc);
     out.status = solve_status_from_ipopt(out.ipopt_status);
     if (Ipopt::IsValid(app->Statistics())) out.iterations = app->Statistics()->IterationCount();
