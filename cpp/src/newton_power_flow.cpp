@@ -264,7 +264,10 @@ struct NewtonSolver::Impl {
       fill_jacobian(v_pu);
       if (!factorize() || !klu.solve_in_place(rhs.data(), n_unknowns)) break;
       last_change = update(v_pu);
-      if (!plausible()) break;
+      if (!plausible()) {
+        ++out.iterations;  // the update that left the plausible range counts as an iteration
+        break;
+      }
     }
     out.status = PowerFlowStatus::Diverged;
     return out;

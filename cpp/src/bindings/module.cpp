@@ -74,7 +74,12 @@ PowerFlowOptions pf_options(const CaseHandle& h, py::object tol_pu, py::object m
                             py::object method, py::object verify) {
   PowerFlowOptions opt = h.case_.power_flow;
   if (!tol_pu.is_none()) opt.tol_pu = tol_pu.cast<double>();
-  if (!max_iter.is_none()) opt.max_iter = max_iter.cast<int>();
+  if (!max_iter.is_none()) {
+    // An explicit check: pybind11's cast of 1.5 to int fails with an opaque RuntimeError.
+    if (!py::isinstance<py::int_>(max_iter))
+      throw InputError("power_flow.max_iter", "must be an integer");
+    opt.max_iter = max_iter.cast<int>();
+  }
   if (!method.is_none()) opt.method = parse_power_flow_method(method.cast<std::string>(), "method");
   if (!verify.is_none()) opt.verify = verify.cast<bool>();
   return opt;

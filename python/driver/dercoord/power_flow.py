@@ -109,13 +109,22 @@ def as_case(case) -> Case:
     raise TypeError(f"expected a dercoord.case.Case or a case dict, got {type(case).__name__}")
 
 
+def _real_array(where: str, name: str, values) -> np.ndarray:
+    """float64, C-contiguous; complex input is refused (casting would drop the imaginary part)."""
+    array = np.asarray(values)
+    if np.iscomplexobj(array):
+        raise InputError(f"{where}: {name} is complex; pass active power (kW) and reactive "
+                         f"power (kvar) as two real arrays")
+    return np.ascontiguousarray(array, dtype=np.float64)
+
+
 def _node_vectors(case: Case, p_kw, q_kvar):
     if p_kw is None and q_kvar is None:
         return None, None
     if p_kw is None or q_kvar is None:
         raise InputError("power_flow: pass both p_kw and q_kvar, or neither")
     n_nodes = case.handle.n_nodes
-    vectors = [np.ascontiguousarray(v, dtype=np.float64) for v in (p_kw, q_kvar)]
+    vectors = [_real_array("power_flow", name, v) for name, v in (("p_kw", p_kw), ("q_kvar", q_kvar))]
     for name, vector in zip(("p_kw", "q_kvar"), vectors):
         if vector.shape != (n_nodes,):
             raise InputError(f"power_flow: {name} has shape {vector.shape}, expected "
@@ -125,7 +134,8 @@ def _node_vectors(case: Case, p_kw, q_kvar):
 
 def _step_matrices(case: Case, p_kw, q_kvar):
     n_nodes = case.handle.n_nodes
-    matrices = [np.ascontiguousarray(m, dtype=np.float64) for m in (p_kw, q_kvar)]
+    matrices = [_real_array("power_flow_batch", name, m)
+                for name, m in (("p_kw", p_kw), ("q_kvar", q_kvar))]
     for name, matrix in zip(("p_kw", "q_kvar"), matrices):
         if matrix.ndim != 2 or matrix.shape[1] != n_nodes:
             raise InputError(f"power_flow_batch: {name} has shape {matrix.shape}, expected "
