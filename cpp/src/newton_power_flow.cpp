@@ -295,20 +295,10 @@ void injections_pu(const Network& net, const Vec& p_kw, const Vec& q_kvar, Vecto
     s_pu[k] = Complex(p_kw[order[k]], q_kvar[order[k]]) * (1e-3 / kBaseMva);
 }
 
-/// One branch at a solution, in the element's own orientation (from_node / hv_node first).
-struct BranchFlow {
-  double i_from_a, i_to_a, loading_percent;
-  Complex s_from_pu, s_to_pu;  // power into the branch at each end
-};
-
-BranchFlow branch_flow(const BranchPu& br, const TwoPort& y, const VectorXc& v_pu) {
+/// One branch's ends from the bus voltages through its two-port admittance.
+detail::BranchEnds branch_flow(const BranchPu& br, const TwoPort& y, const VectorXc& v_pu) {
   const Complex vf = v_pu[br.from], vt = v_pu[br.to];
-  const Complex i_f = y.ff * vf + y.ft * vt, i_t = y.tf * vf + y.tt * vt;
-  const double i_f_a = std::abs(i_f) * br.i_base_from_a, i_t_a = std::abs(i_t) * br.i_base_to_a;
-  const double loading = 100.0 * std::max(i_f_a / br.i_max_from_a, i_t_a / br.i_max_to_a);
-  const Complex s_f = vf * std::conj(i_f), s_t = vt * std::conj(i_t);
-  if (br.reversed) return {i_t_a, i_f_a, loading, s_t, s_f};
-  return {i_f_a, i_t_a, loading, s_f, s_t};
+  return detail::branch_ends(br, vf, vt, y.ff * vf + y.ft * vt, y.tf * vf + y.tt * vt);
 }
 
 /// Node arrays (NetworkData order); the angles are unwrapped (theta itself, not arg(V)).
@@ -356,20 +346,12 @@ void fill_result(const Network& net, const std::vector<TwoPort>& ports,
   r.vm_pu.resize(n);
   r.va_deg.resize(n);
   node_values(net, v_pu, unwrapped_angles_rad(solver, v_pu), r.vm_pu, r.va_deg);
-  for (VectorXd* v : {&r.i_from_a, &r.i_to_a, &r.loading_percent, &r.p_from_kw, &r.q_from_kvar,
-                      &r.p_to_kw, &r.q_to_kvar})
-    v->resize(nb);
+  detail::size_branch_arrays(r, nb);
   Complex losses(0.0, 0.0);
   for (Index e = 0; e < nb; ++e) {
     const Index b = net.branch_of_element()[e];
-    const BranchFlow f = branch_flow(net.branches()[b], ports[b], v_pu);
-    r.i_from_a[e] = f.i_from_a;
-    r.i_to_a[e] = f.i_to_a;
-    r.loading_percent[e] = f.loading_percent;
-    r.p_from_kw[e] = f.s_from_pu.real() * 1000.0 * kBaseMva;
-    r.q_from_kvar[e] = f.s_from_pu.imag() * 1000.0 * kBaseMva;
-    r.p_to_kw[e] = f.s_to_pu.real() * 1000.0 * kBaseMva;
-    r.q_to_kvar[e] = f.s_to_pu.imag() * 1000.0 * kBaseMva;
+    const detail::BranchEnds f = branch_flow(net.branches()[b], ports[b], v_pu);
+    detail::store_branch(r, e, f);
     losses += f.s_from_pu + f.s_to_pu;
   }
   const Complex slack = slack_power_pu(net, ports, v_pu, s_pu);
@@ -386,12 +368,8 @@ void fill_batch_row(const Network& net, const std::vector<TwoPort>& ports,
   double losses = 0.0;
   for (Index e = 0; e < net.n_branches(); ++e) {
     const Index b = net.branch_of_element()[e];
-    const BranchFlow f = branch_flow(net.branches()[b], ports[b], v_pu);
-    r.loading_percent(t, e) = f.loading_percent;
-    r.i_from_a(t, e) = f.i_from_a;
-    r.i_to_a(t, e) = f.i_to_a;
-    r.p_from_kw(t, e) = f.s_from_pu.real() * 1000.0 * kBaseMva;
-    r.q_from_kvar(t, e) = f.s_from_pu.imag() * 1000.0 * kBaseMva;
+    const detail::BranchEnds f = branch_flow(net.branches()[b], ports[b], v_pu);
+    detail::store_branch(r, t, e, f);
     losses += (f.s_from_pu + f.s_to_pu).real();
   }
   r.p_slack_kw[t] = slack_power_pu(net, ports, v_pu, s_pu).real() * 1000.0 * kBaseMva;

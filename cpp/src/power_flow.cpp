@@ -145,22 +145,10 @@ SweepOutcome sweep(const Network& net, SweepWork& w, const PowerFlowOptions& opt
   return out;
 }
 
-/// Quantities of one branch in the element's own orientation (from_node / hv_node first).
-struct BranchState {
-  double i_from_a, i_to_a, loading_percent;
-  Complex s_from_pu, s_to_pu;  // power into the branch at each end
-};
-
-BranchState branch_state(const BranchPu& br, Index b, const SweepWork& w) {
-  const Complex i_to_node = w.draw_pu[br.to];  // current delivered into the far node
-  const Complex s_from = w.v_pu[br.from] * std::conj(w.i_from_pu[b]);
-  const Complex s_to = -w.v_pu[br.to] * std::conj(i_to_node);
-  const double i_near_a = magnitude(w.i_from_pu[b]) * br.i_base_from_a;
-  const double i_far_a = magnitude(i_to_node) * br.i_base_to_a;
-  const double loading =
-      100.0 * std::max(i_near_a / br.i_max_from_a, i_far_a / br.i_max_to_a);
-  if (br.reversed) return {i_far_a, i_near_a, loading, s_to, s_from};
-  return {i_near_a, i_far_a, loading, s_from, s_to};
+/// One branch's ends from the sweep's currents: i_from_pu leaves the from node into the branch,
+/// draw_pu[to] leaves the branch into the far node.
+detail::BranchEnds branch_state(const BranchPu& br, Index b, const SweepWork& w) {
+  return detail::branch_ends(br, w.v_pu[br.from], w.v_pu[br.to], w.i_from_pu[b], -w.draw_pu[br.to]);
 }
 
 }  // namespace
@@ -197,22 +185,14 @@ PowerFlowResult solve_power_flow(const Network& net, const Eigen::Ref<const Vect
     r.vm_pu[pos] = magnitude(w.v_pu[k]);
     r.va_deg[pos] = angle_deg(w, k);
   }
-  for (VectorXd* v : {&r.i_from_a, &r.i_to_a, &r.loading_percent, &r.p_from_kw, &r.q_from_kvar,
-                      &r.p_to_kw, &r.q_to_kvar})
-    v->resize(nb);
+  detail::size_branch_arrays(r, nb);
   Complex losses(0.0, 0.0), slack(0.0, 0.0);
   const auto& element_of = net.branch_of_element();
   for (Index e = 0; e < nb; ++e) {
     const Index b = element_of[e];
     const BranchPu& br = net.branches()[b];
-    const BranchState st = branch_state(br, b, w);
-    r.i_from_a[e] = st.i_from_a;
-    r.i_to_a[e] = st.i_to_a;
-    r.loading_percent[e] = st.loading_percent;
-    r.p_from_kw[e] = st.s_from_pu.real() * 1000.0 * kBaseMva;
-    r.q_from_kvar[e] = st.s_from_pu.imag() * 1000.0 * kBaseMva;
-    r.p_to_kw[e] = st.s_to_pu.real() * 1000.0 * kBaseMva;
-    r.q_to_kvar[e] = st.s_to_pu.imag() * 1000.0 * kBaseMva;
+    const detail::BranchEnds st = branch_state(br, b, w);
+    detail::store_branch(r, e, st);
     losses += st.s_from_pu + st.s_to_pu;
     if (br.from == 0) slack += w.v_pu[0] * std::conj(w.i_from_pu[b]);
   }
@@ -238,12 +218,7 @@ void write_step(const Network& net, const SweepWork& w, PowerFlowBatchResult& r,
   for (Index e = 0; e < net.n_branches(); ++e) {
     const Index b = element_of[e];
     const BranchPu& br = net.branches()[b];
-    const BranchState st = branch_state(br, b, w);
-    r.loading_percent(t, e) = st.loading_percent;
-    r.i_from_a(t, e) = st.i_from_a;
-    r.i_to_a(t, e) = st.i_to_a;
-    r.p_from_kw(t, e) = st.s_from_pu.real() * 1000.0 * kBaseMva;
-    r.q_from_kvar(t, e) = st.s_from_pu.imag() * 1000.0 * kBaseMva;
+    detail::store_branch(r, t, e, branch_state(br, b, w));
     if (br.from == 0) slack += w.v_pu[0] * std::conj(w.i_from_pu[b]);
   }
   // Power balance: what the slack sends out plus every injection is lost in the branches.

@@ -1,6 +1,7 @@
 #pragma once
 // Input checks and result sizing shared by the Newton engine and the dispatch. The messages are
 // the sweep's own (power_flow.cpp), so a caller sees the same error whichever engine runs.
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <string>
@@ -71,6 +72,49 @@ inline void mark_step_not_converged(Eigen::Index t, PowerFlowBatchResult& r) {
                          &r.p_from_kw, &r.q_from_kvar})
     m->row(t).setConstant(nan);
   r.losses_kw[t] = r.p_slack_kw[t] = nan;
+}
+
+/// One branch at a solution, in the element's own orientation (from_node / hv_node first).
+struct BranchEnds {
+  double i_from_a, i_to_a, loading_percent;
+  Complex s_from_pu, s_to_pu;  // power into the branch at each end
+};
+
+/// A branch's ends from its terminal voltages and the currents flowing into it at each end
+/// (pu, in BranchPu's from -> to orientation), turned to the element's own orientation.
+inline BranchEnds branch_ends(const BranchPu& br, Complex v_from, Complex v_to,
+                              Complex i_into_from, Complex i_into_to) {
+  const double i_near_a = std::sqrt(std::norm(i_into_from)) * br.i_base_from_a;
+  const double i_far_a = std::sqrt(std::norm(i_into_to)) * br.i_base_to_a;
+  const double loading = 100.0 * std::max(i_near_a / br.i_max_from_a, i_far_a / br.i_max_to_a);
+  const Complex s_near = v_from * std::conj(i_into_from), s_far = v_to * std::conj(i_into_to);
+  if (br.reversed) return {i_far_a, i_near_a, loading, s_far, s_near};
+  return {i_near_a, i_far_a, loading, s_near, s_far};
+}
+
+inline void store_branch(PowerFlowResult& r, Index e, const BranchEnds& f) {
+  r.i_from_a[e] = f.i_from_a;
+  r.i_to_a[e] = f.i_to_a;
+  r.loading_percent[e] = f.loading_percent;
+  r.p_from_kw[e] = f.s_from_pu.real() * 1000.0 * kBaseMva;
+  r.q_from_kvar[e] = f.s_from_pu.imag() * 1000.0 * kBaseMva;
+  r.p_to_kw[e] = f.s_to_pu.real() * 1000.0 * kBaseMva;
+  r.q_to_kvar[e] = f.s_to_pu.imag() * 1000.0 * kBaseMva;
+}
+
+inline void store_branch(PowerFlowBatchResult& r, Eigen::Index t, Index e, const BranchEnds& f) {
+  r.loading_percent(t, e) = f.loading_percent;
+  r.i_from_a(t, e) = f.i_from_a;
+  r.i_to_a(t, e) = f.i_to_a;
+  r.p_from_kw(t, e) = f.s_from_pu.real() * 1000.0 * kBaseMva;
+  r.q_from_kvar(t, e) = f.s_from_pu.imag() * 1000.0 * kBaseMva;
+}
+
+/// Every branch array of a single result sized for `nb` branches.
+inline void size_branch_arrays(PowerFlowResult& r, Index nb) {
+  for (VectorXd* v : {&r.i_from_a, &r.i_to_a, &r.loading_percent, &r.p_from_kw, &r.q_from_kvar,
+                      &r.p_to_kw, &r.q_to_kvar})
+    v->resize(nb);
 }
 
 }  // namespace dercoord::detail
