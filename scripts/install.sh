@@ -23,5 +23,5 @@ if [[ ! -x .venv/bin/python ]]; then python3 -m venv .venv; fi
 echo "dercoord installed in $(pwd)/.venv (activate with: source .venv/bin/activate)"
 
 if [[ $run_default -eq 1 ]]; then
-  .venv/bin/dercoord scan
+  .venv/bin/dercoord simulate
 fi

@@ -38,6 +38,42 @@ def _scan(args: argparse.Namespace) -> int:
     return 0
 
 
+def _simulate(args: argparse.Namespace) -> int:
+    from dercoord.results import simulate
+
+    limits = {"v_min_pu": args.v_min, "v_max_pu": args.v_max,
+              "loading_max_percent": args.loading_max}
+    print(f"Simulating {args.grid or 'the default grid'}: 100 % PV / EV / heat pumps, year scan, "
+          f"then the {'worst winter day' if args.day is None else args.day} in closed loop ...",
+          flush=True)
+    summary = simulate(args.grid, day=args.day, start_hour=args.start, n_steps=args.steps,
+                       seed=args.seed, limits=limits, out_dir=args.out, validate=args.validate,
+                       figures=not args.no_figures, cache_dir=args.cache_dir)
+    timings = summary["timings_s"]
+    print(f"  grid {summary['grid']}, {summary['households']} households, window "
+          f"{summary['window']['start']} + {summary['window']['steps']} steps")
+    print(f"  year scan {timings['year_scan_power_flow_s']:.2f} s (power flow), closed loop "
+          f"{timings['loop_controlled_s']:.1f} s, total {timings['total_s']:.1f} s")
+    print(summary["kpi_markdown"])
+    if "validation_pandapower" in summary:
+        diff = summary["validation_pandapower"]["max_abs_diff"]
+        print(f"  pandapower re-run of the controlled window: max |dvm| {diff['vm_pu']:.2e} pu, "
+              f"max |dloading| lines {diff['line_loading_percent']:.2e} %, transformers "
+              f"{diff['trafo_loading_percent']:.2e} %")
+    out = Path(args.out)
+    print(f"  report: {out / 'summary.json'} (tables: {out}/*.csv)")
+    if not args.no_figures:
+        print(f"  figures: {out / 'figures'}/")
+    return 0
+
+
+def _add_limit_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--v-min", type=float, default=0.9, help="lower voltage limit (pu)")
+    parser.add_argument("--v-max", type=float, default=1.1, help="upper voltage limit (pu)")
+    parser.add_argument("--loading-max", type=float, default=100.0,
+                        help="branch loading limit (percent)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dercoord", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -49,6 +85,23 @@ def build_parser() -> argparse.ArgumentParser:
     scan.add_argument("--loading-max", type=float, default=100.0,
                       help="branch loading limit (percent)")
     scan.set_defaults(run=_scan)
+    sim = sub.add_parser("simulate", help="the case study: 100 %% penetration, year scan, "
+                         "closed-loop day with and without coordination, report and figures")
+    sim.add_argument("--grid", default=None,
+                     help="SimBench code (default: 1-LV-rural2--2-sw, see docs/scenario.md)")
+    sim.add_argument("--day", default=None,
+                     help="YYYY-MM-DD (default: the worst winter day of the year scan)")
+    sim.add_argument("--start", type=float, default=8.0, help="window start (hour of the day)")
+    sim.add_argument("--steps", type=int, default=96, help="window length (15-minute steps)")
+    sim.add_argument("--seed", type=int, default=0, help="seed of the EV and profile draws")
+    _add_limit_options(sim)
+    sim.add_argument("--out", default="out/simulate", help="output folder")
+    sim.add_argument("--validate", action="store_true",
+                     help="re-run the controlled window in pandapower and report the difference")
+    sim.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    sim.add_argument("--cache-dir", default=None,
+                     help="pickle cache for SimBench nets (a directory only you write to)")
+    sim.set_defaults(run=_simulate)
     return parser
 
 

@@ -1,0 +1,313 @@
+"""The paper's 100 % EV / heat-pump / PV scenario on an open grid (model.md sections 5 and 8).
+
+:func:`build_scenario` takes a SimBench LV grid (or any pandapower net with SimBench-style
+profiles) and gives every household (every pandapower load that is not itself a device) a PV
+system, an EV and a heat pump with a hot-water tank. SimBench's own device elements (heat-pump
+and EV loads, PV sgens, storages) are taken out of service: the scenario replaces them.
+
+Profiles (one row per 15-minute step of the profile year, one column per household):
+
+- base load: the load's own SimBench profile (``simbench.get_absolute_values``), kW / kvar;
+- PV: a SimBench PV shape (PV1 ... PV8, per unit of installed power) times ``pv_kw``;
+- heat pump: a SimBench shape (``Air_*`` / ``Soil_*``, per unit, peak 1) scaled so that its
+  yearly heat is ``hp_annual_heat_kwh`` at ``hp_cop`` (see docs/scenario.md for the numbers);
+- EV: :func:`ev_sessions` draws one session per day of a simulated window (arrival ~ Normal,
+  truncated so that an uncontrolled charge fits before the common departure).
+
+Every parameter is a field of :class:`ScenarioParameters`, the paper's values as defaults.
+"""
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from dercoord.case import Case
+from dercoord.importers.pandapower import from_pandapower
+
+#: Profile-name prefixes of SimBench loads that are devices, not households.
+DEVICE_LOAD_PREFIXES = ("Air", "Soil", "HLS", "APLS")
+#: Energy to heat one litre of water by one kelvin (kJ / (L K)).
+RHO_C_KJ_PER_L_K = 4.186
+#: The default grid of the case study (see docs/scenario.md for the choice).
+DEFAULT_GRID = "1-LV-rural2--2-sw"
+#: Steps per day at 15 minutes.
+STEPS_PER_DAY = 96
+
+
+def dutch_heat_demand_kwh(gas_m3_per_year: float = 1200.0, heating_share: float = 0.7,
+                          gas_kwh_per_m3: float = 8.79, boiler_efficiency: float = 0.9) -> float:
+    """Yearly heat (kWh_th) of a Dutch household from its gas use, as the paper derives it
+    (70 % of the gas for heating, Groningen gas 31.65 MJ/m3 = 8.79 kWh/m3, boiler 90 %)."""
+    return gas_m3_per_year * heating_share * gas_kwh_per_m3 * boiler_efficiency
+
+
+@dataclass
+class ScenarioParameters:
+    """Every number of the scenario; defaults are the paper's values (model.md section 5)."""
+
+    pv_kw: float = 4.5                   # installed PV per household (kWp)
+    pv_s_kva: float = 4.5                # PV inverter rating
+    pv_pf_min: float = 0.9
+    ev_s_kva: float = 3.68               # 230 V x 16 A
+    ev_efficiency: float = 0.9           # battery energy = 0.9 x grid energy
+    ev_need_kwh_per_day: float = 7.5     # grid-side energy per day
+    ev_pf_min: float = 0.9
+    ev_arrival_mean_h: float = 18.6      # ElaadNL home charging (ev2gym data)
+    ev_arrival_std_h: float = 3.6
+    hp_annual_heat_kwh: float = field(default_factory=dutch_heat_demand_kwh)  # 6,645 kWh_th
+    hp_cop: float = 3.0
+    hp_oversize: float = 1.2             # rated electrical power / peak of the yearly schedule
+    hp_pf: float = 0.95
+    tank_volume_base_l: float = 1000.0   # up to tank_base_heat_kw of heating power
+    tank_base_heat_kw: float = 5.0
+    tank_volume_l_per_kw_above: float = 200.0
+    tank_band_degc: float = 5.0
+    step_h: float = 0.25
+    seed: int = 0
+
+
+@dataclass
+class Scenario:
+    """A grid with its households' devices and yearly profiles (steps x households arrays)."""
+
+    grid: str
+    net: object                    # the pandapower net, device elements out of service
+    case: Case                     # households with their static device data
+    params: ScenarioParameters
+    time_index: pd.DatetimeIndex
+    household_ids: np.ndarray      # (H,)
+    node_position: np.ndarray      # (H,) position of each household's node in the node arrays
+    base_p_kw: np.ndarray          # (steps, H)
+    base_q_kvar: np.ndarray
+    pv_p_fore_kw: np.ndarray       # (steps, H)
+    hp_p_profile_kw: np.ndarray    # (steps, H) the heat pump's own schedule
+    hp_p_max_kw: np.ndarray        # (H,)
+    hp_heat_rated_kw: np.ndarray   # (H,) rated heating power = p_max x COP
+    tank_volume_l: np.ndarray      # (H,)
+    pv_profile_name: list
+    hp_profile_name: list
+
+    @property
+    def n_households(self) -> int:
+        return len(self.household_ids)
+
+    @property
+    def n_steps(self) -> int:
+        return len(self.time_index)
+
+    def node_matrix(self, per_household: np.ndarray) -> np.ndarray:
+        """Sum (steps x H) or (H,) household values into (steps x nodes) or (nodes,)."""
+        values = np.asarray(per_household, dtype=float)
+        out = np.zeros(values.shape[:-1] + (self.case.handle.n_nodes,))
+        np.add.at(out, (..., self.node_position), values)
+        return out
+
+
+@dataclass
+class EvSessions:
+    """One charging session per household per day of a window (steps relative to the window)."""
+
+    arrival_step: np.ndarray       # (days, H) first step the EV is plugged in
+    departure_step: np.ndarray     # (days, H) first step it is gone (the day's end)
+    day_start_step: np.ndarray     # (days,)
+    need_kwh: np.ndarray           # (days, H) grid-side energy to deliver
+    s_kva: float
+    efficiency: float
+
+    @property
+    def n_days(self) -> int:
+        return len(self.day_start_step)
+
+
+def is_device_load(profile_name) -> bool:
+    """Whether a SimBench load profile belongs to a device (heat pump, EV) and not a household."""
+    return isinstance(profile_name, str) and profile_name.startswith(DEVICE_LOAD_PREFIXES)
+
+
+def household_net(net):
+    """A copy of ``net`` with SimBench's device loads, sgens and storages out of service."""
+    net = copy.deepcopy(net)
+    if "profile" in net.load:
+        net.load.loc[net.load["profile"].map(is_device_load), "in_service"] = False
+    for table in ("sgen", "storage"):
+        if table in net and len(net[table]):
+            net[table]["in_service"] = False
+    return net
+
+
+def tank_volume_l(heat_rated_kw: np.ndarray, params: ScenarioParameters) -> np.ndarray:
+    """1000 L up to 5 kW of heating power, plus 200 L per kW above (model.md section 5)."""
+    above_kw = np.maximum(0.0, np.asarray(heat_rated_kw) - params.tank_base_heat_kw)
+    return params.tank_volume_base_l + params.tank_volume_l_per_kw_above * above_kw
+
+
+def tank_heat_capacity_kwh_per_degc(volume_l: np.ndarray) -> np.ndarray:
+    """rho c V in kWh per kelvin (4.186 kJ/(L K) / 3600 s/h)."""
+    return RHO_C_KJ_PER_L_K * np.asarray(volume_l, dtype=float) / 3600.0
+
+
+def scale_hp_shape_kw(shape: np.ndarray, params: ScenarioParameters) -> np.ndarray:
+    """Per-unit heat-pump shape -> electrical schedule (kW): yearly heat / COP over the year."""
+    annual_elec_kwh = params.hp_annual_heat_kwh / params.hp_cop
+    shape_kwh_per_unit = shape.sum(axis=0) * params.step_h
+    return shape * (annual_elec_kwh / np.where(shape_kwh_per_unit > 0, shape_kwh_per_unit, 1.0))
+
+
+def _pick_columns(frame: pd.DataFrame, names: list[str], n: int, rng: np.random.Generator):
+    chosen = [names[i] for i in rng.integers(0, len(names), size=n)]
+    return chosen, frame[chosen].to_numpy(float)
+
+
+def _shape_names(net, table: str, prefixes: tuple[str, ...], suffix: str = "") -> list[str]:
+    columns = [c for c in net.profiles[table].columns if c.startswith(prefixes)
+               and c.endswith(suffix)]
+    if not columns:
+        raise ValueError(f"net.profiles['{table}'] has no {prefixes} profile")
+    return sorted(columns)
+
+
+def _household_profile_names(net) -> tuple[list[str], list[str]]:
+    """The PV and heat-pump shapes the grid's SimBench data offers (all SimBench LV grids carry
+    PV shapes; heat-pump shapes come with the scenario-1/2 grids)."""
+    pv = _shape_names(net, "renewables", ("PV",))
+    hp = _shape_names(net, "load", ("Air_", "Soil_"), "_pload")
+    return pv, hp
+
+
+def build_scenario(grid: str = DEFAULT_GRID, params: ScenarioParameters | None = None, *,
+                   net=None, cache_dir=None, limits: dict | None = None) -> Scenario:
+    """The 100 % penetration scenario on SimBench grid ``grid`` (or on ``net``).
+
+    ``limits`` (v_min_pu, v_max_pu, loading_max_percent) go into the case; default 0.9 / 1.1 /
+    100 %. The PV and heat-pump shapes are drawn per household with ``params.seed``.
+    """
+    from dercoord.importers.simbench import absolute_profiles, load_simbench
+
+    params = params or ScenarioParameters()
+    source = load_simbench(grid, cache_dir=cache_dir) if net is None else net
+    net = household_net(source)
+    data = from_pandapower(net, name=grid)
+    data["limits"] = dict(limits or {"v_min_pu": 0.9, "v_max_pu": 1.1,
+                                     "loading_max_percent": 100.0})
+    rng = np.random.default_rng(params.seed)
+    loads = [h["id"] for h in data["households"]]
+    pv_names, hp_names = _household_profile_names(net)
+    pv_chosen, pv_shape = _pick_columns(net.profiles["renewables"], pv_names, len(loads), rng)
+    hp_chosen, hp_shape = _pick_columns(net.profiles["load"], hp_names, len(loads), rng)
+    hp_profile_kw = scale_hp_shape_kw(hp_shape, params)
+    hp_p_max_kw = params.hp_oversize * hp_profile_kw.max(axis=0)
+    heat_rated_kw = hp_p_max_kw * params.hp_cop
+    volume_l = tank_volume_l(heat_rated_kw, params)
+    _add_devices(data, params, hp_p_max_kw, volume_l, pv_chosen, hp_chosen)
+    case = Case.from_dict(data)
+    profiles = absolute_profiles(source)
+    base_p_kw = 1000.0 * profiles[("load", "p_mw")][loads].to_numpy(float)
+    base_q_kvar = 1000.0 * profiles[("load", "q_mvar")][loads].to_numpy(float)
+    scaling = net.load.loc[loads, "scaling"].fillna(1.0).to_numpy(float)
+    n_steps = len(base_p_kw)
+    return Scenario(
+        grid=grid, net=net, case=case, params=params,
+        time_index=pd.date_range("2016-01-01", periods=n_steps, freq="15min"),
+        household_ids=np.asarray(case.handle.household_ids),
+        node_position=np.asarray(case.handle.household_node_positions),
+        base_p_kw=base_p_kw * scaling, base_q_kvar=base_q_kvar * scaling,
+        pv_p_fore_kw=np.clip(pv_shape, 0.0, 1.0) * params.pv_kw,
+        hp_p_profile_kw=hp_profile_kw, hp_p_max_kw=hp_p_max_kw, hp_heat_rated_kw=heat_rated_kw,
+        tank_volume_l=volume_l, pv_profile_name=pv_chosen, hp_profile_name=hp_chosen)
+
+
+def _add_devices(data: dict, params: ScenarioParameters, hp_p_max_kw: np.ndarray,
+                 volume_l: np.ndarray, pv_names: list[str], hp_names: list[str]) -> None:
+    for i, household in enumerate(data["households"]):
+        household["pv"] = {"s_kva": params.pv_s_kva, "pf_min": params.pv_pf_min}
+        household["ev"] = {"s_kva": params.ev_s_kva, "pf_min": params.ev_pf_min}
+        household["hp"] = {"p_max_kw": round(float(hp_p_max_kw[i]), 6), "pf": params.hp_pf,
+                           "temp_band_degc": params.tank_band_degc}
+        household.setdefault("meta", {})["scenario"] = {
+            "pv_profile": pv_names[i], "hp_profile": hp_names[i],
+            "tank_volume_l": float(volume_l[i])}
+
+
+# --------------------------------------------------------------------------------- EV sessions
+
+
+def ev_charge_duration_h(params: ScenarioParameters) -> float:
+    """Hours of uncontrolled (full-power) charging for the daily need."""
+    return params.ev_need_kwh_per_day / params.ev_s_kva
+
+
+def ev_sessions(params: ScenarioParameters, n_households: int, n_steps: int,
+                start_hour: float, rng: np.random.Generator | None = None) -> EvSessions:
+    """One session per household per day of a window of ``n_steps`` starting at ``start_hour``.
+
+    Each day-window (96 steps, the last one possibly shorter) ends with the common departure.
+    Arrival (clock hour) ~ Normal(mean, std), truncated (by redrawing) to the day-window minus the
+    time a full-power charge takes, so that every EV can be full without control. A day-window
+    shorter than one full charge delivers what fits at 90 % of the rating.
+    """
+    rng = np.random.default_rng(params.seed) if rng is None else rng
+    day_starts = np.arange(0, n_steps, STEPS_PER_DAY)
+    day_ends = np.minimum(day_starts + STEPS_PER_DAY, n_steps)
+    charge_steps = math.ceil(ev_charge_duration_h(params) / params.step_h)
+    arrival = np.zeros((len(day_starts), n_households), dtype=np.int64)
+    need_kwh = np.full(arrival.shape, params.ev_need_kwh_per_day)
+    for d, (first, end) in enumerate(zip(day_starts, day_ends)):
+        latest_offset = (end - first) - charge_steps
+        if latest_offset < 0:
+            need_kwh[d] = 0.9 * params.ev_s_kva * (end - first) * params.step_h
+            latest_offset = 0
+        offsets = _arrival_offsets_steps(params, n_households, start_hour, latest_offset, rng)
+        arrival[d] = first + offsets
+    departure = np.repeat(day_ends[:, None], n_households, axis=1)
+    return EvSessions(arrival, departure, day_starts, need_kwh, params.ev_s_kva,
+                      params.ev_efficiency)
+
+
+def _arrival_offsets_steps(params: ScenarioParameters, n: int, start_hour: float,
+                           latest_offset_steps: int, rng: np.random.Generator) -> np.ndarray:
+    """Arrival steps after the day-window start, Normal in clock hours, redrawn until they fall
+    in [0, latest_offset_steps]."""
+    offsets = np.full(n, -1, dtype=np.int64)
+    for _ in range(1000):
+        todo = (offsets < 0) | (offsets > latest_offset_steps)
+        if not todo.any():
+            break
+        clock_h = rng.normal(params.ev_arrival_mean_h, params.ev_arrival_std_h, todo.sum())
+        hours_after_start = np.mod(clock_h - start_hour, 24.0)
+        offsets[todo] = np.ceil(hours_after_start / params.step_h - 1e-9).astype(np.int64)
+    return np.clip(offsets, 0, latest_offset_steps)
+
+
+def uncontrolled_ev_kw(sessions: EvSessions, n_steps: int, step_h: float) -> np.ndarray:
+    """(steps, H) EV power without control: full power from arrival until the need is met."""
+    n_households = sessions.arrival_step.shape[1]
+    p_kw = np.zeros((n_steps, n_households))
+    full_steps = sessions.need_kwh / (sessions.s_kva * step_h)
+    for d in range(sessions.n_days):
+        whole = np.floor(full_steps[d] + 1e-12).astype(np.int64)
+        rest_kw = (full_steps[d] - whole) * sessions.s_kva
+        for j in range(n_households):
+            a = sessions.arrival_step[d, j]
+            stop = min(a + whole[j], sessions.departure_step[d, j])
+            p_kw[a:stop, j] = sessions.s_kva
+            if stop < sessions.departure_step[d, j] and rest_kw[j] > 1e-12:
+                p_kw[stop, j] = rest_kw[j]
+    return p_kw
+
+
+# ------------------------------------------------------------------------------- injections
+
+
+def uncontrolled_injections(scenario: Scenario, rows: slice, ev_p_kw: np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """Node injections (steps x nodes, generation positive) with every device at its schedule:
+    PV at its forecast (q = 0), EV at ``ev_p_kw`` (q = 0), heat pump at its profile and pf."""
+    tan_hp = math.tan(math.acos(scenario.params.hp_pf))
+    hp_kw = scenario.hp_p_profile_kw[rows]
+    p_kw = scenario.pv_p_fore_kw[rows] - scenario.base_p_kw[rows] - ev_p_kw - hp_kw
+    q_kvar = -scenario.base_q_kvar[rows] - hp_kw * tan_hp
+    return scenario.node_matrix(p_kw), scenario.node_matrix(q_kvar)

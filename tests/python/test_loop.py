@@ -1,0 +1,95 @@
+"""The closed loop on a small SimBench grid at 100 % PV / EV / heat-pump penetration.
+
+1-LV-rural1--2-sw (13 households) is stiff: at 100 % penetration its worst winter day stays
+above 1.003 pu and below 57 % loading. Its limits are tightened (v_min 1.006 pu, loading 50 %)
+so that the uncontrolled day violates both, and the controlled day must then show, in the power
+flow of what was implemented: no violation at any step, every EV full at departure, every tank
+within its 5 degC band. The run takes ~10 s.
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dercoord.kpis import window_kpis
+from dercoord.loop import LoopOptions, run_window, step_case_dict, worst_winter_window, year_scan
+from dercoord.results import write_results
+from dercoord.scenario import build_scenario
+
+CODE = "1-LV-rural1--2-sw"
+LIMITS = {"v_min_pu": 1.006, "v_max_pu": 1.1, "loading_max_percent": 50.0}
+
+
+@pytest.fixture(scope="module")
+def day(simbench_grid):
+    scenario = build_scenario(CODE, net=simbench_grid(CODE).fresh_net(), limits=LIMITS)
+    scan, _ = year_scan(scenario)
+    window = worst_winter_window(scan, scenario)
+    uncontrolled = run_window(scenario, window, LoopOptions(control=False, progress=False))
+    controlled = run_window(scenario, window, LoopOptions(control=True, progress=False))
+    return scenario, scan, uncontrolled, controlled
+
+
+def test_scenario_has_every_device_in_every_household(day):
+    scenario = day[0]
+    households = scenario.case.data["households"]
+    assert len(households) == 13
+    assert all({"pv", "ev", "hp"} <= set(h) for h in households)
+    assert scenario.pv_p_fore_kw.max() <= 4.5
+    assert (scenario.hp_p_profile_kw <= scenario.hp_p_max_kw + 1e-12).all()
+    yearly_heat_kwh = scenario.hp_p_profile_kw.sum(axis=0) * 0.25 * scenario.params.hp_cop
+    assert yearly_heat_kwh == pytest.approx(scenario.params.hp_annual_heat_kwh)
+
+
+def test_window_is_a_winter_day_from_eight(day):
+    scenario, _, _, controlled = day
+    start = controlled.time_index[0]
+    assert start.month in (12, 1, 2) and start.hour == 8 and len(controlled.time_index) == 96
+
+
+def test_without_control_the_day_violates_the_limits(day):
+    grid = window_kpis(day[2])["grid"]
+    assert grid["under_voltage_steps"] > 0
+    assert grid["overloading_steps"] > 0
+
+
+def test_with_control_no_violation_and_users_satisfied(day):
+    scenario, _, _, controlled = day
+    kpis = window_kpis(controlled)
+    assert len(controlled.steps) == 96  # every step recorded
+    assert kpis["coordination"]["coordinated_steps"] > 0
+    assert kpis["grid"]["violating_steps"] == 0
+    assert kpis["grid"]["min_vm_pu"] >= LIMITS["v_min_pu"] - 1e-6
+    assert kpis["grid"]["max_loading_percent"] <= LIMITS["loading_max_percent"] + 1e-4
+    assert kpis["grid"]["not_converged_steps"] == 0
+    assert kpis["devices"]["evs_full_at_departure"] == kpis["devices"]["ev_sessions"] == 13
+    assert kpis["devices"]["tank_max_abs_dev_degc"] <= 5.0
+    assert kpis["devices"]["ev_energy_delivered_kwh"] == pytest.approx(13 * 7.5, abs=1e-4)
+
+
+def test_reported_state_is_the_power_flow_of_the_set_points(day):
+    scenario, _, _, controlled = day
+    k = int(np.flatnonzero(controlled.steps["coordinated"].to_numpy())[0])
+    hh = controlled.households
+    p_kw = hh["pv_p_kw"][k] - hh["p_load_kw"][k] - hh["ev_p_kw"][k] - hh["hp_p_kw"][k]
+    q_kvar = hh["pv_q_kvar"][k] + hh["ev_q_kvar"][k] - hh["hp_q_kvar"][k] - hh["q_load_kvar"][k]
+    pf = scenario.case.handle.power_flow(scenario.node_matrix(p_kw), scenario.node_matrix(q_kvar))
+    np.testing.assert_allclose(controlled.vm_pu[k], pf.vm_pu, atol=1e-12)
+
+
+def test_step_case_is_valid_json_case(day):
+    scenario, _, _, controlled = day
+    plan = {name: controlled.households[name][50] for name in controlled.households}
+    data = step_case_dict(scenario, {**plan, "t": 51, "t_max": 96})
+    assert data["step"] == {"t": 51, "t_max": 96}
+    assert json.loads(json.dumps(data))["households"][0]["ev"]["s_kva"] == 3.68
+
+
+def test_results_folder(day, tmp_path):
+    _, _, uncontrolled, controlled = day
+    paths = write_results(uncontrolled, controlled, tmp_path)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["controlled"]["grid"]["violating_steps"] == 0
+    assert (tmp_path / "households_controlled.csv").exists() and len(paths) == 9
