@@ -128,9 +128,14 @@ def test_long_calls_release_the_gil(which):
     handle = _core.CaseHandle.from_json(json.dumps(ev_feeder(16, 5)))
     p, q = handle.scheduled_injections()
     n_calls = 2
+    # A batch long enough to tell (>= ~0.1 s) however fast this machine is: time a small one
+    # and scale the number of steps from it.
+    started = time.perf_counter()
+    handle.power_flow_batch(np.tile(p, (1000, 1)), np.tile(q, (1000, 1)))
+    steps = int(1000 * max(1.0, 0.1 / max(time.perf_counter() - started, 1e-6)))
+    big_p, big_q = np.tile(p, (steps, 1)), np.tile(q, (steps, 1))
     long_calls = {
-        "power_flow_batch": lambda: [handle.power_flow_batch(np.tile(p, (10000, 1)),
-                                                             np.tile(q, (10000, 1)))
+        "power_flow_batch": lambda: [handle.power_flow_batch(big_p, big_q)
                                      for _ in range(n_calls)],
         "run_step": lambda: [_core.run_step(handle) for _ in range(n_calls)],
     }
