@@ -36,6 +36,9 @@ class ReusingKlu : public Eigen::KLU<SparseMatrixXd> {
     // A connected network's Jacobian is irreducible: the block triangular search finds one
     // block and costs time on every factorisation.
     kluCommon().btf = 0;
+    // No row scaling: a power-flow Jacobian in per-unit is already well balanced, and KLU
+    // would recompute the scale factors at every refactorisation (12 % of a batch step).
+    kluCommon().scale = 0;
   }
   /// Numeric factorisation with the previous pivots; false if KLU refuses (then factorize()).
   bool refactorize(SparseMatrixXd& j) {
@@ -306,7 +309,7 @@ template <typename VmRow, typename VaRow>
 void node_values(const Network& net, const VectorXc& v_pu, const VectorXd& va_rad, VmRow&& vm,
                  VaRow&& va) {
   for (Index k = 0; k < net.n_nodes(); ++k) {
-    vm[net.order()[k]] = std::abs(v_pu[k]);
+    vm[net.order()[k]] = std::sqrt(std::norm(v_pu[k]));
     va[net.order()[k]] = va_rad[k] * kRadToDeg;
   }
 }
