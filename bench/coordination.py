@@ -30,19 +30,10 @@ import coordination_cases as cases  # noqa: E402
 from reference_socp import ReferenceSocp  # noqa: E402
 
 from dercoord import _core  # noqa: E402
+from machine import describe_machine  # noqa: E402  (bench/machine.py)
 
 GRIDS = ["1-LV-rural2--2-sw", "1-LV-rural3--2-sw", "1-LV-semiurb4--2-sw", "ieee-eu-lv"]
 PAPER_OPT_S = 4.0
-
-
-def machine() -> str:
-    cpu = platform.processor() or "?"
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(l.split(":", 1)[1].strip() for l in f if l.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return f"{cpu}, {os.cpu_count()} cpus, {platform.system()} {platform.release()}, load {os.getloadavg()[0]:.1f}"
 
 
 def ieee_winter_evening() -> dict:
@@ -131,7 +122,7 @@ def main() -> None:
     ap.add_argument("--no-runopp", action="store_true")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
-    lines = [f"machine: {machine()}; dercoord {_core.__version__}; Ipopt 3.11 + MUMPS; "
+    lines = [f"machine: {describe_machine()}; dercoord {_core.__version__}; Ipopt 3.11 + MUMPS; "
              f"repeat {args.repeat}",
              "",
              "| grid | nodes | hh | Ipopt it | rounds | solve ms | e2e ms | cvx first ms | "

@@ -23,19 +23,10 @@ import time
 from dercoord.loop import LoopOptions, Window, run_window, window_of_day, worst_winter_window, year_scan
 from dercoord.results import simulate
 from dercoord.scenario import DEFAULT_GRID, STEPS_PER_DAY, build_scenario
+from machine import describe_machine  # noqa: E402  (bench/machine.py)
 
 PAPER_POWER_FLOW_S = 1.0
 PAPER_STEP_S = PAPER_POWER_FLOW_S + 4.0
-
-
-def machine() -> str:
-    cpu = platform.processor() or "?"
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(l.split(":", 1)[1].strip() for l in f if l.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return f"{cpu}, {os.cpu_count()} cpus, load {os.getloadavg()[0]:.1f}"
 
 
 def line(label: str, seconds: float, steps: int, note: str = "",
@@ -73,7 +64,7 @@ def main(argv=None) -> int:
     parser.add_argument("--skip-long", action="store_true", help="no month / year runs")
     parser.add_argument("--cache-dir", default=None)
     args = parser.parse_args(argv)
-    print(f"dercoord case-study timings on {args.grid}; {machine()}")
+    print(f"dercoord case-study timings on {args.grid}; {describe_machine()}")
     started = time.perf_counter()
     scenario = build_scenario(args.grid, cache_dir=args.cache_dir)
     line("scenario (SimBench load + devices)", time.perf_counter() - started, scenario.n_steps,

@@ -1,8 +1,18 @@
 #pragma once
 // Small hand-made feeders shared by the network and power-flow tests.
+#include <initializer_list>
+
 #include "dercoord/network.hpp"
 
 namespace dercoord::test {
+
+/// A vector from a literal list, e.g. node injections vec({0.0, -10.0}).
+inline VectorXd vec(std::initializer_list<double> v) {
+  VectorXd out(static_cast<Eigen::Index>(v.size()));
+  Eigen::Index i = 0;
+  for (double x : v) out[i++] = x;
+  return out;
+}
 
 /// Slack (id 0) -- line 10 -- node 1, all at 0.4 kV; r = 0.1 ohm, x = 0.
 inline NetworkData two_bus() {

@@ -11,15 +11,9 @@
 #include "network_fixtures.hpp"
 
 using namespace dercoord;
+using test::vec;
 
 namespace {
-
-VectorXd vec(std::initializer_list<double> v) {
-  VectorXd out(static_cast<Eigen::Index>(v.size()));
-  Eigen::Index i = 0;
-  for (double x : v) out[i++] = x;
-  return out;
-}
 
 /// Every number of two results, to `tol` (kW, A, %, deg and pu alike: all are O(1..1000)).
 void expect_same_result(const PowerFlowResult& a, const PowerFlowResult& b, double tol) {

@@ -9,17 +9,7 @@
 #include "network_fixtures.hpp"
 
 using namespace dercoord;
-
-namespace {
-
-VectorXd vec(std::initializer_list<double> v) {
-  VectorXd out(static_cast<Eigen::Index>(v.size()));
-  Eigen::Index i = 0;
-  for (double x : v) out[i++] = x;
-  return out;
-}
-
-}  // namespace
+using test::vec;
 
 TEST(PowerFlow, TwoBusResistiveFeederMatchesTheQuadraticFormula) {
   const Network net = Network::build(test::two_bus());
