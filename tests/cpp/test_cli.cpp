@@ -87,7 +87,7 @@ class CliTest : public ::testing::Test {
 // 0.625 pu (purely resistive), p = 0.01 pu at pf 1. With V0 = 1 and a real current,
 // V0 = V + r p / V, i.e. V^2 - V + r p = 0: V = (1 + sqrt(1 - 4 r p)) / 2.
 TEST_F(CliTest, TwoBusMatchesTheHandComputedVoltage) {
-  const CliRun r = run({kTwoBus});
+  const CliRun r = run({"--power-flow", kTwoBus});
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_TRUE(r.err.empty()) << r.err;
   const json j = json::parse(r.out);
@@ -115,13 +115,13 @@ TEST_F(CliTest, TwoBusMatchesTheHandComputedVoltage) {
 }
 
 TEST_F(CliTest, OutputIsPrettyPrintedWithTwoSpaces) {
-  const CliRun r = run({kTwoBus});
+  const CliRun r = run({"--power-flow", kTwoBus});
   ASSERT_EQ(r.code, 0);
   EXPECT_EQ(r.out, json::parse(r.out).dump(2) + "\n");
 }
 
 TEST_F(CliTest, ViolationsStillExitZero) {
-  const CliRun r = run({kTwoBus, "--v-min", "0.995", "--loading-max", "10"});
+  const CliRun r = run({"--power-flow", kTwoBus, "--v-min", "0.995", "--loading-max", "10"});
   ASSERT_EQ(r.code, 0) << r.err;
   const json v = json::parse(r.out)["summary"]["violations"];
   ASSERT_EQ(v.size(), 2u);
@@ -135,7 +135,7 @@ TEST_F(CliTest, ViolationsStillExitZero) {
 }
 
 TEST_F(CliTest, OptionsAcceptTheEqualsForm) {
-  const CliRun r = run({"--v-max=0.999", kTwoBus});
+  const CliRun r = run({"--power-flow", "--v-max=0.999", kTwoBus});
   ASSERT_EQ(r.code, 0) << r.err;
   // The slack is not checked; the load node at 0.9937 is below 0.999, so nothing is over.
   EXPECT_TRUE(json::parse(r.out)["summary"]["violations"].empty());
@@ -143,10 +143,10 @@ TEST_F(CliTest, OptionsAcceptTheEqualsForm) {
 
 TEST_F(CliTest, OutputFileHasTheSameContentAndNoTemporaryIsLeft) {
   const fs::path out = dir_ / "result.json";
-  const CliRun r = run({kThreeBus, "-o", out.string()});
+  const CliRun r = run({"--power-flow", kThreeBus, "-o", out.string()});
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_TRUE(r.out.empty());
-  EXPECT_EQ(read_text(out), run({kThreeBus}).out);
+  EXPECT_EQ(read_text(out), run({"--power-flow", kThreeBus}).out);
   std::size_t files = 0;
   for ([[maybe_unused]] const auto& e : fs::directory_iterator(dir_)) ++files;
   EXPECT_EQ(files, 1u) << "a temporary file was left behind";
@@ -154,7 +154,7 @@ TEST_F(CliTest, OutputFileHasTheSameContentAndNoTemporaryIsLeft) {
 
 TEST_F(CliTest, NotConvergedExitsThreeAndWritesTheStatus) {
   const fs::path out = dir_ / "result.json";
-  const CliRun r = run({kThreeBus, "--max-iter", "1", "--tol", "1e-15", "--output", out.string()});
+  const CliRun r = run({"--power-flow", kThreeBus, "--max-iter", "1", "--tol", "1e-15", "--output", out.string()});
   EXPECT_EQ(r.code, 3) << r.err;
   const json j = json::parse(read_text(out));
   EXPECT_EQ(j["summary"]["converged"], false);

@@ -48,11 +48,13 @@ constexpr int kExitInternal = 4;
 
 constexpr const char* kUsage =
     "usage: dercoord_cli CASE.json [-o FILE] [--tol PU] [--max-iter N] [--method NAME]\n"
-    "                    [--verify] [--v-min PU] [--v-max PU] [--loading-max PERCENT] [--step]\n"
-    "                    [--help] [--version]\n"
+    "                    [--verify] [--v-min PU] [--v-max PU] [--loading-max PERCENT]\n"
+    "                    [--power-flow | --step] [--help] [--version]\n"
     "\n"
-    "Runs the power flow of a dercoord case with every household at its schedule and prints\n"
-    "the result (JSON) with the voltage and loading violations.\n"
+    "Runs one real-time step of a dercoord case: the power flow with every household at its\n"
+    "schedule and, when a voltage or loading limit is violated, the coordination SOCP and its\n"
+    "power-flow re-check; prints the result (JSON): set-points per household, grid state\n"
+    "before and after, solver statistics and timings.\n"
     "\n"
     "options:\n"
     "  -o, --output FILE      write the result to FILE (atomically) instead of stdout\n"
@@ -64,9 +66,9 @@ constexpr const char* kUsage =
     "  --v-min PU             lower voltage limit, overrides limits.v_min_pu\n"
     "  --v-max PU             upper voltage limit, overrides limits.v_max_pu\n"
     "  --loading-max PERCENT  branch loading limit, overrides limits.loading_max_percent\n"
-    "  --step                 run the real-time step: power flow, and when a limit is violated\n"
-    "                         the coordination SOCP and its power-flow re-check (options from\n"
-    "                         the case's \"coordination\" object)\n"
+    "  --power-flow           only the power flow and the limit check (no coordination)\n"
+    "  --step                 the real-time step (the default; solver options come from the\n"
+    "                         case's \"coordination\" object)\n"
     "  -h, --help             show this help and exit\n"
     "  --version              show the version and exit\n"
     "\n"
@@ -100,7 +102,7 @@ struct CliOptions {
   bool verify = false;
   bool help = false;
   bool version = false;
-  bool step = false;
+  bool step = true;  // the real-time step; --power-flow runs the power flow alone
 };
 
 // ---------------------------------------------------------------------------------------------
@@ -168,6 +170,8 @@ CliOptions parse_args(const std::vector<std::string>& args) {
       o.version = true;
     } else if (a == "--step") {
       o.step = true;
+    } else if (a == "--power-flow") {
+      o.step = false;
     } else if (a == "--verify") {
       o.verify = true;
     } else if (const auto eq = a.find('='); eq != std::string::npos && a.rfind("--", 0) == 0) {
