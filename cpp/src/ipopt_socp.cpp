@@ -138,6 +138,12 @@ std::mutex& mumps_mutex() {
 SocpSolution solve_socp(const SocpStructure& structure, const SocpStepData& data,
                         const IpoptSettings& settings) {
   SocpSolution out;
+  // Debian's sequential MUMPS keeps Fortran module state: two instances alive at once corrupt
+  // each other (seen as "PB allocation in DMUMPS_LOAD_INIT", "Instance Error 1 in DMUMPS_F77",
+  // heap aborts). The instance lives from the solve until the application is destroyed, so the
+  // lock covers the application's whole lifetime, destruction included (the try block's scope).
+  // Power flows and everything else still run in parallel.
+  const std::lock_guard<std::mutex> lock(mumps_mutex());
   try {
     Ipopt::SmartPtr<Ipopt::IpoptApplication> app = IpoptApplicationFactory();
     set_options(*app, settings, data.objective_scale);
@@ -149,12 +155,7 @@ SocpSolution solve_socp(const SocpStructure& structure, const SocpStepData& data
       return out;
     }
     Ipopt::SmartPtr<Ipopt::TNLP> tnlp = new SocpTnlp(structure, data, out);
-    // Debian's sequential MUMPS keeps Fortran module state: two solves at once corrupt each
-    // other's memory (seen as "PB allocation in DMUMPS_LOAD_INIT" and heap aborts), so solves
-    // are serialised process-wide. Power flows and everything else still run in parallel.
-    std::unique_lock<std::mutex> lock(mumps_mutex());
     const Ipopt::ApplicationReturnStatus rc = app->OptimizeTNLP(tnlp);
-    lock.unlock();
     out.ipopt_status = static_cast<int>(rc);
     out.status = solve_status_from_ipopt(out.ipopt_status);
     if (Ipopt::IsValid(app->Statistics())) out.iterations = app->Statistics()->IterationCount();
