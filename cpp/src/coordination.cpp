@@ -81,7 +81,7 @@ ObjectiveParts objective_parts(const SocpStructure& s, const SocpStepData& d, co
                                const std::vector<double>& x) {
   ObjectiveParts o;
   for (Index b = 0; b < net.n_branches(); ++b) {
-    o.loss_eur_per_h += c.costs.c_loss * net.branches()[b].r_pu * x[s.var_l[b]];
+    o.loss_eur_per_h += c.costs.c_loss * s.r_pu[b] * x[s.var_l[b]];
   }
   for (std::size_t k = 0; k < c.households.size(); ++k) {
     const Household& h = c.households[k];
@@ -164,9 +164,8 @@ void socp_state(const SocpStructure& s, const Network& net, const std::vector<do
   }
   loading_percent.resize(net.n_branches());
   for (Index b = 0; b < net.n_branches(); ++b) {
-    const double l = std::max(0.0, x[s.var_l[b]]);
     loading_percent[branch_element_position(net, net.branches()[b])] =
-        100.0 * std::sqrt(l / s.l_rating_sq_pu[b]);
+        100.0 * std::sqrt(std::max(0.0, socp_loading_fraction_sq(s, b, x.data())));
   }
 }
 
@@ -189,7 +188,7 @@ std::vector<UnmetLimit> unmet_limits(const SocpStructure& s, const Network& net,
   for (Index b = 0; b < net.n_branches(); ++b) {
     if (x[s.var_s_l[b]] <= slack_tol) continue;
     const BranchPu& br = net.branches()[b];
-    const double loading = 100.0 * std::sqrt(std::max(0.0, x[s.var_l[b]]) / s.l_rating_sq_pu[b]);
+    const double loading = 100.0 * std::sqrt(std::max(0.0, socp_loading_fraction_sq(s, b, x.data())));
     out.push_back({ViolationKind::Overloading, branch_element_position(net, br),
                    branch_element_id(net, br), loading, lim.loading_max_percent[b]});
   }

@@ -103,6 +103,44 @@ double rating_sq_pu(const BranchPu& b) {
   return rating * rating;
 }
 
+/// From-end current |I_s + y_f V_i'|^2 over its rating squared (internal current base: the
+/// HV-side rating times |ratio|).
+TerminalCurrent from_terminal_current(const SocpStructure& s, const BranchPu& br, Index b) {
+  const double rating = br.i_max_from_a / br.i_base_from_a * std::abs(br.ratio);
+  const double w = 1.0 / (rating * rating);
+  const Complex y = br.y_from_pu;
+  TerminalCurrent t;
+  t.v = s.var_v[br.from];
+  t.c_l = w;
+  t.c_P = 2.0 * y.real() * w;
+  t.c_Q = -2.0 * y.imag() * w;
+  t.c_v = std::norm(y) * s.v_from_factor[b] * w;
+  return t;
+}
+
+/// To-end current |I_s - y_t V_j|^2 over its rating squared; the received power is
+/// S - z l, hence the r, x terms on l.
+TerminalCurrent to_terminal_current(const SocpStructure& s, const BranchPu& br, Index b) {
+  const double rating = br.i_max_to_a / br.i_base_to_a;
+  const double w = 1.0 / (rating * rating);
+  const Complex y = br.y_to_pu;
+  TerminalCurrent t;
+  t.v = s.var_v[br.to];
+  t.c_l = (1.0 + 2.0 * y.real() * s.r_pu[b] - 2.0 * y.imag() * s.x_pu[b]) * w;
+  t.c_P = -2.0 * y.real() * w;
+  t.c_Q = 2.0 * y.imag() * w;
+  t.c_v = std::norm(y) * w;
+  return t;
+}
+
+void add_terminal_current_terms(StructureBuilder& sb, const SocpStructure& s, Index b,
+                                const TerminalCurrent& t) {
+  sb.linear(t.row, s.var_l[b], t.c_l);
+  if (t.c_P != 0.0) sb.linear(t.row, s.var_P[b], t.c_P);
+  if (t.c_Q != 0.0) sb.linear(t.row, s.var_Q[b], t.c_Q);
+  if (t.c_v != 0.0) sb.linear(t.row, t.v, t.c_v);
+}
+
 void add_inverter_rows(StructureBuilder& sb, Index p, Index q, double s_kva, double pf_min,
                        Index& row_disc, Index& row_hi, Index& row_lo) {
   const double s_pu = s_kva / kW_per_pu;
@@ -144,6 +182,16 @@ void add_household_rows(StructureBuilder& sb, const Household& h, HouseholdVaria
     add_inverter_rows(sb, hv.p_pv, hv.q_pv, h.pv->s_kva, h.pv->pf_min, hv.row_pv_disc,
                       hv.row_pv_wedge_hi, hv.row_pv_wedge_lo);
   }
+}
+
+/// Power drawn by a shunt admittance y at a node whose squared voltage is a * v: conj(y) a v,
+/// linear in v, so the branch-flow model carries line charging and a transformer's
+/// magnetising branch exactly (Farivar-Low with shunts); without them the optimum leaves a
+/// transformer ~0.3 % above its rating in the AC power flow.
+void add_shunt_terms(StructureBuilder& sb, Complex y, double a, Index v, Index row_p,
+                     Index row_q) {
+  if (y.real() != 0.0) sb.linear(row_p, v, a * y.real());
+  if (y.imag() != 0.0) sb.linear(row_q, v, -a * y.imag());
 }
 
 /// Device terms of the balance rows: the household's injection with the sign of (12)/(13).
@@ -233,17 +281,26 @@ SocpStructure build_socp_structure(const Network& net, const std::vector<Househo
   // (12)/(13) node balances. Branch b feeds internal node b + 1.
   s.row_balance_p.assign(n_nodes, -1);
   s.row_balance_q.assign(n_nodes, -1);
+  s.r_pu.resize(n_br);
+  s.x_pu.resize(n_br);
+  for (Index b = 0; b < n_br; ++b) {
+    s.r_pu[b] = branches[b].z_pf_pu.real();
+    s.x_pu[b] = branches[b].z_pf_pu.imag();
+  }
   for (Index j = 1; j < n_nodes; ++j) {
     const Index rp = s.row_balance_p[j] = sb.row();
     const Index rq = s.row_balance_q[j] = sb.row();
     const Index parent = j - 1;
     sb.linear(rp, s.var_P[parent], -1.0);
-    sb.linear(rp, s.var_l[parent], branches[parent].r_pu);
+    sb.linear(rp, s.var_l[parent], s.r_pu[parent]);
     sb.linear(rq, s.var_Q[parent], -1.0);
-    sb.linear(rq, s.var_l[parent], branches[parent].x_pu);
+    sb.linear(rq, s.var_l[parent], s.x_pu[parent]);
+    add_shunt_terms(sb, branches[parent].y_to_pu, 1.0, s.var_v[j], rp, rq);
     for (Index child : net.children()[j]) {
       sb.linear(rp, s.var_P[child], 1.0);
       sb.linear(rq, s.var_Q[child], 1.0);
+      add_shunt_terms(sb, branches[child].y_from_pu, 1.0 / std::norm(branches[child].ratio),
+                      s.var_v[j], rp, rq);
     }
   }
   for (const HouseholdVariables& hv : s.households) {
@@ -254,7 +311,8 @@ SocpStructure build_socp_structure(const Network& net, const std::vector<Househo
   // (14) voltage drop, (15) cone, (17) loading, per branch.
   s.row_voltage_drop.resize(n_br);
   s.row_cone.resize(n_br);
-  s.row_loading.resize(n_br);
+  s.loading_from.resize(n_br);
+  s.loading_to.resize(n_br);
   s.l_rating_sq_pu.resize(n_br);
   s.v_from_factor.resize(n_br);
   for (Index b = 0; b < n_br; ++b) {
@@ -266,16 +324,20 @@ SocpStructure build_socp_structure(const Network& net, const std::vector<Househo
     const Index rv = s.row_voltage_drop[b] = sb.row();
     sb.linear(rv, s.var_v[br.to], 1.0);
     sb.linear(rv, s.var_v[br.from], -a);
-    sb.linear(rv, s.var_P[b], 2.0 * br.r_pu);
-    sb.linear(rv, s.var_Q[b], 2.0 * br.x_pu);
-    sb.linear(rv, s.var_l[b], -(br.r_pu * br.r_pu + br.x_pu * br.x_pu));
+    sb.linear(rv, s.var_P[b], 2.0 * s.r_pu[b]);
+    sb.linear(rv, s.var_Q[b], 2.0 * s.x_pu[b]);
+    sb.linear(rv, s.var_l[b], -(s.r_pu[b] * s.r_pu[b] + s.x_pu[b] * s.x_pu[b]));
     const Index rc = s.row_cone[b] = sb.row();
     sb.product(rc, s.var_P[b], s.var_P[b], 1.0 / l_rating);
     sb.product(rc, s.var_Q[b], s.var_Q[b], 1.0 / l_rating);
     sb.product(rc, s.var_l[b], s.var_v[br.from], -a / l_rating);
-    const Index rl = s.row_loading[b] = sb.row();
-    sb.linear(rl, s.var_l[b], 1.0 / l_rating);
-    sb.linear(rl, s.var_s_l[b], -1.0);
+    s.loading_from[b] = from_terminal_current(s, br, b);
+    s.loading_to[b] = to_terminal_current(s, br, b);
+    for (TerminalCurrent* t : {&s.loading_from[b], &s.loading_to[b]}) {
+      t->row = sb.row();
+      add_terminal_current_terms(sb, s, b, *t);
+      sb.linear(t->row, s.var_s_l[b], -1.0);
+    }
   }
 
   // (16) soft voltage limits, both in one range row: v_min^2 <= v + s_lo - s_hi <= v_max^2.
@@ -375,7 +437,7 @@ void fill_flow_start(SocpStepData& d, const SocpStructure& s, const Network& net
   std::vector<double> v(net.n_nodes(), v_slack);
   for (Index b = 0; b < n_br; ++b) {
     const BranchPu& br = net.branches()[b];
-    const double drop = 2.0 * (br.r_pu * p_flow[b] + br.x_pu * q_flow[b]);
+    const double drop = 2.0 * (s.r_pu[b] * p_flow[b] + s.x_pu[b] * q_flow[b]);
     v[br.to] = std::max(0.25, s.v_from_factor[b] * v[br.from] - drop);
     d.x_start[s.var_P[b]] = p_flow[b];
     d.x_start[s.var_Q[b]] = q_flow[b];
@@ -434,11 +496,12 @@ SocpStepData build_socp_step_data(const SocpStructure& s, const Network& net, co
   for (Index b = 0; b < net.n_branches(); ++b) {
     set_bounds(d.x_lo, d.x_hi, s.var_l[b], 0.0, kSocpInfinity);
     set_bounds(d.x_lo, d.x_hi, s.var_s_l[b], 0.0, kSocpInfinity);
-    d.objective_coef[s.var_l[b]] = loss_cost_eur_per_mwh[b] * net.branches()[b].r_pu;
+    d.objective_coef[s.var_l[b]] = loss_cost_eur_per_mwh[b] * s.r_pu[b];
     d.objective_coef[s.var_s_l[b]] = penalty;
     set_bounds(d.g_lo, d.g_hi, s.row_cone[b], -kSocpInfinity, 0.0);
     const double frac = limits.loading_max_percent[b] / 100.0;
-    set_bounds(d.g_lo, d.g_hi, s.row_loading[b], -kSocpInfinity, frac * frac);
+    set_bounds(d.g_lo, d.g_hi, s.loading_from[b].row, -kSocpInfinity, frac * frac);
+    set_bounds(d.g_lo, d.g_hi, s.loading_to[b].row, -kSocpInfinity, frac * frac);
   }
   const double v_slack = c.network.slack.vm_pu * c.network.slack.vm_pu;
   set_bounds(d.x_lo, d.x_hi, s.var_v[0], v_slack, v_slack);
@@ -493,6 +556,13 @@ void socp_jacobian_values(const SocpStructure& s, const double* x, double* value
 void socp_hessian_values(const SocpStructure& s, const double* lambda, double* values) {
   std::fill(values, values + s.nnz_hessian(), 0.0);
   for (const auto& t : s.hess_terms) values[t.entry] += t.coef * lambda[t.constraint];
+}
+
+double socp_loading_fraction_sq(const SocpStructure& s, Index b, const double* x) {
+  auto value = [&](const TerminalCurrent& t) {
+    return t.c_l * x[s.var_l[b]] + t.c_P * x[s.var_P[b]] + t.c_Q * x[s.var_Q[b]] + t.c_v * x[t.v];
+  };
+  return std::max(value(s.loading_from[b]), value(s.loading_to[b]));
 }
 
 }  // namespace dercoord

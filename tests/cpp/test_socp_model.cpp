@@ -74,8 +74,9 @@ TEST(SocpModel, SizesMatchTheDevicesPresent) {
   EXPECT_EQ(m.s.n_vars, device_vars + 3 * n_br + n_nodes + 2 * (n_nodes - 1) + n_br);
   Index device_rows = 0;
   for (const Household& h : m.c.households) device_rows += 3 * ev_in_model(h) + 3 * pv_in_model(h);
-  // Balances P, Q per non-slack node; drop, cone, loading per branch; one voltage band row.
-  EXPECT_EQ(m.s.n_cons, 2 * (n_nodes - 1) + 3 * n_br + (n_nodes - 1) + device_rows);
+  // Balances P, Q per non-slack node; drop, cone, loading at both ends per branch; one
+  // voltage band row.
+  EXPECT_EQ(m.s.n_cons, 2 * (n_nodes - 1) + 4 * n_br + (n_nodes - 1) + device_rows);
   EXPECT_TRUE(socp_structure_fits(m.s, m.c.households));
 }
 

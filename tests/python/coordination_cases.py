@@ -101,8 +101,10 @@ def apply_setpoints_to_pandapower(code: str, case: dict, households: dict):
     (households keyed by id, set-points in kW / kvar as run_step returns them)."""
     import pandapower as pp
     net = copy.deepcopy(simbench_net(code))
-    net.load["in_service"] = False
-    net.sgen["in_service"] = False
+    # The importer folds storage units into the households' p_load_kw: switch them off here too,
+    # or their power counts twice (a 93 kW discharge on rural3 scenario 2).
+    for table in ("load", "sgen", "storage"):
+        net[table]["in_service"] = False
     for h in case["households"]:
         sp = households[h["id"]]
         p_kw = h["p_load_kw"] + sp.get("p_ev_kw", 0.0) + sp.get("p_hp_kw", 0.0)

@@ -8,6 +8,9 @@ second-order cone), so it checks the Ipopt NLP formulation from the other side.
 Per-unit: 1 MVA; node base = its ``vn_kv``; ``l`` is the squared current through the series
 impedance; transformers follow pandapower (impedance referred to the LV node, ratio
 ``t = tap_ratio (vn_hv/vn_hv_node)/(vn_lv/vn_lv_node)`` entering as ``v_from / t^2``).
+Shunts: line charging (``g_us``, ``b_us``, half at each end) and the transformer's magnetising
+branch (pandapower's T model, reduced here to its pi equivalent by Kron reduction) draw
+``conj(y) |V|^2`` in the node balances, and the loading limits act on both terminal currents.
 Soft limits and objective scaling mirror ``socp_model.hpp`` (penalty = slack_penalty x the
 largest cost, objective divided by the largest cost).
 
@@ -34,10 +37,14 @@ class Branch:
     id: int
     frm: int           # node position (slack side)
     to: int
-    r_pu: float
+    r_pu: float        # series impedance of the pi equivalent
     x_pu: float
     a: float           # 1 / |t|^2 on v_from
     l_rating: float    # squared rating in pu of the series current
+    y_from: complex = 0j  # pi shunts (pu); y_from sits behind the ideal ratio (voltage^2 a v_from)
+    y_to: complex = 0j
+    rating_from_sq: float = 0.0  # squared rated current at each terminal, series-current base
+    rating_to_sq: float = 0.0
 
 
 def _i_base_a(vn_kv: float) -> float:
@@ -47,8 +54,20 @@ def _i_base_a(vn_kv: float) -> float:
 def _line_branch(line: dict, frm: int, to: int, vn_kv: float) -> Branch:
     z_base = vn_kv ** 2 / S_BASE_MVA
     rating = line["i_max_a"] / _i_base_a(vn_kv)
+    y_half = complex(line.get("g_us", 0.0), line.get("b_us", 0.0)) * 1e-6 * z_base / 2
     return Branch("line", line["id"], frm, to, line["r_ohm"] / z_base, line["x_ohm"] / z_base,
-                  1.0, rating ** 2)
+                  1.0, rating ** 2, y_half, y_half, rating ** 2, rating ** 2)
+
+
+def _t_to_pi(z: complex, y_m: complex) -> tuple[complex, complex, complex]:
+    """Pi equivalent (series z, shunt at HV end, shunt at LV end) of the T model z/2 - y_m - z/2
+    by Kron-reducing the middle node of its 3x3 admittance matrix."""
+    if y_m == 0:
+        return z, 0j, 0j
+    ya = yb = 2.0 / z
+    d = ya + yb + y_m
+    y11, y12, y22 = ya - ya * ya / d, -ya * yb / d, yb - yb * yb / d
+    return 1.0 / -y12, y11 + y12, y22 + y12
 
 
 def _trafo_branch(t: dict, frm: int, to: int, vn_hv_node: float, vn_lv_node: float) -> Branch:
@@ -57,11 +76,16 @@ def _trafo_branch(t: dict, frm: int, to: int, vn_hv_node: float, vn_lv_node: flo
     z = t["vk_percent"] / 100.0 * (S_BASE_MVA * 1000.0 / sn_kva) * scale
     r = t["vkr_percent"] / 100.0 * (S_BASE_MVA * 1000.0 / sn_kva) * scale
     x = math.sqrt(max(0.0, z * z - r * r))
+    g_m = t.get("pfe_kw", 0.0) / 1000.0 / S_BASE_MVA / scale
+    y_abs = t.get("i0_percent", 0.0) / 100.0 * (sn_kva / 1000.0) / S_BASE_MVA / scale
+    z_pi, y_from, y_to = _t_to_pi(complex(r, x), complex(g_m, -math.sqrt(max(0.0, y_abs ** 2 - g_m ** 2))))
     ratio = t.get("tap_ratio", 1.0) * (t["vn_hv_kv"] / vn_hv_node) / (t["vn_lv_kv"] / vn_lv_node)
     i_rated_hv = sn_kva / (math.sqrt(3.0) * t["vn_hv_kv"])
     i_rated_lv = sn_kva / (math.sqrt(3.0) * t["vn_lv_kv"])
-    rating = min(i_rated_hv / _i_base_a(vn_hv_node) * ratio, i_rated_lv / _i_base_a(vn_lv_node))
-    return Branch("transformer", t["id"], frm, to, r, x, 1.0 / ratio ** 2, rating ** 2)
+    r_hv = i_rated_hv / _i_base_a(vn_hv_node) * ratio
+    r_lv = i_rated_lv / _i_base_a(vn_lv_node)
+    return Branch("transformer", t["id"], frm, to, z_pi.real, z_pi.imag, 1.0 / ratio ** 2,
+                  min(r_hv, r_lv) ** 2, y_from, y_to, r_hv ** 2, r_lv ** 2)
 
 
 def oriented_branches(case: dict) -> tuple[list[Branch], dict[int, int], int]:
@@ -179,10 +203,26 @@ class ReferenceSocp:
         inj_p = PV @ self.p_pv - E @ self.p_ev - HP @ self.p_hp - self.p_load
         inj_q = PV @ self.q_pv + E @ self.q_ev - HP @ cp.multiply(tan_hp, self.p_hp) - self.q_load
         w = cp.multiply(a, self.v[frm])
+        y_from = np.array([b.y_from for b in br])
+        y_to = np.array([b.y_to for b in br])
+        rf2 = np.array([b.rating_from_sq for b in br])
+        rt2 = np.array([b.rating_to_sq for b in br])
+        # power drawn by the pi shunts: conj(y) |V|^2 at each end
+        shunt_p = C @ cp.multiply(y_from.real, w) + T @ cp.multiply(y_to.real, self.v[to])
+        shunt_q = -(C @ cp.multiply(y_from.imag, w) + T @ cp.multiply(y_to.imag, self.v[to]))
+        # (17) at both terminals, as a fraction of the rating squared: |I_s + y_f V_from'|^2 and
+        # |I_s - y_t V_to|^2 expanded with l = |I_s|^2 and the series end powers S and S - z l
+        self.load_from = cp.multiply(1.0 / rf2, self.l + 2 * (cp.multiply(y_from.real, self.P)
+                                                              - cp.multiply(y_from.imag, self.Q))
+                                     + cp.multiply(np.abs(y_from) ** 2, w))
+        self.load_to = cp.multiply(1.0 / rt2, self.l - 2 * (
+            cp.multiply(y_to.real, self.P - cp.multiply(r, self.l))
+            - cp.multiply(y_to.imag, self.Q - cp.multiply(x, self.l)))
+            + cp.multiply(np.abs(y_to) ** 2, self.v[to]))
         cons = [
-            # (12)/(13): injection = out - (in - losses)
-            (inj_p - (C @ self.P - T @ (self.P - cp.multiply(r, self.l))))[keep] == 0,
-            (inj_q - (C @ self.Q - T @ (self.Q - cp.multiply(x, self.l))))[keep] == 0,
+            # (12)/(13): injection = out - (in - losses) + shunts
+            (inj_p - (C @ self.P - T @ (self.P - cp.multiply(r, self.l))) - shunt_p)[keep] == 0,
+            (inj_q - (C @ self.Q - T @ (self.Q - cp.multiply(x, self.l))) - shunt_q)[keep] == 0,
             # (14)
             self.v[to] == w - 2 * (cp.multiply(r, self.P) + cp.multiply(x, self.Q))
             + cp.multiply(r ** 2 + x ** 2, self.l),
@@ -191,7 +231,10 @@ class ReferenceSocp:
             self.v[self.slack] == self.v_slack,
             (self.v + self.s_lo)[keep] >= self.v_min_sq[keep],
             (self.v - self.s_hi)[keep] <= self.v_max_sq[keep],
-            cp.multiply(1.0 / self.l_rating, self.l) - self.s_l <= self.l_max_frac_sq,
+            # (17) at both terminals: |I_s + y_f V_from'|^2 and |I_s - y_t V_to|^2 expanded with
+            # l = |I_s|^2 and the series end powers S and S - z l
+            self.load_from - self.s_l <= self.l_max_frac_sq,
+            self.load_to - self.s_l <= self.l_max_frac_sq,
             self.p_ev <= self.p_sched, self.p_pv <= self.p_fore, self.p_hp <= p_hp_max,
             self.up >= self.p_hp - self.p_set, self.dn >= self.p_set - self.p_hp,
         ]
@@ -251,7 +294,12 @@ class ReferenceSocp:
         """Solve one step; returns objective (EUR/h), per-household set-points (kW, kvar, by
         household id), node net injections (kW, kvar, by node id), SOCP vm / loading."""
         self.set_step(case)
-        opts = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10, **solver_options}
+        # Tighter than Clarabel's defaults, whose objective is ~5e-6 relative off on a summer
+        # snapshot; at 1e-12 it may report "optimal_inaccurate" with the objective still right.
+        # Its equilibration made it stall 5e-4 relative above the optimum on a small random
+        # feeder (tests/python/test_properties.py), so it is off.
+        opts = {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12,
+                "equilibrate_enable": False, **solver_options}
         self.problem.solve(solver=cp.CLARABEL, **opts)
         return self.result(case)
 
@@ -266,7 +314,8 @@ class ReferenceSocp:
             out[hh[k]["id"]].update(p_hp_kw=1000 * self.p_hp.value[j])
         node_ids = [n["id"] for n in case["nodes"]]
         v = np.maximum(self.v.value, 0.0)
-        loading = {(b.kind, b.id): 100 * math.sqrt(max(0.0, self.l.value[k]) / b.l_rating)
+        frac_sq = np.maximum(self.load_from.value, self.load_to.value)
+        loading = {(b.kind, b.id): 100 * math.sqrt(max(0.0, frac_sq[k]))
                    for k, b in enumerate(self.branches)}
         slack_sum = (self.s_lo.value[self.keep].sum() + self.s_hi.value[self.keep].sum()
                      + self.s_l.value.sum())

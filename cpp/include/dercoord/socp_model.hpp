@@ -31,7 +31,12 @@
 ///   (15) cone (the relaxation), divided by l_rating: (P^2 + Q^2 - a l v_i) / l_rating <= 0
 ///   (16) v_min^2 <= v_j + s_lo_j - s_hi_j <= v_max^2 (one range row; same optimum as the
 ///        paper's two rows v + s_lo >= v_min^2, v - s_hi <= v_max^2)
-///   (17) l / l_rating - s_l <= (loading_max / 100)^2
+///   (17) loading at both terminals, as a fraction of the rating squared:
+///        |I_end|^2 / I_rated^2 - s_l <= (loading_max / 100)^2, with |I_end|^2 linear in
+///        (l, P, Q, v) through the pi shunts y = g + jb (exact where the cone is tight):
+///        from end |I_s + y_f V_i'|^2 = l + 2 (g_f P - b_f Q) + |y_f|^2 a v_i,
+///        to end   |I_s - y_t V_j|^2  = l - 2 (g_t (P - r l) - b_t (Q - x l)) + |y_t|^2 v_j.
+///        Both rows share the branch's slack s_l. Without shunts both reduce to l / l_rating.
 ///   (3),(5) disc: (p^2 + q^2) / S^2 <= 1 ; (4),(6) wedges: (+-q - p tan phi_max) / S <= 0
 ///   (10)/(11) HP: with p_hp substituted, 0 <= p_up <= p_max - p_set, 0 <= p_dn <= p_set
 ///        (the paper's p_up >= p_hp - p_set, p_dn >= p_set - p_hp, 0 <= p_hp <= p_max have the
@@ -84,6 +89,14 @@ struct ProductTerm {
   double coef = 0.0;
 };
 
+/// Squared current at one branch terminal as a fraction of its rated current squared, linear
+/// in the model's variables: c_l l + c_P P + c_Q Q + c_v v (row `row` of (17)).
+struct TerminalCurrent {
+  Index row = -1;
+  Index v = -1;  ///< the squared-voltage variable of the terminal's node
+  double c_l = 0.0, c_P = 0.0, c_Q = 0.0, c_v = 0.0;
+};
+
 /// Indices of one household's variables and device rows (-1 where the device is absent).
 struct HouseholdVariables {
   Index p_ev = -1, q_ev = -1;
@@ -108,11 +121,13 @@ struct SocpStructure {
   std::vector<Index> var_s_l;                  ///< per branch
 
   std::vector<Index> row_balance_p, row_balance_q;  ///< per internal node (-1 for the slack)
-  std::vector<Index> row_voltage_drop, row_cone, row_loading;  ///< per branch
+  std::vector<Index> row_voltage_drop, row_cone;  ///< per branch
   std::vector<Index> row_v_band;               ///< per internal node (-1 for the slack)
 
+  std::vector<double> r_pu, x_pu;      ///< per branch: series impedance (the power flow's pi model)
   std::vector<double> l_rating_sq_pu;  ///< per branch: (rating / current base)^2 at 100 %
   std::vector<double> v_from_factor;   ///< per branch: a = 1 / |ratio|^2
+  std::vector<TerminalCurrent> loading_from, loading_to;  ///< per branch, rows (17)
 
   std::vector<LinearTerm> linear_terms;
   std::vector<ProductTerm> product_terms;
@@ -188,6 +203,9 @@ SocpStepData build_socp_step_data(const SocpStructure& s, const Network& net, co
                                   const std::vector<HouseholdCosts>& costs,
                                   const EffectiveLimits& limits, double slack_penalty,
                                   const std::vector<double>& loss_cost_eur_per_mwh);
+
+/// (Loading / 100)^2 of branch b at x: the larger of its two terminals.
+double socp_loading_fraction_sq(const SocpStructure& s, Index b, const double* x);
 
 // Values of the model at x (unscaled: EUR/h and the rows as documented above).
 double socp_objective(const SocpStepData& d, const double* x);
