@@ -125,6 +125,15 @@ void set_options(Ipopt::IpoptApplication& app, const IpoptSettings& settings, do
   // by the soft-limit penalty and blunt tol.
   o.SetStringValue("nlp_scaling_method", "none");
   o.SetNumericValue("obj_scaling_factor", obj_scale);
+  // Ipopt's default relaxes every bound by 1e-8: soft-limit slacks then go negative and, at the
+  // penalty's price, lower the objective by ~1e-6 relative below the model's optimum.
+  o.SetNumericValue("bound_relax_factor", 0.0);
+  // The soft-limit multipliers (~ the penalty) would otherwise scale `tol` up by their mean
+  // (Ipopt's s_d, threshold s_max = 100), stopping ~1e-4 relative short of the optimum.
+  o.SetNumericValue("s_max", 1e4);
+  // Every bound pair leaves ~mu in the objective; Ipopt's floor 1e-11 times ~1000 pairs would
+  // cap the objective's accuracy at ~1e-6 relative.
+  o.SetNumericValue("mu_min", 1e-14);
 }
 
 /// The one lock around MUMPS (see solve_socp).

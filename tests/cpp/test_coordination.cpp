@@ -106,7 +106,9 @@ TEST(Coordination, ReactivePowerAloneLiftsTheVoltage) {
   EXPECT_NEAR(q_total, 9.0 * std::sqrt(1.0 - 0.81) / 0.9, 1e-3);
   EXPECT_TRUE(r.after.violations.empty());
   EXPECT_GE(r.after.vm_min_pu, 0.9 - 1e-6);
-  EXPECT_EQ(r.coordination.objective.ev_eur_per_h, 0.0);
+  // No curtailment: the EVs stay at their schedule up to the interior point's distance from
+  // the bound (unrelaxed bounds, bound_relax_factor 0).
+  EXPECT_NEAR(r.coordination.objective.ev_eur_per_h, 0.0, 1e-9);
 }
 
 TEST(Coordination, WithoutReactiveCapabilityTheSameCaseCurtails) {

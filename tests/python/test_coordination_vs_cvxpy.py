@@ -1,10 +1,11 @@
 """run_step (Ipopt, exact derivatives) against an independent CVXPY + Clarabel model of the
 same SOCP, and the re-checked set-points against pandapower's runpp.
 
-Tolerances (measured on this project's machine, see the report in bench/): Clarabel's own
-objective moves by ~2e-6 relative between its default and its tightest settings, so objectives
-are compared to 1e-5 relative with Ipopt at tol 1e-10; node injections to 1e-3 kW / kvar where
-the relaxation is exact (with an inexact relaxation the optimum is not unique in the flows).
+Tolerances: objectives agree to 1e-6 relative (the issue's requirement), with Ipopt at its
+default tol 1e-10 and Clarabel at gap / feasibility tolerances 1e-12 (at its defaults Clarabel's
+objective is up to ~5e-6 relative off on the summer case). Measured worst: 2.3e-7 (winter).
+Node injections to 1e-3 kW / kvar where the relaxation is exact (with an inexact relaxation the
+optimum is not unique in the flows).
 """
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ from reference_socp import ReferenceSocp  # noqa: E402
 if not hasattr(_core, "run_step"):
     pytest.skip("dercoord._core built without step bindings", allow_module_level=True)
 
-OBJ_RTOL = 1e-5
+OBJ_RTOL = 1e-6
 INJECTION_ATOL_KW = 1e-3
 # In the SimBench snapshot most heat pumps share c_hp_dn = c_min = 10 EUR/MWh: which of them
 # regulates is decided by loss differences alone, a nearly flat optimum (measured: 2.4 W).
@@ -50,7 +51,7 @@ def node_injections(case: dict, households: dict) -> dict[int, np.ndarray]:
 
 def compare_with_reference(case: dict, *, compare_setpoints: bool,
                            atol_kw: float = INJECTION_ATOL_KW) -> tuple[dict, dict]:
-    ours = run(case, max_recheck_rounds=0, tol=1e-10)
+    ours = run(case, max_recheck_rounds=0)
     ref = ReferenceSocp(case).solve(case)
     assert ref["status"] in ("optimal", "optimal_inaccurate")
     assert ours["status"] == "solved"

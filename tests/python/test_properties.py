@@ -143,16 +143,16 @@ def congested_steps(draw) -> dict:
 @settings(max_examples=6, **SETTINGS)
 @given(congested_steps())
 def test_coordination_objective_matches_the_reference_model(case):
-    ours = _core.run_step(_core.CaseHandle.from_json(json.dumps(case)), max_recheck_rounds=0,
-                          tol=1e-10)
+    ours = _core.run_step(_core.CaseHandle.from_json(json.dumps(case)), max_recheck_rounds=0)
     assume(ours["coordinated"])  # only steps with a violation build the SOCP
-    ref = ReferenceSocp(case).solve(case)
-    assume(ref["status"] in ("optimal", "optimal_inaccurate"))
+    ref = ReferenceSocp(case).solve(case, tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
+    # A reference that calls itself inaccurate cannot referee: on a feeder with a PV of 6e-8 kW
+    # Clarabel's "optimal_inaccurate" point gave an EV 1.3 W more than the line carries.
+    assume(ref["status"] == "optimal")
     assert ours["status"] == "solved", ours["status"]
     o_ours, o_ref = ours["objective_eur_per_h"]["total"], ref["objective_eur_per_h"]
-    # Measured on random steps: |ours - ref| up to 1.04e-5 relative (1e-6 EUR/h on 0.098 EUR/h,
-    # ours the lower one), beyond the curated cases' 1e-5 in test_coordination_vs_cvxpy.py.
-    assert o_ours == pytest.approx(o_ref, rel=1e-4, abs=1e-5)
+    # Measured on random steps: up to 3.8e-7 relative.
+    assert o_ours == pytest.approx(o_ref, rel=1e-5, abs=1e-7)
 
 
 # ------------------------------------------------------------------ device energy bookkeeping

@@ -38,7 +38,7 @@
 namespace dercoord {
 
 struct CoordinationOptions {
-  double tol = 1e-8;                ///< Ipopt tol (scaled objective, see socp_model.cpp)
+  double tol = 1e-10;               ///< Ipopt tol (scaled objective, see socp_model.cpp)
   int max_iter = 500;               ///< Ipopt iteration cap per solve
   double max_cpu_time_s = 60.0;     ///< Ipopt CPU-time cap per solve
   int max_recheck_rounds = 3;       ///< re-solves after the first one
