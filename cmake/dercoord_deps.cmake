@@ -13,7 +13,8 @@ set_target_properties(dercoord::ipopt PROPERTIES INTERFACE_SYSTEM_INCLUDE_DIRECT
 
 # SuiteSparse 5.x has neither CMake config nor .pc file on Debian 12.
 find_path(SUITESPARSE_INCLUDE_DIR klu.h PATH_SUFFIXES suitesparse REQUIRED)
-set(_ss_libs klu btf umfpack cholmod amd colamd camd ccolamd suitesparseconfig)
+# ldl: the simplicial LDL' behind dercoord's Ipopt linear solver (sparse_ldl.hpp).
+set(_ss_libs klu btf umfpack cholmod ldl amd colamd camd ccolamd suitesparseconfig)
 set(SUITESPARSE_LIBRARIES "")
 foreach(_lib IN LISTS _ss_libs)
   find_library(SUITESPARSE_${_lib}_LIBRARY NAMES ${_lib} REQUIRED)

@@ -1,0 +1,70 @@
+#pragma once
+/// A sparse LDL' solver for Ipopt's KKT systems, behind the calling convention of HSL's MA27
+/// so that Ipopt 3.11 can use it: Debian's Ipopt installs no header to plug in a linear
+/// solver, but its `linear_solver ma27` calls ma27ad_/ma27bd_/ma27cd_/ma27id_, which forward
+/// to whatever `LSL_setMA27` registered (HSLLoader.h). `register_sparse_ldl_with_ipopt` does
+/// that once per process.
+///
+/// What it is: a fill-reducing CAMD ordering and SuiteSparse LDL's up-looking simplicial
+/// factorisation with 1x1 pivots only (no pivoting during the factorisation). D is diagonal,
+/// so INFO(15), the number of negative pivots, is the exact inertia of the factorised matrix
+/// (Sylvester's law of inertia), whichever ordering is used.
+///
+/// Why it is robust enough for Ipopt's saddle-point matrices: an ordering that eliminates a
+/// dual row (diagonal 0 or -delta_c) before its primal partners meets a zero or tiny pivot.
+/// A pivot d_j is rejected when the column it divides grows, max_i |L(i,j)| > 1 / u with u =
+/// CNTL(1) (Ipopt's ma27_pivtol, 1e-8, raised by Ipopt up to ma27_pivtolmax when its solves
+/// are inaccurate), or when it is zero or not finite. One pass finds all rejected pivots. Then
+/// the order is repaired and the factorisation repeated (at most `kMaxReorders` times a call):
+/// - rows whose diagonal is tiny against the rest of their row (dual rows with delta_c = 0,
+///   variables without curvature or bounds) join a "late" CAMD constraint set, and CAMD orders
+///   the matrix again with them after all others: a dual row then comes after its primal
+///   partners, whose updates make its pivot nonzero;
+/// - if no row joined, each rejected pivot moves to just after its last-ordered neighbour (a
+///   slack with a tiny barrier term after its dual row, a free variable after its constraints'
+///   rows), a local change that keeps the fill low.
+/// Order and late set stay in IKEEP, so later factorisations of the same structure start from
+/// the repaired order. If nothing changes the order any more, MA27BD reports the matrix
+/// singular (INFO(1) = -5) and Ipopt perturbs it (delta_w, delta_c) and factorises again.
+///
+/// The MA27 contract kept (Ipopt's Ma27TSolverInterface relies on each point):
+/// - input: N, NZ and 1-based triplets IRN/ICN of one triangle; duplicates are summed, entries
+///   out of range are ignored (MA27AD reports their number: INFO(1) = 1, INFO(2) = count);
+/// - MA27AD: INFO(5) / INFO(6) give the minimum LA / LIW for MA27BD; IKEEP (3N) and NSTEPS
+///   are the only outputs MA27BD reads (IW is scratch and may be reallocated by the caller);
+///   IFLAG is ignored (the pivot order is always computed);
+/// - MA27BD: A(1..NZ) holds the values on entry; the whole factor is left in A and IW, which
+///   is all MA27CD gets. INFO(1) = -3 / -4 with INFO(2) the LIW / LA needed when they are too
+///   small (Ipopt grows them and calls again); -5 for a singular matrix; INFO(15) negative
+///   pivots; INFO(9) entries of L; INFO(20) (unused by MA27) reorderings needed; MAXFRT = N
+///   (the length of MA27CD's W); IW1 must hold 2N integers;
+/// - MA27CD: solves in place in RHS; W must hold MAXFRT doubles.
+/// ICNTL and all other CNTL entries are ignored; nothing is printed.
+///
+/// No global state: every call works only in its arguments and local vectors, so solves of
+/// different matrices may run concurrently (the registration itself is a std::call_once).
+namespace dercoord {
+
+/// Storage layout version written into IW by MA27BD and checked by MA27CD.
+inline constexpr int kSparseLdlMagic = 0x4c444c31;  // "LDL1"
+/// Reorderings tried by one MA27BD call before it reports the matrix singular.
+inline constexpr int kMaxReorders = 4;
+
+namespace sparse_ldl {
+
+void ma27id(int* icntl, double* cntl);
+void ma27ad(int* n, int* nz, const int* irn, const int* icn, int* iw, int* liw, int* ikeep,
+            int* iw1, int* nsteps, int* iflag, int* icntl, double* cntl, int* info,
+            double* ops);
+void ma27bd(int* n, int* nz, const int* irn, const int* icn, double* a, int* la, int* iw,
+            int* liw, int* ikeep, int* nsteps, int* maxfrt, int* iw1, int* icntl, double* cntl,
+            int* info);
+void ma27cd(int* n, double* a, int* la, int* iw, int* liw, double* w, int* maxfrt, double* rhs,
+            int* iw1, int* nsteps, int* icntl, double* cntl);
+
+}  // namespace sparse_ldl
+
+/// Make Ipopt's `linear_solver ma27` use the solver above (idempotent, thread-safe).
+void register_sparse_ldl_with_ipopt();
+
+}  // namespace dercoord
