@@ -1,11 +1,13 @@
 #include "dercoord/ipopt_socp.hpp"
 
 #include <algorithm>
-#include <mutex>
 #include <exception>
+#include <mutex>
+#include <string>
 
 #include "IpIpoptApplication.hpp"
 #include "IpSolveStatistics.hpp"
+#include "dercoord/sparse_ldl.hpp"
 
 namespace dercoord {
 
@@ -110,14 +112,25 @@ SolveStatus solve_status_from_ipopt(int application_return_status) noexcept {
 
 namespace {
 
-void set_options(Ipopt::IpoptApplication& app, const IpoptSettings& settings, double obj_scale) {
+void set_options(Ipopt::IpoptApplication& app, const IpoptSettings& settings,
+                 const std::string& linear_solver, double obj_scale) {
   Ipopt::OptionsList& o = *app.Options();
   o.SetNumericValue("tol", settings.tol);
   o.SetIntegerValue("max_iter", settings.max_iter);
   o.SetNumericValue("max_cpu_time", settings.max_cpu_time_s);
   o.SetIntegerValue("print_level", settings.print_level);
   o.SetStringValue("sb", "yes");  // no banner
-  o.SetStringValue("linear_solver", settings.linear_solver);
+  if (linear_solver == kLinearSolverLdl) {
+    // Ipopt reaches dercoord's LDL' through its MA27 entry points (sparse_ldl.hpp).
+    o.SetStringValue("linear_solver", "ma27");
+  } else {
+    o.SetStringValue("linear_solver", linear_solver);
+  }
+  if (linear_solver == kLinearSolverMumps) {
+    // AMD instead of MUMPS' automatic choice: same iterates on the test cases, ~9 % less
+    // solve time on rural3 winter.
+    o.SetIntegerValue("mumps_pivot_order", 0);
+  }
   o.SetStringValue("mu_strategy", settings.mu_strategy);
   o.SetStringValue("warm_start_init_point", "no");
   // The model scales its rows itself (socp_model.hpp); the objective is scaled by the largest
@@ -133,21 +146,18 @@ std::mutex& mumps_mutex() {
   return m;
 }
 
-}  // namespace
-
-SocpSolution solve_socp(const SocpStructure& structure, const SocpStepData& data,
-                        const IpoptSettings& settings) {
+/// One Ipopt solve with the given linear solver. The application (and with it the linear
+/// solver's state) lives only inside this function.
+SocpSolution run_ipopt(const SocpStructure& structure, const SocpStepData& data,
+                       const IpoptSettings& settings, const std::string& linear_solver) {
   SocpSolution out;
-  // Debian's sequential MUMPS keeps Fortran module state: two instances alive at once corrupt
-  // each other (seen as "PB allocation in DMUMPS_LOAD_INIT", "Instance Error 1 in DMUMPS_F77",
-  // heap aborts). The instance lives from the solve until the application is destroyed, so the
-  // lock covers the application's whole lifetime, destruction included (the try block's scope).
-  // Power flows and everything else still run in parallel.
-  const std::lock_guard<std::mutex> lock(mumps_mutex());
+  out.linear_solver = linear_solver;
   try {
     Ipopt::SmartPtr<Ipopt::IpoptApplication> app = IpoptApplicationFactory();
-    set_options(*app, settings, data.objective_scale);
-    Ipopt::ApplicationReturnStatus init = app->Initialize();
+    set_options(*app, settings, linear_solver, data.objective_scale);
+    // An empty file name: no options file is read. Initialize() would read ./ipopt.opt and let
+    // whatever lies in the current directory change the solve.
+    Ipopt::ApplicationReturnStatus init = app->Initialize(std::string());
     if (init != Ipopt::Solve_Succeeded) {
       out.ipopt_status = static_cast<int>(init);
       out.status = SolveStatus::OtherFailure;
@@ -168,6 +178,37 @@ SocpSolution solve_socp(const SocpStructure& structure, const SocpStepData& data
   }
   // A "success" without a solution (cannot happen with a conforming Ipopt) is not usable.
   if (out.x.empty() && solve_usable(out.status)) out.status = SolveStatus::OtherFailure;
+  return out;
+}
+
+/// A solve under the MUMPS lock. Debian's sequential MUMPS keeps Fortran module state: two
+/// instances alive at once corrupt each other (seen as "PB allocation in DMUMPS_LOAD_INIT",
+/// "Instance Error 1 in DMUMPS_F77", heap aborts). The instance lives until the application is
+/// destroyed, which run_ipopt does before returning, so the lock covers its whole lifetime.
+SocpSolution run_ipopt_locked(const SocpStructure& structure, const SocpStepData& data,
+                              const IpoptSettings& settings, const std::string& linear_solver) {
+  const std::lock_guard<std::mutex> lock(mumps_mutex());
+  return run_ipopt(structure, data, settings, linear_solver);
+}
+
+}  // namespace
+
+SocpSolution solve_socp(const SocpStructure& structure, const SocpStepData& data,
+                        const IpoptSettings& settings) {
+  if (settings.linear_solver != kLinearSolverLdl) {
+    return run_ipopt_locked(structure, data, settings, settings.linear_solver);
+  }
+  // dercoord's LDL' keeps no state outside the application: no lock.
+  register_sparse_ldl_with_ipopt();
+  SocpSolution ldl = run_ipopt(structure, data, settings, kLinearSolverLdl);
+  if (solve_usable(ldl.status)) return ldl;
+  // Not silent: the result names MUMPS and says why it ran.
+  SocpSolution out = run_ipopt_locked(structure, data, settings, kLinearSolverMumps);
+  std::string why = "sparse LDL' solve ended " + to_string(ldl.status) + " after " +
+                    std::to_string(ldl.iterations) + " iterations";
+  if (!ldl.message.empty()) why += " (" + ldl.message + ")";
+  why += "; solved again with MUMPS";
+  out.message = out.message.empty() ? why : why + "; " + out.message;
   return out;
 }
 

@@ -3,7 +3,9 @@
 /// TNLP callbacks (hs071 shape, C-style indices, lower-triangle Hessian) and `socp_model`,
 /// which owns the structure and all values. `solve_socp` creates one IpoptApplication per
 /// call (no global state), sets the options, and turns every outcome, including exceptions
-/// thrown inside Ipopt, into a `SolveStatus`.
+/// thrown inside Ipopt, into a `SolveStatus`. The KKT systems are solved by dercoord's own
+/// sparse LDL' (`sparse_ldl.hpp`, thread-safe, no lock) or by MUMPS (one process-wide lock);
+/// a failed LDL' solve is repeated once with MUMPS and `SocpSolution::linear_solver` says so.
 #include <string>
 #include <vector>
 
@@ -17,7 +19,9 @@ struct IpoptSettings {
   int max_iter = 500;         ///< Ipopt `max_iter`
   double max_cpu_time_s = 60.0;  ///< Ipopt `max_cpu_time`
   int print_level = 0;        ///< Ipopt `print_level` (0: silent)
-  std::string linear_solver = "mumps";
+  /// "ldl": dercoord's sparse LDL' (sparse_ldl.hpp; if that solve fails, solve_socp repeats it
+  /// once with MUMPS); "mumps": MUMPS only.
+  std::string linear_solver = "ldl";
   std::string mu_strategy = "adaptive";
 };
 
@@ -30,8 +34,13 @@ struct SocpSolution {
   double objective_eur_per_h = 0.0;  ///< unscaled objective at x
   std::vector<double> x;
   std::vector<double> lambda;    ///< constraint multipliers
-  std::string message;           ///< exception text if Ipopt threw
+  std::string message;           ///< exception text if Ipopt threw, or the fallback to MUMPS
+  std::string linear_solver;     ///< the linear solver of the solve that produced this result
 };
+
+/// `IpoptSettings::linear_solver` values.
+inline constexpr const char* kLinearSolverLdl = "ldl";
+inline constexpr const char* kLinearSolverMumps = "mumps";
 
 /// Ipopt's TNLP interface over one model and one step's data; writes into `out`.
 class SocpTnlp : public Ipopt::TNLP {
@@ -79,6 +88,7 @@ class SocpTnlp : public Ipopt::TNLP {
 SolveStatus solve_status_from_ipopt(int application_return_status) noexcept;
 
 /// Solve one step's model with Ipopt. Never throws for numerical trouble: see `status`.
+/// Any `linear_solver` other than "ldl" is passed to Ipopt as is and runs under the MUMPS lock.
 SocpSolution solve_socp(const SocpStructure& structure, const SocpStepData& data,
                         const IpoptSettings& settings);
 

@@ -1,0 +1,376 @@
+// The sparse LDL' behind Ipopt's MA27 entry points: the MA27 calling convention as Ipopt's
+// Ma27TSolverInterface uses it, solutions against a dense solve, exact inertia, the storage
+// and singularity flags, concurrency; then whole SOCP solves against MUMPS.
+#include <gtest/gtest.h>
+
+#include <Eigen/Dense>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <thread>
+#include <unistd.h>
+#include <vector>
+
+#include "coordination_fixtures.hpp"
+#include "dercoord/ipopt_socp.hpp"
+#include "dercoord/socp_model.hpp"
+#include "dercoord/sparse_ldl.hpp"
+
+namespace dercoord {
+namespace {
+
+using namespace dercoord::testing;
+namespace ldl = dercoord::sparse_ldl;
+
+/// A symmetric matrix as 1-based triplets of its lower triangle (as Ipopt passes it).
+struct Triplets {
+  int n = 0;
+  std::vector<int> irn, icn;
+  std::vector<double> val;
+  void add(int i, int j, double v) {  // 0-based, any triangle
+    irn.push_back(std::max(i, j) + 1);
+    icn.push_back(std::min(i, j) + 1);
+    val.push_back(v);
+  }
+  Eigen::MatrixXd dense() const {
+    Eigen::MatrixXd a = Eigen::MatrixXd::Zero(n, n);
+    for (size_t t = 0; t < val.size(); ++t) {
+      const int i = irn[t] - 1, j = icn[t] - 1;
+      if (i < 0 || i >= n || j < 0 || j >= n) continue;
+      a(i, j) += val[t];
+      if (i != j) a(j, i) += val[t];
+    }
+    return a;
+  }
+};
+
+/// The MA27 state between calls, sized the way Ipopt sizes it.
+struct Ma27 {
+  int n = 0, nz = 0, nsteps = 0, maxfrt = 0, la = 0, liw = 0;
+  std::vector<int> icntl = std::vector<int>(30), ikeep, iw, info = std::vector<int>(20);
+  std::vector<double> cntl = std::vector<double>(5), a;
+  const Triplets* m = nullptr;
+
+  explicit Ma27(const Triplets& t) : n(t.n), nz(static_cast<int>(t.val.size())), m(&t) {
+    ldl::ma27id(icntl.data(), cntl.data());
+    cntl[0] = 1e-8;  // Ipopt's ma27_pivtol
+  }
+  int analyse() {
+    liw = 2 * (2 * nz + 3 * n + 1);
+    iw.assign(liw, 0);
+    ikeep.assign(3 * n, 0);
+    std::vector<int> iw1(2 * n);
+    int iflag = 0;
+    double ops = 0;
+    ldl::ma27ad(&n, &nz, m->irn.data(), m->icn.data(), iw.data(), &liw, ikeep.data(),
+                iw1.data(), &nsteps, &iflag, icntl.data(), cntl.data(), info.data(), &ops);
+    // Ipopt reallocates IW here: nothing of MA27AD's IW may survive.
+    liw = 5 * info[5];
+    iw.assign(liw, -7);
+    la = std::max(nz, 5 * info[4]);
+    return info[0];
+  }
+  /// MA27BD with A(1..NZ) = the values; grows storage on -3 / -4 as Ipopt does.
+  int factorize(int max_calls = 5) {
+    for (int call = 0; call < max_calls; ++call) {
+      a.assign(la, std::nan(""));
+      std::copy(m->val.begin(), m->val.end(), a.begin());
+      std::vector<int> iw1(2 * n);
+      ldl::ma27bd(&n, &nz, m->irn.data(), m->icn.data(), a.data(), &la, iw.data(), &liw,
+                  ikeep.data(), &nsteps, &maxfrt, iw1.data(), icntl.data(), cntl.data(),
+                  info.data());
+      if (info[0] == -3) {
+        liw = 2 * info[1];
+        iw.assign(liw, 0);
+      } else if (info[0] == -4) {
+        la = 2 * info[1];
+      } else {
+        return info[0];
+      }
+    }
+    return info[0];
+  }
+  std::vector<double> solve(std::vector<double> rhs) {
+    std::vector<double> w(maxfrt);
+    std::vector<int> iw1(nsteps);
+    ldl::ma27cd(&n, a.data(), &la, iw.data(), &liw, w.data(), &maxfrt, rhs.data(), iw1.data(),
+                &nsteps, icntl.data(), cntl.data());
+    return rhs;
+  }
+};
+
+/// A saddle-point matrix shaped like Ipopt's: [H J'; J -delta_c I] with a positive diagonal H
+/// (some entries tiny, as for variables without curvature), a sparse J of full row rank and the
+/// dual diagonal present in the structure (value delta_c, 0 by default).
+Triplets kkt(int nx, int m, unsigned seed, double delta_c = 0.0, double tiny_share = 0.2) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> u(-1.0, 1.0), pos(0.5, 2.0), share(0.0, 1.0);
+  Triplets t;
+  t.n = nx + m;
+  // Only variables with a guaranteed constraint entry may lack curvature.
+  for (int i = 0; i < nx; ++i) t.add(i, i, i < m && share(rng) < tiny_share ? 0.0 : pos(rng));
+  for (int r = 0; r < m; ++r) {
+    t.add(nx + r, r % nx, 1.0 + share(rng));  // full row rank
+    for (int k = 0; k < 3; ++k) t.add(nx + r, static_cast<int>(share(rng) * nx) % nx, u(rng));
+    t.add(nx + r, nx + r, -delta_c);
+  }
+  return t;
+}
+
+/// Smallest |eigenvalue| over the largest: the random matrices are skipped if singular.
+double inverse_condition(const Eigen::MatrixXd& a) {
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(a);
+  const Eigen::ArrayXd ev = es.eigenvalues().array().abs();
+  return ev.minCoeff() / ev.maxCoeff();
+}
+
+int negative_eigenvalues(const Eigen::MatrixXd& a) {
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(a);
+  return static_cast<int>((es.eigenvalues().array() < 0.0).count());
+}
+
+double relative_residual(const Eigen::MatrixXd& a, const std::vector<double>& x,
+                         const std::vector<double>& b) {
+  const Eigen::Map<const Eigen::VectorXd> xv(x.data(), x.size()), bv(b.data(), b.size());
+  return (a * xv - bv).norm() / bv.norm();
+}
+
+std::vector<double> ones_rhs(int n) {
+  std::vector<double> b(n);
+  for (int i = 0; i < n; ++i) b[i] = 1.0 + 0.01 * i;
+  return b;
+}
+
+TEST(SparseLdl, SolvesSaddlePointSystemsWithExactInertia) {
+  int tested = 0;
+  for (unsigned seed = 1; seed <= 40; ++seed) {
+    const Triplets t = kkt(40, 15, seed);
+    if (inverse_condition(t.dense()) < 1e-8) continue;
+    ++tested;
+    Ma27 s(t);
+    ASSERT_EQ(s.analyse(), 0);
+    ASSERT_EQ(s.factorize(), 0) << "seed " << seed;
+    const Eigen::MatrixXd a = t.dense();
+    EXPECT_EQ(s.info[14], negative_eigenvalues(a)) << "seed " << seed;
+    EXPECT_EQ(s.info[14], 15);
+    const std::vector<double> b = ones_rhs(t.n);
+    EXPECT_LT(relative_residual(a, s.solve(b), b), 1e-10) << "seed " << seed;
+  }
+  EXPECT_GE(tested, 20);
+}
+
+TEST(SparseLdl, ZeroDualDiagonalsNeedAReorderThatIsKeptForTheNextFactorisation) {
+  unsigned seed = 3;
+  while (inverse_condition(kkt(30, 12, seed).dense()) < 1e-8) ++seed;
+  const Triplets t = kkt(30, 12, seed);
+  Ma27 s(t);
+  ASSERT_EQ(s.analyse(), 0);
+  ASSERT_EQ(s.factorize(), 0);
+  EXPECT_GT(s.info[19], 0);  // the analysis order put a zero pivot first
+  ASSERT_EQ(s.factorize(), 0);
+  EXPECT_EQ(s.info[19], 0);  // the repaired order is in IKEEP
+}
+
+TEST(SparseLdl, QuasiDefiniteMatrixNeedsNoReorder) {
+  const Triplets t = kkt(30, 12, 4, 1e-2, 0.0);
+  Ma27 s(t);
+  ASSERT_EQ(s.analyse(), 0);
+  ASSERT_EQ(s.factorize(), 0);
+  EXPECT_EQ(s.info[19], 0);
+  EXPECT_EQ(s.info[14], 12);
+}
+
+TEST(SparseLdl, IndefiniteDiagonalGivesItsSignCount) {
+  Triplets t;
+  t.n = 5;
+  const double d[] = {2.0, -1.0, 3.0, -4.0, -0.5};
+  for (int i = 0; i < 5; ++i) t.add(i, i, d[i]);
+  Ma27 s(t);
+  ASSERT_EQ(s.analyse(), 0);
+  ASSERT_EQ(s.factorize(), 0);
+  EXPECT_EQ(s.info[14], 3);
+  const std::vector<double> x = s.solve({2.0, 2.0, 3.0, 4.0, 1.0});
+  EXPECT_DOUBLE_EQ(x[0], 1.0);
+  EXPECT_DOUBLE_EQ(x[1], -2.0);
+  EXPECT_DOUBLE_EQ(x[4], -2.0);
+}
+
+TEST(SparseLdl, DuplicatesAreSummedAndOutOfRangeEntriesIgnored) {
+  Triplets t = kkt(10, 4, 5, 0.0, 0.0);
+  Triplets split = t;
+  // Split every value in two entries, one of them in the other triangle, and add junk.
+  const size_t nz = t.val.size();
+  for (size_t k = 0; k < nz; ++k) {
+    split.val[k] = 0.25 * t.val[k];
+    split.irn.push_back(t.icn[k]);
+    split.icn.push_back(t.irn[k]);
+    split.val.push_back(0.75 * t.val[k]);
+  }
+  split.irn.push_back(0);
+  split.icn.push_back(1);
+  split.val.push_back(1e30);
+  split.irn.push_back(t.n + 1);
+  split.icn.push_back(1);
+  split.val.push_back(1e30);
+  Ma27 s(split);
+  EXPECT_EQ(s.analyse(), 1);  // MA27's warning for entries out of range
+  EXPECT_EQ(s.info[1], 2);
+  ASSERT_EQ(s.factorize(), 0);
+  const std::vector<double> b = ones_rhs(t.n);
+  EXPECT_LT(relative_residual(t.dense(), s.solve(b), b), 1e-10);
+}
+
+TEST(SparseLdl, TooLittleStorageAsksForMore) {
+  const Triplets t = kkt(20, 8, 6, 1e-3, 0.0);
+  Ma27 s(t);
+  ASSERT_EQ(s.analyse(), 0);
+  s.la = s.nz;  // Ipopt's smallest: room for the values only
+  EXPECT_EQ(s.factorize(1), -4);
+  EXPECT_GT(s.info[1], s.nz);
+  s.liw = 5;
+  s.iw.assign(5, 0);
+  EXPECT_EQ(s.factorize(1), -3);
+  EXPECT_EQ(s.factorize(), 0);  // after growing both
+}
+
+TEST(SparseLdl, SingularMatrixIsReported) {
+  Triplets t = kkt(10, 4, 7, 0.0, 0.0);
+  t.add(11, 11, 0.0);  // grow to n = 15: row 14 stays empty, rows 10..13 keep their J
+  t.n = 15;
+  Ma27 s(t);
+  ASSERT_EQ(s.analyse(), 0);
+  EXPECT_EQ(s.factorize(), -5);
+  // Two equal constraint rows: singular however it is ordered.
+  Triplets dup;
+  dup.n = 4;
+  dup.add(0, 0, 1.0);
+  dup.add(1, 1, 1.0);
+  dup.add(2, 0, 1.0);
+  dup.add(2, 1, 1.0);
+  dup.add(3, 0, 1.0);
+  dup.add(3, 1, 1.0);
+  Ma27 s2(dup);
+  ASSERT_EQ(s2.analyse(), 0);
+  EXPECT_EQ(s2.factorize(), -5);
+}
+
+TEST(SparseLdl, BadDimensionsAreFlagged) {
+  Triplets t;
+  t.n = 0;
+  Ma27 s(t);
+  EXPECT_EQ(s.analyse(), -1);
+}
+
+TEST(SparseLdl, ConcurrentFactorisationsDoNotInterfere) {
+  std::vector<std::thread> threads;
+  std::vector<double> residual(4, 1.0);
+  for (int k = 0; k < 4; ++k) {
+    threads.emplace_back([k, &residual] {
+      double worst = 0.0;
+      for (unsigned rep = 0; rep < 30; ++rep) {
+        const Triplets t = kkt(60 + 5 * k, 20 + k, 100 * k + rep);
+        if (inverse_condition(t.dense()) < 1e-8) continue;
+        Ma27 s(t);
+        if (s.analyse() != 0 || s.factorize() != 0) {
+          worst = 1.0;
+          break;
+        }
+        const std::vector<double> b = ones_rhs(t.n);
+        worst = std::max(worst, relative_residual(t.dense(), s.solve(b), b));
+      }
+      residual[k] = worst;
+    });
+  }
+  for (std::thread& th : threads) th.join();
+  for (double r : residual) EXPECT_LT(r, 1e-10);
+}
+
+// ---- whole SOCP solves ----
+
+struct Model {
+  Case c;
+  Network net;
+  SocpStructure s;
+  SocpStepData d;
+};
+
+Model stressed_model(double load_kw) {
+  std::vector<Household> hh;
+  for (Id k = 0; k < 8; ++k) {
+    Household h = household(1000 + k, k % 6, load_kw + 0.3 * k, 0.2 * load_kw);
+    if (k % 2 == 0) h.ev = ev(3.68, 0.1 * k);
+    if (k % 3 != 2) h.pv = pv(0.5 + 0.2 * k);
+    h.hp = hp(1.5, 3.0, 1.0 - 0.5 * k);
+    hh.push_back(h);
+  }
+  Model m{make_case(small_lv_grid(), hh), {}, {}, {}};
+  m.net = Network::build(m.c.network);
+  m.s = build_socp_structure(m.net, m.c.households);
+  const auto costs = household_costs(m.c.households, m.c.costs, m.c.step);
+  m.d = build_socp_step_data(m.s, m.net, m.c, costs, effective_limits_from(m.net, m.c.limits),
+                             1e5);
+  return m;
+}
+
+TEST(SparseLdlSocp, MatchesMumps) {
+  for (double load : {1.0, 6.0, 12.0}) {
+    const Model m = stressed_model(load);
+    IpoptSettings ours, mumps;
+    mumps.linear_solver = kLinearSolverMumps;
+    const SocpSolution a = solve_socp(m.s, m.d, ours);
+    const SocpSolution b = solve_socp(m.s, m.d, mumps);
+    ASSERT_EQ(a.status, SolveStatus::Solved) << a.message;
+    ASSERT_EQ(b.status, SolveStatus::Solved) << b.message;
+    EXPECT_EQ(a.linear_solver, kLinearSolverLdl);
+    EXPECT_TRUE(a.message.empty()) << a.message;
+    EXPECT_EQ(b.linear_solver, kLinearSolverMumps);
+    EXPECT_NEAR(a.objective_eur_per_h, b.objective_eur_per_h,
+                1e-6 * std::max(1.0, std::abs(b.objective_eur_per_h)))
+        << "load " << load;
+    EXPECT_LE(std::abs(a.iterations - b.iterations), 5)
+        << "load " << load << ": " << a.iterations << " vs " << b.iterations;
+  }
+}
+
+TEST(SparseLdlSocp, AnIpoptOptFileInTheWorkingDirectoryIsNotRead) {
+  const Model m = stressed_model(6.0);
+  const std::filesystem::path old = std::filesystem::current_path();
+  const std::filesystem::path dir =
+      std::filesystem::temp_directory_path() / ("dercoord_ipopt_opt_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  std::ofstream(dir / "ipopt.opt") << "max_iter 1\n";
+  std::filesystem::current_path(dir);
+  IpoptSettings ours, mumps;
+  mumps.linear_solver = kLinearSolverMumps;
+  const SocpSolution a = solve_socp(m.s, m.d, ours);
+  const SocpSolution b = solve_socp(m.s, m.d, mumps);
+  std::filesystem::current_path(old);
+  std::filesystem::remove_all(dir);
+  EXPECT_EQ(a.status, SolveStatus::Solved);
+  EXPECT_EQ(b.status, SolveStatus::Solved);
+}
+
+TEST(SparseLdlSocp, ConcurrentSolvesAgree) {
+  const Model m = stressed_model(6.0);
+  const SocpSolution ref = solve_socp(m.s, m.d, IpoptSettings{});
+  ASSERT_EQ(ref.status, SolveStatus::Solved);
+  std::vector<SocpSolution> out(4);
+  std::vector<std::thread> threads;
+  for (int k = 0; k < 4; ++k) {
+    threads.emplace_back([&, k] {
+      for (int rep = 0; rep < 3; ++rep) out[k] = solve_socp(m.s, m.d, IpoptSettings{});
+    });
+  }
+  for (std::thread& th : threads) th.join();
+  for (const SocpSolution& s : out) {
+    EXPECT_EQ(s.status, SolveStatus::Solved);
+    EXPECT_EQ(s.linear_solver, kLinearSolverLdl);
+    EXPECT_EQ(s.iterations, ref.iterations);
+    EXPECT_DOUBLE_EQ(s.objective_eur_per_h, ref.objective_eur_per_h);
+  }
+}
+
+}  // namespace
+}  // namespace dercoord
