@@ -318,6 +318,7 @@ TEST(SparseLdlSocp, MatchesMumps) {
   for (double load : {1.0, 6.0, 12.0}) {
     const Model m = stressed_model(load);
     IpoptSettings ours, mumps;
+    ours.linear_solver = kLinearSolverLdl;
     mumps.linear_solver = kLinearSolverMumps;
     const SocpSolution a = solve_socp(m.s, m.d, ours);
     const SocpSolution b = solve_socp(m.s, m.d, mumps);
@@ -343,6 +344,7 @@ TEST(SparseLdlSocp, AnIpoptOptFileInTheWorkingDirectoryIsNotRead) {
   std::ofstream(dir / "ipopt.opt") << "max_iter 1\n";
   std::filesystem::current_path(dir);
   IpoptSettings ours, mumps;
+  ours.linear_solver = kLinearSolverLdl;
   mumps.linear_solver = kLinearSolverMumps;
   const SocpSolution a = solve_socp(m.s, m.d, ours);
   const SocpSolution b = solve_socp(m.s, m.d, mumps);
@@ -354,13 +356,15 @@ TEST(SparseLdlSocp, AnIpoptOptFileInTheWorkingDirectoryIsNotRead) {
 
 TEST(SparseLdlSocp, ConcurrentSolvesAgree) {
   const Model m = stressed_model(6.0);
-  const SocpSolution ref = solve_socp(m.s, m.d, IpoptSettings{});
+  IpoptSettings ours;
+  ours.linear_solver = kLinearSolverLdl;
+  const SocpSolution ref = solve_socp(m.s, m.d, ours);
   ASSERT_EQ(ref.status, SolveStatus::Solved);
   std::vector<SocpSolution> out(4);
   std::vector<std::thread> threads;
   for (int k = 0; k < 4; ++k) {
     threads.emplace_back([&, k] {
-      for (int rep = 0; rep < 3; ++rep) out[k] = solve_socp(m.s, m.d, IpoptSettings{});
+      for (int rep = 0; rep < 3; ++rep) out[k] = solve_socp(m.s, m.d, ours);
     });
   }
   for (std::thread& th : threads) th.join();
