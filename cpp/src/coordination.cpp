@@ -25,6 +25,7 @@ IpoptSettings ipopt_settings(const CoordinationOptions& opt) {
   s.max_iter = opt.max_iter;
   s.max_cpu_time_s = opt.max_cpu_time_s;
   s.print_level = opt.print_level;
+  s.linear_solver = opt.linear_solver;
   return s;
 }
 
@@ -307,6 +308,7 @@ CoordinationResult coordinate(const Network& net, const Case& c, const SocpStruc
     r.timings.solve_s += rep.solve_s;
     rep.status = sol.status;
     rep.iterations = sol.iterations;
+    rep.linear_solver = sol.linear_solver;
     rep.objective_eur_per_h = sol.objective_eur_per_h;
     r.iterations += sol.iterations;
     if (!solve_usable(sol.status)) {

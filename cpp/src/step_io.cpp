@@ -1,10 +1,12 @@
 #include "dercoord/step_io.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <functional>
 #include <map>
 
 #include "dercoord/errors.hpp"
+#include "dercoord/ipopt_socp.hpp"
 
 namespace dercoord {
 
@@ -86,6 +88,7 @@ json rounds_json(const Network& net, const std::vector<RoundReport>& rounds) {
     out.push_back({{"round", r.round},
                    {"status", to_string(r.status)},
                    {"iterations", r.iterations},
+                   {"linear_solver", r.linear_solver},
                    {"objective_eur_per_h", number(r.objective_eur_per_h)},
                    {"relaxation_gap_max_pu", number(r.relaxation_gap_max_pu)},
                    {"inexact_branches", r.inexact_branches},
@@ -197,6 +200,20 @@ std::function<void(const json&, const std::string&)> integer(int& field, int lo,
   return [&field, lo, hi](const json& v, const std::string& p) { field = read_int(v, p, lo, hi); };
 }
 
+std::function<void(const json&, const std::string&)> one_of(std::string& field,
+                                                            std::vector<std::string> allowed) {
+  return [&field, allowed](const json& v, const std::string& p) {
+    const bool ok = v.is_string() &&
+                    std::find(allowed.begin(), allowed.end(), v.get<std::string>()) != allowed.end();
+    if (!ok) {
+      std::string list;
+      for (const std::string& a : allowed) list += (list.empty() ? "\"" : ", \"") + a + "\"";
+      throw InputError(p, "must be one of " + list + ", got " + v.dump());
+    }
+    field = v.get<std::string>();
+  };
+}
+
 }  // namespace
 
 CoordinationOptions read_coordination_options(const json& obj, const std::string& path) {
@@ -217,6 +234,7 @@ CoordinationOptions read_coordination_options(const json& obj, const std::string
       {"gap_tol_relative", positive(o.gap_tol_relative)},
       {"gap_loss_cost_factor", positive(o.gap_loss_cost_factor)},
       {"print_level", integer(o.print_level, 0, 12)},
+      {"linear_solver", one_of(o.linear_solver, {kLinearSolverLdl, kLinearSolverMumps})},
   };
   for (const auto& [key, value] : obj.items()) {
     if (key == "meta") continue;

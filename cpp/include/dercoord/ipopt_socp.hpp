@@ -20,8 +20,7 @@ struct IpoptSettings {
   double max_cpu_time_s = 60.0;  ///< Ipopt `max_cpu_time`
   int print_level = 0;        ///< Ipopt `print_level` (0: silent)
   /// "ldl": dercoord's sparse LDL' (sparse_ldl.hpp; if that solve fails, solve_socp repeats it
-  /// once with MUMPS); "mumps": MUMPS only. Default MUMPS until "ldl" passes every test
-  /// (docs/coordination.md, "Linear solver").
+  /// once with MUMPS); "mumps": MUMPS only (docs/coordination.md, "Linear solver").
   std::string linear_solver = "mumps";
   std::string mu_strategy = "adaptive";
 };

@@ -51,8 +51,10 @@ nlohmann::json options_json(const nlohmann::json& from_case, const py::kwargs& k
       o[k] = value.cast<std::int64_t>();
     } else if (py::isinstance<py::float_>(value)) {
       o[k] = value.cast<double>();
+    } else if (py::isinstance<py::str>(value)) {  // e.g. linear_solver; its reader checks it
+      o[k] = value.cast<std::string>();
     } else {
-      throw InputError("coordination." + k, "must be a number");
+      throw InputError("coordination." + k, "must be a number or a string");
     }
   }
   return o;
