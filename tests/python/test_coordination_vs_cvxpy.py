@@ -129,3 +129,18 @@ def test_no_violation_changes_nothing_and_solves_nothing():
         assert sp["p_ev_kw"] == h["ev"]["p_sched_kw"]
         assert sp["p_pv_kw"] == h["pv"]["p_fore_kw"]
         assert sp["p_hp_kw"] == h["hp"]["p_set_kw"]
+
+
+@pytest.mark.parametrize("code", ["1-LV-rural2--2-sw", "1-LV-semiurb4--2-sw"])
+def test_ldl_linear_solver_reaches_the_reference_optimum(code):
+    """The opt-in LDL' solver behind Ipopt's MA27 hook against the CVXPY reference: same
+    optimum to 1e-6 relative and a clean re-check. (Not the default: on rural3 it takes 3x the
+    iterations, docs/coordination.md.)"""
+    case = cases.winter_evening(code)
+    ours = run(case, max_recheck_rounds=0, linear_solver="ldl")
+    assert ours["status"] == "solved"
+    assert all(r["linear_solver"] == "ldl" for r in ours["rounds"])  # no MUMPS fallback
+    ref = ReferenceSocp(case).solve(case)
+    o_ours, o_ref = ours["objective_eur_per_h"]["total"], ref["objective_eur_per_h"]
+    assert abs(o_ours - o_ref) <= OBJ_RTOL * abs(o_ref)
+    assert ours["after"]["violations"] == []

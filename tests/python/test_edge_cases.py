@@ -226,6 +226,9 @@ def test_power_flow_non_integer_max_iter_is_a_clear_error(three_bus):
     ({"tol": float("nan")}, "coordination.tol"),
     ({"tol": "x"}, "coordination.tol"),
     ({"bogus": 1}, "coordination.bogus"),
+    ({"linear_solver": "ma57"}, "coordination.linear_solver"),
+    ({"linear_solver": 1}, "coordination.linear_solver"),
+    ({"max_iter": True}, "coordination.max_iter"),
 ])
 def test_run_step_options_are_checked(three_bus, options, path):
     with pytest.raises(InputError) as info:
