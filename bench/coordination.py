@@ -34,6 +34,9 @@ from machine import describe_machine  # noqa: E402  (bench/machine.py)
 
 GRIDS = ["1-LV-rural2--2-sw", "1-LV-rural3--2-sw", "1-LV-semiurb4--2-sw", "ieee-eu-lv"]
 PAPER_OPT_S = 4.0
+# What a user would run: Clarabel at its own defaults (the tests' reference solves tighter).
+CLARABEL_DEFAULTS = {"tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8, "tol_feas": 1e-8,
+                     "equilibrate_enable": True}
 
 
 def ieee_winter_evening() -> dict:
@@ -99,12 +102,12 @@ def bench_grid(code: str, repeat: int, with_runopp: bool) -> dict:
         iters = r["iterations"]
     t = time.perf_counter()
     ref = ReferenceSocp(case)
-    ref.solve(case)
+    ref.solve(case, **CLARABEL_DEFAULTS)
     cvx_first = time.perf_counter() - t
     cvx_resolve = []
     for _ in range(repeat):
         t = time.perf_counter()
-        ref.solve(case)
+        ref.solve(case, **CLARABEL_DEFAULTS)
         cvx_resolve.append(time.perf_counter() - t)
     return {
         "grid": code, "nodes": handle.n_nodes, "households": handle.n_households,
