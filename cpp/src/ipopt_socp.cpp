@@ -123,6 +123,10 @@ void set_options(Ipopt::IpoptApplication& app, const IpoptSettings& settings,
   if (linear_solver == kLinearSolverLdl) {
     // Ipopt reaches dercoord's LDL' through its MA27 entry points (sparse_ldl.hpp).
     o.SetStringValue("linear_solver", "ma27");
+    // Late on the barrier path entries of L legitimately pass 1e8 (Ipopt's default bound,
+    // 1 / ma27_pivtol): with it rural3 winter took 113 iterations under a 1e8 regularisation;
+    // at 1e-12 the iterates match MUMPS's (37 iterations, same objective).
+    o.SetNumericValue("ma27_pivtol", 1e-12);
   } else {
     o.SetStringValue("linear_solver", linear_solver);
   }
@@ -146,7 +150,7 @@ void set_options(Ipopt::IpoptApplication& app, const IpoptSettings& settings,
   o.SetNumericValue("s_max", 1e4);
   // Every bound pair leaves ~mu in the objective; Ipopt's floor 1e-11 times ~1000 pairs would
   // cap the objective's accuracy at ~1e-6 relative.
-  o.SetNumericValue("mu_min", 1e-14);
+  o.SetNumericValue("mu_min", 1e-12);
 }
 
 /// The one lock around MUMPS (see solve_socp).

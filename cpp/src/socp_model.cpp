@@ -215,8 +215,12 @@ void add_household_balance_terms(StructureBuilder& sb, const HouseholdVariables&
 
 }  // namespace
 
-bool ev_in_model(const Household& h) noexcept { return h.ev && h.ev->p_sched_kw > 0.0; }
-bool pv_in_model(const Household& h) noexcept { return h.pv && h.pv->p_fore_kw > 0.0; }
+bool ev_in_model(const Household& h) noexcept {
+  return h.ev && h.ev->p_sched_kw > kMinDeviceHeadroomKw;
+}
+bool pv_in_model(const Household& h) noexcept {
+  return h.pv && h.pv->p_fore_kw > kMinDeviceHeadroomKw;
+}
 
 bool socp_structure_fits(const SocpStructure& s, const std::vector<Household>& households) {
   if (s.households.size() != households.size()) return false;

@@ -134,10 +134,12 @@ def test_long_calls_release_the_gil(which):
     handle.power_flow_batch(np.tile(p, (1000, 1)), np.tile(q, (1000, 1)))
     steps = int(1000 * max(1.0, 0.1 / max(time.perf_counter() - started, 1e-6)))
     big_p, big_q = np.tile(p, (steps, 1)), np.tile(q, (steps, 1))
+    # The step on a feeder big enough to take >= ~0.02 s with the LDL' solver.
+    step_handle = _core.CaseHandle.from_json(json.dumps(ev_feeder(120, 5)))
     long_calls = {
         "power_flow_batch": lambda: [handle.power_flow_batch(big_p, big_q)
                                      for _ in range(n_calls)],
-        "run_step": lambda: [_core.run_step(handle) for _ in range(n_calls)],
+        "run_step": lambda: [_core.run_step(step_handle) for _ in range(n_calls)],
     }
     duration, gap = longest_pause_of_python_thread(long_calls[which])
     per_call = duration / n_calls

@@ -57,11 +57,9 @@ struct CoordinationOptions {
   /// device cost (see the header block).
   double gap_loss_cost_factor = 2.0;
   int print_level = 0;              ///< Ipopt print_level
-  /// "mumps" (Debian's MUMPS, default; solves serialised by a process-wide lock) or "ldl"
-  /// (SuiteSparse LDL' behind Ipopt's MA27 hook, ~3.5x faster, no lock; a failed solve is
-  /// retried with MUMPS). Not the default: at tol 1e-10 it needs 113 iterations on rural3
-  /// winter where MUMPS needs 37, and stops 6e-6 relative above the summer optimum.
-  std::string linear_solver = "mumps";
+  /// "ldl" (default: SuiteSparse LDL' behind Ipopt's MA27 hook, no lock; a failed solve is
+  /// retried with MUMPS) or "mumps" (Debian's MUMPS; solves serialised by a process-wide lock).
+  std::string linear_solver = "ldl";
 };
 
 /// Deviation of one household from its schedules (kW, all >= 0).

@@ -21,7 +21,7 @@ struct IpoptSettings {
   int print_level = 0;        ///< Ipopt `print_level` (0: silent)
   /// "ldl": dercoord's sparse LDL' (sparse_ldl.hpp; if that solve fails, solve_socp repeats it
   /// once with MUMPS); "mumps": MUMPS only (docs/coordination.md, "Linear solver").
-  std::string linear_solver = "mumps";
+  std::string linear_solver = "ldl";
   std::string mu_strategy = "adaptive";
 };
 

@@ -160,8 +160,14 @@ struct SocpStructure {
 /// Build the structure. Throws InputError if a household's node is unknown.
 SocpStructure build_socp_structure(const Network& net, const std::vector<Household>& households);
 
-/// Whether a device has variables in the model: an EV charging (p_sched > 0), a PV producing
-/// (p_fore > 0). Without headroom the device is fixed at p = q = 0 and left out.
+/// Headroom (kW) at or below which a device is left out of the model. A box [0, 1e-12 kW]
+/// (seen in random tests) is numerically no box for an interior point: its barrier terms reach
+/// 1e30 and Ipopt needed 76-126 iterations instead of ~20. 1 mW is far below any set-point
+/// a DSO would send.
+inline constexpr double kMinDeviceHeadroomKw = 1e-6;
+
+/// Whether a device has variables in the model: an EV charging (p_sched > 1 mW), a PV
+/// producing (p_fore > 1 mW). Without headroom the device is fixed at p = q = 0 and left out.
 bool ev_in_model(const Household& h) noexcept;
 bool pv_in_model(const Household& h) noexcept;
 
