@@ -125,7 +125,7 @@ def main() -> None:
     ap.add_argument("--no-runopp", action="store_true")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
-    lines = [f"machine: {describe_machine()}; dercoord {_core.__version__}; Ipopt 3.11 + MUMPS; "
+    lines = [f"machine: {describe_machine()}; dercoord {_core.__version__}; Ipopt 3.11 + dercoord LDL' (SuiteSparse; default linear solver); "
              f"repeat {args.repeat}",
              "",
              "| grid | nodes | hh | Ipopt it | rounds | solve ms | e2e ms | cvx first ms | "
