@@ -204,6 +204,11 @@ SocpSolution run_ipopt_locked(const SocpStructure& structure, const SocpStepData
   return run_ipopt(structure, data, settings, linear_solver);
 }
 
+bool ldl_failure_worth_a_retry(SolveStatus s) noexcept {
+  return s == SolveStatus::NumericalError || s == SolveStatus::RestorationFailed ||
+         s == SolveStatus::OtherFailure;
+}
+
 }  // namespace
 
 SocpSolution solve_socp(const SocpStructure& structure, const SocpStepData& data,
@@ -214,7 +219,9 @@ SocpSolution solve_socp(const SocpStructure& structure, const SocpStepData& data
   // dercoord's LDL' keeps no state outside the application: no lock.
   register_sparse_ldl_with_ipopt();
   SocpSolution ldl = run_ipopt(structure, data, settings, kLinearSolverLdl);
-  if (solve_usable(ldl.status)) return ldl;
+  // Only a numerical failure is the linear solver's; an iteration / time budget or a
+  // detected infeasibility would end the same way with MUMPS, at twice the cost.
+  if (!ldl_failure_worth_a_retry(ldl.status)) return ldl;
   // Not silent: the result names MUMPS and says why it ran.
   SocpSolution out = run_ipopt_locked(structure, data, settings, kLinearSolverMumps);
   std::string why = "sparse LDL' solve ended " + to_string(ldl.status) + " after " +

@@ -354,6 +354,18 @@ TEST(SparseLdlSocp, AnIpoptOptFileInTheWorkingDirectoryIsNotRead) {
   EXPECT_EQ(b.status, SolveStatus::Solved);
 }
 
+TEST(SparseLdlSocp, AnIterationLimitIsReportedNotRetriedWithMumps) {
+  const Model m = stressed_model(6.0);
+  IpoptSettings ours;
+  ours.linear_solver = kLinearSolverLdl;
+  ours.max_iter = 2;
+  const SocpSolution a = solve_socp(m.s, m.d, ours);
+  EXPECT_EQ(a.status, SolveStatus::MaxIterations);
+  EXPECT_EQ(a.iterations, 2);
+  EXPECT_EQ(a.linear_solver, kLinearSolverLdl);
+  EXPECT_TRUE(a.message.empty()) << a.message;
+}
+
 TEST(SparseLdlSocp, ConcurrentSolvesAgree) {
   const Model m = stressed_model(6.0);
   IpoptSettings ours;

@@ -5,7 +5,8 @@
 /// call (no global state), sets the options, and turns every outcome, including exceptions
 /// thrown inside Ipopt, into a `SolveStatus`. The KKT systems are solved by dercoord's own
 /// sparse LDL' (`sparse_ldl.hpp`, thread-safe, no lock) or by MUMPS (one process-wide lock);
-/// a failed LDL' solve is repeated once with MUMPS and `SocpSolution::linear_solver` says so.
+/// an LDL' solve that fails numerically is repeated once with MUMPS and
+/// `SocpSolution::linear_solver` says so (an iteration or time limit is not retried).
 #include <string>
 #include <vector>
 
