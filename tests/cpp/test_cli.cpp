@@ -221,6 +221,10 @@ TEST_F(CliTest, UsageErrorsExitTwo) {
       {{kTwoBus, "--max-iter", "2.5"}, "--max-iter: expected a positive integer"},
       {{kTwoBus, "--v-min", "1.2"}, "limits.v_min_pu"},
       {{kTwoBus, "--tol", "-1"}, "power_flow.tol_pu"},
+      {{kTwoBus, "--max-rounds", "-1"}, "--max-rounds: expected a non-negative integer"},
+      {{kTwoBus, "--linear-solver", "ma57"}, "coordination.linear_solver"},
+      {{kTwoBus, "--solver-tol", "0"}, "coordination.tol"},
+      {{kTwoBus, "--c-pv", "-5"}, "costs.c_pv"},
   };
   for (const auto& [args, message] : cases) {
     SCOPED_TRACE(message);
@@ -256,4 +260,22 @@ TEST_F(CliTest, StepCurtailsTheEvExactlyToTheLineRating) {
   const double v_pu = 1.0 - 0.625 * i_pu;
   const double p_ev_kw = 1000.0 * v_pu * i_pu - 10.0;
   EXPECT_NEAR(j.at("households").at("7").at("p_ev_kw").get<double>(), p_ev_kw, 1e-3);
+}
+
+TEST_F(CliTest, CommandLineSolverAndCostOptionsReachTheStep) {
+  const std::string c = kData + "/cases/two_bus_ev_overload/case.json";
+  const CliRun base = run({c});
+  const CliRun mumps = run({c, "--linear-solver", "mumps", "--max-rounds", "0", "--solver-tol",
+                            "1e-9", "--c-loss", "50"});
+  ASSERT_EQ(base.code, 0) << base.err;
+  ASSERT_EQ(mumps.code, 0) << mumps.err;
+  const nlohmann::json a = nlohmann::json::parse(base.out), b = nlohmann::json::parse(mumps.out);
+  EXPECT_EQ(a.at("rounds").at(0).at("linear_solver"), "ldl");
+  EXPECT_EQ(b.at("rounds").at(0).at("linear_solver"), "mumps");
+  EXPECT_EQ(b.at("rounds").size(), 1u);
+  // Same curtailment (the line rating decides it); the losses cost 50 / 32 as much.
+  EXPECT_NEAR(b.at("households").at("7").at("p_ev_kw").get<double>(),
+              a.at("households").at("7").at("p_ev_kw").get<double>(), 1e-4);
+  EXPECT_NEAR(b.at("objective_eur_per_h").at("loss").get<double>(),
+              a.at("objective_eur_per_h").at("loss").get<double>() * 50.0 / 32.0, 1e-6);
 }

@@ -49,6 +49,8 @@ constexpr int kExitInternal = 4;
 constexpr const char* kUsage =
     "usage: dercoord_cli CASE.json [-o FILE] [--tol PU] [--max-iter N] [--method NAME]\n"
     "                    [--verify] [--v-min PU] [--v-max PU] [--loading-max PERCENT]\n"
+    "                    [--solver-tol X] [--max-rounds N] [--linear-solver NAME]\n"
+    "                    [--c-loss EUR_PER_MWH] [--c-pv EUR_PER_MWH] [--c0-ev EUR_PER_MWH]\n"
     "                    [--power-flow | --step] [--help] [--version]\n"
     "\n"
     "Runs one real-time step of a dercoord case: the power flow with every household at its\n"
@@ -66,6 +68,13 @@ constexpr const char* kUsage =
     "  --v-min PU             lower voltage limit, overrides limits.v_min_pu\n"
     "  --v-max PU             upper voltage limit, overrides limits.v_max_pu\n"
     "  --loading-max PERCENT  branch loading limit, overrides limits.loading_max_percent\n"
+    "  --solver-tol X         Ipopt tolerance, overrides coordination.tol\n"
+    "  --max-rounds N         re-check rounds after the first solve (0: none), overrides\n"
+    "                         coordination.max_recheck_rounds\n"
+    "  --linear-solver NAME   ldl | mumps, overrides coordination.linear_solver\n"
+    "  --c-loss EUR_PER_MWH   cost of losses, overrides costs.c_loss\n"
+    "  --c-pv EUR_PER_MWH     cost of PV curtailment, overrides costs.c_pv\n"
+    "  --c0-ev EUR_PER_MWH    EV curtailment cost scale, overrides costs.c0_ev\n"
     "  --power-flow           only the power flow and the limit check (no coordination)\n"
     "  --step                 the real-time step (the default; solver options come from the\n"
     "                         case's \"coordination\" object)\n"
@@ -99,6 +108,9 @@ struct CliOptions {
   std::optional<double> tol_pu, v_min_pu, v_max_pu, loading_max_percent;
   std::optional<int> max_iter;
   std::optional<dercoord::PowerFlowMethod> method;
+  std::optional<double> c_loss, c_pv, c0_ev;  // EUR/MWh
+  /// Coordination options from the command line, checked by the same reader as the case's.
+  nlohmann::json coordination = nlohmann::json::object();
   bool verify = false;
   bool help = false;
   bool version = false;
@@ -117,13 +129,18 @@ double parse_real(const std::string& option, const std::string& text) {
   return x;
 }
 
-int parse_count(const std::string& option, const std::string& text) {
+int parse_integer(const std::string& option, const std::string& text, long lo) {
   errno = 0;
   char* end = nullptr;
   const long x = std::strtol(text.c_str(), &end, 10);
-  if (text.empty() || *end != '\0' || errno == ERANGE || x < 1 || x > 1000000000L)
-    throw UsageError(option + ": expected a positive integer, got '" + text + "'");
+  if (text.empty() || *end != '\0' || errno == ERANGE || x < lo || x > 1000000000L)
+    throw UsageError(option + ": expected " + (lo > 0 ? "a positive" : "a non-negative") +
+                     " integer, got '" + text + "'");
   return static_cast<int>(x);
+}
+
+int parse_count(const std::string& option, const std::string& text) {
+  return parse_integer(option, text, 1);
 }
 
 dercoord::PowerFlowMethod parse_method(const std::string& option, const std::string& text) {
@@ -143,13 +160,20 @@ bool set_valued_option(const std::string& name, const std::string& value, CliOpt
   else if (name == "--v-min") o.v_min_pu = parse_real(name, value);
   else if (name == "--v-max") o.v_max_pu = parse_real(name, value);
   else if (name == "--loading-max") o.loading_max_percent = parse_real(name, value);
+  else if (name == "--solver-tol") o.coordination["tol"] = parse_real(name, value);
+  else if (name == "--max-rounds") o.coordination["max_recheck_rounds"] = parse_integer(name, value, 0);
+  else if (name == "--linear-solver") o.coordination["linear_solver"] = value;
+  else if (name == "--c-loss") o.c_loss = parse_real(name, value);
+  else if (name == "--c-pv") o.c_pv = parse_real(name, value);
+  else if (name == "--c0-ev") o.c0_ev = parse_real(name, value);
   else return false;
   return true;
 }
 
 bool is_valued_option(const std::string& name) {
   for (const char* v : {"-o", "--output", "--tol", "--max-iter", "--method", "--v-min", "--v-max",
-                        "--loading-max"})
+                        "--loading-max", "--solver-tol", "--max-rounds", "--linear-solver",
+                        "--c-loss", "--c-pv", "--c0-ev"})
     if (name == v) return true;
   return false;
 }
@@ -219,6 +243,9 @@ void apply_overrides(const CliOptions& o, dercoord::Case& c, const dercoord::Net
   if (o.v_min_pu) c.limits.v_min_pu = *o.v_min_pu;
   if (o.v_max_pu) c.limits.v_max_pu = *o.v_max_pu;
   if (o.loading_max_percent) c.limits.loading_max_percent = *o.loading_max_percent;
+  if (o.c_loss) c.costs.c_loss = *o.c_loss;
+  if (o.c_pv) c.costs.c_pv = *o.c_pv;
+  if (o.c0_ev) c.costs.c0_ev = *o.c0_ev;
   try {
     dercoord::validate_case_data(c, net);
   } catch (const dercoord::InputError& e) {
@@ -253,24 +280,37 @@ nlohmann::json run_case(const dercoord::Case& c, const dercoord::Network& net, b
   return out;
 }
 
-/// The coordination options of the case file's "coordination" object.
-dercoord::CoordinationOptions load_coordination_options(const std::string& path) {
+/// The coordination options of the case file's "coordination" object, with the command
+/// line's on top. A bad value from the file is bad input; one from the command line a usage
+/// error.
+dercoord::CoordinationOptions load_coordination_options(const std::string& path,
+                                                        const nlohmann::json& overrides) {
   std::ifstream in(path);
   std::stringstream text;
   text << in.rdbuf();
+  nlohmann::json raw;
   try {
     const nlohmann::json j = dercoord::parse_case_json(text.str(), path);
-    return dercoord::read_coordination_options(dercoord::read_coordination_options_raw(j));
+    raw = dercoord::read_coordination_options_raw(j);
+    dercoord::read_coordination_options(raw);
   } catch (const dercoord::InputError& e) {
     throw BadInput(path + ": " + e.what());
+  }
+  if (!raw.is_object()) raw = nlohmann::json::object();
+  raw.update(overrides);
+  try {
+    return dercoord::read_coordination_options(raw);
+  } catch (const dercoord::InputError& e) {
+    throw UsageError(std::string("invalid command-line override: ") + e.what());
   }
 }
 
 /// The real-time step: power flow, coordination when a limit is violated, re-check.
 nlohmann::json run_step_case(const dercoord::Case& c, const dercoord::Network& net,
-                             const std::string& path, bool& converged) {
+                             const std::string& path, const nlohmann::json& overrides,
+                             bool& converged) {
   dercoord::StepOptions opt;
-  opt.coordination = load_coordination_options(path);
+  opt.coordination = load_coordination_options(path, overrides);
   const dercoord::StepResult r = dercoord::run_step(net, c, opt);
   converged = r.before.status == dercoord::PowerFlowStatus::Converged;
   nlohmann::json out = dercoord::step_result_to_json(net, c, r);
@@ -341,7 +381,7 @@ int run(const std::vector<std::string>& args) {
   dercoord::Case c = load_case(o.case_path, net);
   apply_overrides(o, c, *net);
   bool converged = false;
-  emit(o.step ? run_step_case(c, *net, o.case_path, converged) : run_case(c, *net, converged),
+  emit(o.step ? run_step_case(c, *net, o.case_path, o.coordination, converged) : run_case(c, *net, converged),
        o.output_path);
   return converged ? kExitOk : kExitNotConverged;
 }
