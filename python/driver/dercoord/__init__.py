@@ -9,6 +9,7 @@ from dercoord.errors import Error, InputError, TopologyError
 from dercoord.case import Case
 from dercoord.importers.pandapower import from_pandapower
 from dercoord.power_flow import power_flow, power_flow_batch
+from dercoord.step import run_step
 
 __all__ = [
     "__version__",
@@ -19,4 +20,5 @@ __all__ = [
     "from_pandapower",
     "power_flow",
     "power_flow_batch",
+    "run_step",
 ]

@@ -1,0 +1,43 @@
+"""The real-time step from Python: ``dercoord.run_step(case, **options)``.
+
+Power flow at the schedules, the limit check, the coordination SOCP only when a limit is
+violated, its power-flow re-check rounds; the result is the dict of the step JSON
+(docs/coordination.md, "Step result"), with household keys as the case's own household ids
+(ints) and the node / branch vectors as numpy arrays in case order. Set-points are in kW / kvar.
+"""
+from __future__ import annotations
+
+import os
+
+from dercoord.case import Case
+
+__all__ = ["run_step"]
+
+
+def run_step(case, **options) -> dict:
+    """Run one real-time step of `case`.
+
+    Parameters
+    ----------
+    case : dercoord.Case, dict or path
+        A ``Case`` (its parsed C++ network is reused across calls), a case dict, or the path of
+        a case file.
+    **options
+        Coordination options over the case's ``coordination`` object, e.g. ``tol``,
+        ``max_recheck_rounds``, ``linear_solver="ldl" | "mumps"``, ``slack_penalty``,
+        ``print_level`` (table in docs/coordination.md). Unknown names and bad values raise
+        ``dercoord.InputError`` naming ``coordination.<name>``.
+    """
+    from dercoord import _core
+
+    return _core.run_step(_as_case(case).handle, **options)
+
+
+def _as_case(case) -> Case:
+    if isinstance(case, Case):
+        return case
+    if isinstance(case, dict):
+        return Case.from_dict(case)
+    if isinstance(case, (str, os.PathLike)):
+        return Case.load(case)
+    raise TypeError(f"expected a dercoord.Case, a case dict or a path, got {type(case).__name__}")
