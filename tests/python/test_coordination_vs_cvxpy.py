@@ -144,3 +144,19 @@ def test_ldl_linear_solver_reaches_the_reference_optimum(code):
     o_ours, o_ref = ours["objective_eur_per_h"]["total"], ref["objective_eur_per_h"]
     assert abs(o_ours - o_ref) <= OBJ_RTOL * abs(o_ref)
     assert ours["after"]["violations"] == []
+
+
+@pytest.mark.parametrize("code", ["1-LV-rural2--0-sw", "1-LV-semiurb5--2-sw", "1-LV-urban6--2-sw"])
+def test_ldl_and_mumps_take_the_same_path(code):
+    """The default LDL' solver against MUMPS on winter snapshots of other SimBench grids: same
+    iterations, same objective to 1e-9 relative (measured on all 15 coordinated SimBench LV
+    winter / summer snapshots: identical iteration counts, objectives within 2.1e-15)."""
+    handle = _core.CaseHandle.from_json(json.dumps(cases.winter_evening(code)))
+    ldl = _core.run_step(handle, linear_solver="ldl")
+    mumps = _core.run_step(handle, linear_solver="mumps")
+    assert ldl["status"] == mumps["status"] == "solved"
+    assert [r["linear_solver"] for r in ldl["rounds"]] == ["ldl"] * len(ldl["rounds"])
+    assert ldl["iterations"] == mumps["iterations"]
+    o_ldl, o_mumps = ldl["objective_eur_per_h"]["total"], mumps["objective_eur_per_h"]["total"]
+    assert abs(o_ldl - o_mumps) <= 1e-9 * abs(o_mumps)
+    assert ldl["after"]["violations"] == []
