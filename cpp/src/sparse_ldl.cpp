@@ -228,19 +228,29 @@ void ma27id(int* icntl, double* cntl) {
   cntl[0] = 0.1;  // u: MA27's default threshold; Ipopt sets its ma27_pivtol before MA27BD
 }
 
+namespace {
+
+/// MA27's checks of N and NZ (INFO(1) = -1 / -2 with the bad value in INFO(2)); clears INFO.
+bool sizes_valid(int n, int nz, int* info) {
+  clear_info(info);
+  if (n < 1) {
+    info[0] = -1;
+    info[1] = n;
+    return false;
+  }
+  if (nz < 0) {
+    info[0] = -2;
+    info[1] = nz;
+    return false;
+  }
+  return true;
+}
+
+}  // namespace
+
 void ma27ad(int* n, int* nz, const int* irn, const int* icn, int*, int*, int* ikeep, int*,
             int* nsteps, int*, int*, double*, int* info, double* ops) {
-  clear_info(info);
-  if (*n < 1) {
-    info[0] = -1;
-    info[1] = *n;
-    return;
-  }
-  if (*nz < 0) {
-    info[0] = -2;
-    info[1] = *nz;
-    return;
-  }
+  if (!sizes_valid(*n, *nz, info)) return;
   const int nn = *n;
   const Entries e = collect_entries(nn, *nz, irn, icn);
   int* perm = ikeep;
@@ -266,17 +276,7 @@ void ma27ad(int* n, int* nz, const int* irn, const int* icn, int*, int*, int* ik
 
 void ma27bd(int* n, int* nz, const int* irn, const int* icn, double* a, int* la, int* iw,
             int* liw, int* ikeep, int*, int* maxfrt, int* iw1, int*, double* cntl, int* info) {
-  clear_info(info);
-  if (*n < 1) {
-    info[0] = -1;
-    info[1] = *n;
-    return;
-  }
-  if (*nz < 0) {
-    info[0] = -2;
-    info[1] = *nz;
-    return;
-  }
+  if (!sizes_valid(*n, *nz, info)) return;
   const int nn = *n;
   const Entries e = collect_entries(nn, *nz, irn, icn);
   int* perm = ikeep;
