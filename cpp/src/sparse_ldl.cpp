@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <mutex>
 #include <vector>
@@ -16,14 +17,67 @@ namespace dercoord {
 namespace sparse_ldl {
 namespace {
 
-// Layout of the factor, all MA27CD gets:
-//   IW: [magic, n, lnz | Lp (n+1) | Li (lnz) | perm (n)]   A: [D (n) | Lx (lnz)]
-// IKEEP (kept by the caller from MA27AD on): [perm (n) | late flag (n) | unused (n)];
+// IW after MA27BD (the caller keeps IW between calls, so the symbolic analysis stored there is
+// reused by the next MA27BD of the same structure and order; MA27CD reads the factor):
+//   [header (kHeader) | Lp (n+1) | parent (n) | perm (n) | Ap (n+1) | Ai (ne) | Apos (ne) | Li (lnz)]
+//   header: magic, n, lnz, ne, nz, fingerprint (2 ints), factor valid (0 / 1)
+//   A: [D (n) | Lx (lnz)]
+// Ap / Ai: the upper triangle of P A P' by columns (duplicates kept); Apos[p]: the position in
+// A of the value of entry p. IKEEP (kept by the caller from MA27AD on):
+//   [perm (n) | late flag (n) | flags (n)]; flags[0] = 1 once a MA27BD has seen values.
 // perm[k] is the 0-based original index of the k-th pivot.
-constexpr int kHeader = 3;
+constexpr int kHeader = 8;
+enum HeaderSlot { kMagic = 0, kN, kLnz, kNe, kNz, kPrintLo, kPrintHi, kFactorValid };
 
-long long iw_needed(int n, int lnz) { return kHeader + (n + 1LL) + lnz + n; }
+long long iw_needed(int n, long long ne, long long lnz) {
+  return kHeader + 3LL * n + 2LL * (n + 1) + 2 * ne + lnz;
+}
 long long a_needed(int n, int nz, int lnz) { return std::max<long long>(nz, n + 0LL + lnz); }
+
+/// Pointers into a stored analysis (IW layout above).
+struct StoredAnalysis {
+  int *lp, *parent, *perm, *ap, *ai, *apos, *li;
+};
+
+StoredAnalysis stored_analysis(int* iw, int n, int ne) {
+  StoredAnalysis a{};
+  a.lp = iw + kHeader;
+  a.parent = a.lp + n + 1;
+  a.perm = a.parent + n;
+  a.ap = a.perm + n;
+  a.ai = a.ap + n + 1;
+  a.apos = a.ai + ne;
+  a.li = a.apos + ne;
+  return a;
+}
+
+/// FNV-1a over the pattern and the order: a stored analysis is reused only for the same ones.
+std::uint64_t fingerprint(int n, int nz, const int* irn, const int* icn, const int* perm) {
+  std::uint64_t h = 1469598103934665603ULL;
+  auto mix = [&h](int v) {
+    h ^= static_cast<std::uint32_t>(v);
+    h *= 1099511628211ULL;
+  };
+  mix(n);
+  mix(nz);
+  for (int t = 0; t < nz; ++t) {
+    mix(irn[t]);
+    mix(icn[t]);
+  }
+  for (int k = 0; k < n; ++k) mix(perm[k]);
+  return h;
+}
+
+int low_half(std::uint64_t h) { return static_cast<int>(static_cast<std::uint32_t>(h)); }
+int high_half(std::uint64_t h) { return static_cast<int>(static_cast<std::uint32_t>(h >> 32)); }
+
+bool analysis_stored(const int* iw, int liw, int n, int nz, std::uint64_t print) {
+  if (liw < kHeader || iw[kMagic] != kSparseLdlMagic || iw[kN] != n || iw[kNz] != nz ||
+      iw[kPrintLo] != low_half(print) || iw[kPrintHi] != high_half(print)) {
+    return false;
+  }
+  return iw[kNe] >= 0 && iw[kLnz] >= 0 && iw_needed(n, iw[kNe], iw[kLnz]) <= liw;
+}
 
 /// The in-range entries of the triplet input, 0-based, with their position in A.
 struct Entries {
@@ -94,49 +148,68 @@ std::vector<int> inverse(int n, const int* perm) {
   return pinv;
 }
 
-/// Elimination tree and column counts of L for the structure `m`.
-struct Symbolic {
-  std::vector<int> lp, parent, lnz;
-};
-
-Symbolic symbolic(int n, PermutedUpper& m) {
-  Symbolic s;
-  s.lp.resize(static_cast<size_t>(n) + 1);
-  s.parent.resize(static_cast<size_t>(n));
-  s.lnz.resize(static_cast<size_t>(n));
-  std::vector<int> flag(static_cast<size_t>(n));
-  ldl_symbolic(n, m.ap.data(), m.ai.data(), s.lp.data(), s.parent.data(), s.lnz.data(),
-               flag.data(), nullptr, nullptr);
-  return s;
+/// Store the analysis of the pattern `e` in the order `perm` in IW: the permuted upper
+/// triangle, the elimination tree and the column pointers of L (SuiteSparse LDL's symbolic
+/// step). Returns lnz, or -1 with INFO(1) = -3 / INFO(2) = the LIW needed if IW is too small.
+int store_analysis(int n, int nz, const Entries& e, const int* perm, std::uint64_t print,
+                   int* iw, int liw, int* info) {
+  const PermutedUpper m = permuted_upper(n, e, inverse(n, perm));
+  const int ne = static_cast<int>(m.ai.size());
+  std::vector<int> lp(static_cast<size_t>(n) + 1), parent(static_cast<size_t>(n)),
+      col_count(static_cast<size_t>(n)), flag(static_cast<size_t>(n));
+  ldl_symbolic(n, const_cast<int*>(m.ap.data()), const_cast<int*>(m.ai.data()), lp.data(),
+               parent.data(), col_count.data(), flag.data(), nullptr, nullptr);
+  const int lnz = lp[n];
+  if (iw_needed(n, ne, lnz) > liw) {
+    info[0] = -3;
+    info[1] = static_cast<int>(std::min<long long>(iw_needed(n, ne, lnz), std::numeric_limits<int>::max()));
+    return -1;
+  }
+  const StoredAnalysis st = stored_analysis(iw, n, ne);
+  std::copy(lp.begin(), lp.end(), st.lp);
+  std::copy(parent.begin(), parent.end(), st.parent);
+  std::copy(perm, perm + n, st.perm);
+  std::copy(m.ap.begin(), m.ap.end(), st.ap);
+  std::copy(m.ai.begin(), m.ai.end(), st.ai);
+  for (int p = 0; p < ne; ++p) st.apos[p] = e.pos[m.src[p]];
+  iw[kMagic] = kSparseLdlMagic;
+  iw[kN] = n;
+  iw[kLnz] = lnz;
+  iw[kNe] = ne;
+  iw[kNz] = nz;
+  iw[kPrintLo] = low_half(print);
+  iw[kPrintHi] = high_half(print);
+  iw[kFactorValid] = 0;
+  return lnz;
 }
 
 void clear_info(int* info) { std::fill(info, info + 20, 0); }
 
-/// Numeric LDL' of the upper-triangle columns `m` (values `ax`) with the elimination tree and
-/// column pointers of `sym`: row k of L is found by a sparse triangular solve with the rows
-/// above it (the up-looking method of SuiteSparse LDL, written out here because LDL's
-/// ldl_numeric stops at the first zero pivot and has no stability test). A pivot is rejected
-/// when it is zero or not finite, or when it divides an entry of L to more than
-/// `growth_limit` in magnitude (MA27's threshold test with u = 1 / growth_limit). A rejected
-/// pivot is then taken as infinite, which decouples its row, so that one pass finds all of
-/// them. Returns the rejected pivot positions (empty: D and L are the factor).
+/// Numeric LDL' of the stored analysis `st` (upper-triangle columns, elimination tree,
+/// column pointers of L) with the values `ax` of its entries: row k of L is found by a sparse
+/// triangular solve with the rows above it (the up-looking method of SuiteSparse LDL, written
+/// out here because LDL's ldl_numeric stops at the first zero pivot and has no stability
+/// test). A pivot is rejected when it is zero or not finite, or when it divides an entry of L
+/// to more than `growth_limit` in magnitude (MA27's threshold test with u = 1 / growth_limit).
+/// A rejected pivot is then taken as infinite, which decouples its row, so that one pass finds
+/// all of them. Returns the rejected pivot positions (empty: D and L are the factor).
 /// Workspace: `y` (n doubles), `pattern` and `flag` (n ints each).
-std::vector<int> factorize(int n, const PermutedUpper& m, const double* ax, const Symbolic& sym,
-                           double growth_limit, int* li, double* lx, double* d, double* y,
-                           int* pattern, int* flag) {
+std::vector<int> factorize(int n, const StoredAnalysis& st, const double* ax, double growth_limit,
+                           double* lx, double* d, double* y, int* pattern, int* flag) {
   constexpr double kRejected = std::numeric_limits<double>::infinity();
   std::vector<int> count(static_cast<size_t>(n), 0);  // entries so far in each column of L
   std::vector<char> bad(static_cast<size_t>(n), 0);
+  int* li = st.li;
   for (int k = 0; k < n; ++k) {
     // Nonzero pattern of row k of L: the etree paths from the entries of column k of A.
     y[k] = 0.0;
     int top = n;
     flag[k] = k;
-    for (int p = m.ap[k]; p < m.ap[k + 1]; ++p) {
-      int i = m.ai[p];
+    for (int p = st.ap[k]; p < st.ap[k + 1]; ++p) {
+      int i = st.ai[p];
       y[i] += ax[p];  // duplicates are summed here
       int len = 0;
-      for (; flag[i] != k; i = sym.parent[i]) {
+      for (; flag[i] != k; i = st.parent[i]) {
         pattern[len++] = i;
         flag[i] = k;
       }
@@ -149,8 +222,8 @@ std::vector<int> factorize(int n, const PermutedUpper& m, const double* ax, cons
       const int i = pattern[top];
       const double yi = y[i];
       y[i] = 0.0;
-      const int p_end = sym.lp[i] + count[i];
-      for (int p = sym.lp[i]; p < p_end; ++p) y[li[p]] -= lx[p] * yi;
+      const int p_end = st.lp[i] + count[i];
+      for (int p = st.lp[i]; p < p_end; ++p) y[li[p]] -= lx[p] * yi;
       const double lki = yi / d[i];
       if (!(std::abs(lki) <= growth_limit)) bad[i] = 1;  // NaN too
       dk -= lki * yi;
@@ -248,6 +321,24 @@ bool sizes_valid(int n, int nz, int* info) {
 
 }  // namespace
 
+namespace {
+
+/// Column counts of L for the pattern `e` in the order `perm` (what MA27AD reports).
+std::vector<int> column_counts(int n, const Entries& e, const int* perm) {
+  const PermutedUpper m = permuted_upper(n, e, inverse(n, perm));
+  std::vector<int> lp(static_cast<size_t>(n) + 1), parent(static_cast<size_t>(n)),
+      counts(static_cast<size_t>(n)), flag(static_cast<size_t>(n));
+  ldl_symbolic(n, const_cast<int*>(m.ap.data()), const_cast<int*>(m.ai.data()), lp.data(),
+               parent.data(), counts.data(), flag.data(), nullptr, nullptr);
+  return counts;
+}
+
+int clamp_to_int(long long v) {
+  return static_cast<int>(std::min<long long>(v, std::numeric_limits<int>::max()));
+}
+
+}  // namespace
+
 void ma27ad(int* n, int* nz, const int* irn, const int* icn, int*, int*, int* ikeep, int*,
             int* nsteps, int*, int*, double*, int* info, double* ops) {
   if (!sizes_valid(*n, *nz, info)) return;
@@ -260,16 +351,18 @@ void ma27ad(int* n, int* nz, const int* irn, const int* icn, int*, int*, int* ik
     info[0] = -4;  // CAMD's only failure on valid input: out of memory
     return;
   }
-  PermutedUpper m = permuted_upper(nn, e, inverse(nn, perm));
-  const Symbolic s = symbolic(nn, m);
-  const int lnz = s.lp[nn];
+  const std::vector<int> counts = column_counts(nn, e, perm);
+  long long lnz = 0;
   double flops = 0.0;
-  for (int c : s.lnz) flops += static_cast<double>(c) * (c + 3.0);
+  for (int c : counts) {
+    lnz += c;
+    flops += static_cast<double>(c) * (c + 3.0);
+  }
   info[0] = e.out_of_range > 0 ? 1 : 0;
   info[1] = e.out_of_range;
-  info[4] = static_cast<int>(std::min<long long>(a_needed(nn, *nz, lnz), std::numeric_limits<int>::max()));
-  info[5] = static_cast<int>(std::min<long long>(iw_needed(nn, lnz), std::numeric_limits<int>::max()));
-  info[8] = lnz;
+  info[4] = clamp_to_int(a_needed(nn, *nz, clamp_to_int(lnz)));
+  info[5] = clamp_to_int(iw_needed(nn, static_cast<long long>(e.row.size()), lnz));
+  info[8] = clamp_to_int(lnz);
   *nsteps = 1;  // MA27CD's IW1 has NSTEPS entries; this solver needs none
   if (ops != nullptr) *ops = flops;
 }
@@ -278,45 +371,58 @@ void ma27bd(int* n, int* nz, const int* irn, const int* icn, double* a, int* la,
             int* liw, int* ikeep, int*, int* maxfrt, int* iw1, int*, double* cntl, int* info) {
   if (!sizes_valid(*n, *nz, info)) return;
   const int nn = *n;
-  const Entries e = collect_entries(nn, *nz, irn, icn);
   int* perm = ikeep;
   int* late = ikeep + nn;  // constraint level of each row for CAMD
+  int* values_seen = ikeep + 2 * nn;
   const double u = std::min(std::max(cntl[0], 0.0), 0.5);
   const double growth_limit = u > 0.0 ? 1.0 / u : std::numeric_limits<double>::infinity();
   // The values are read once: from here on A is the factor's storage.
-  std::vector<double> values(a, a + *nz);
+  const std::vector<double> values(a, a + *nz);
+  // The triplets are collected only when an analysis or a reorder needs them.
+  std::vector<Entries> entries;
+  auto pattern = [&]() -> const Entries& {
+    if (entries.empty()) entries.push_back(collect_entries(nn, *nz, irn, icn));
+    return entries.front();
+  };
+  int reorders = 0;
+  if (*values_seen == 0) {
+    // The first values after the analysis show which rows are dual rows without
+    // regularisation: ordering them late now saves the factorisation that would find out.
+    *values_seen = 1;
+    if (mark_tiny_diagonals_late(nn, pattern(), values.data(), u, late)) {
+      if (!order(nn, pattern(), late, perm)) {
+        info[0] = -4;
+        return;
+      }
+      ++reorders;
+    }
+  }
   std::vector<double> ax, y(static_cast<size_t>(nn));
   for (int attempt = 0;; ++attempt) {
-    PermutedUpper m = permuted_upper(nn, e, inverse(nn, perm));
-    Symbolic s = symbolic(nn, m);
-    const int lnz = s.lp[nn];
-    if (iw_needed(nn, lnz) > *liw) {
-      info[0] = -3;
-      info[1] = static_cast<int>(std::min<long long>(iw_needed(nn, lnz), std::numeric_limits<int>::max()));
-      return;
+    const std::uint64_t print = fingerprint(nn, *nz, irn, icn, perm);
+    if (!analysis_stored(iw, *liw, nn, *nz, print) &&
+        store_analysis(nn, *nz, pattern(), perm, print, iw, *liw, info) < 0) {
+      return;  // INFO(1) = -3
     }
+    const int lnz = iw[kLnz], ne = iw[kNe];
     if (a_needed(nn, *nz, lnz) > *la) {
       info[0] = -4;
-      info[1] = static_cast<int>(std::min<long long>(a_needed(nn, *nz, lnz), std::numeric_limits<int>::max()));
+      info[1] = clamp_to_int(a_needed(nn, *nz, lnz));
       return;
     }
-    ax.resize(m.src.size());
-    for (size_t p = 0; p < m.src.size(); ++p) ax[p] = values[e.pos[m.src[p]]];
-    int* lp = iw + kHeader;
-    std::copy(s.lp.begin(), s.lp.end(), lp);
-    int* li = lp + nn + 1;
+    const StoredAnalysis st = stored_analysis(iw, nn, ne);
+    ax.resize(static_cast<size_t>(ne));
+    for (int p = 0; p < ne; ++p) ax[p] = values[st.apos[p]];
     double* d = a;
     double* lx = a + nn;
-    const std::vector<int> bad = factorize(nn, m, ax.data(), s, growth_limit, li, lx, d, y.data(),
-                                           iw1, iw1 + nn);
+    iw[kFactorValid] = 0;
+    const std::vector<int> bad =
+        factorize(nn, st, ax.data(), growth_limit, lx, d, y.data(), iw1, iw1 + nn);
     if (bad.empty()) {
-      iw[0] = kSparseLdlMagic;
-      iw[1] = nn;
-      iw[2] = lnz;
-      std::copy(perm, perm + nn, li + lnz);
+      iw[kFactorValid] = 1;
       info[14] = static_cast<int>(std::count_if(d, d + nn, [](double v) { return v < 0.0; }));
       info[8] = lnz;
-      info[19] = attempt;  // INFO(20), not used by MA27: reorderings this call needed
+      info[19] = reorders;  // INFO(20), not used by MA27: reorderings this call needed
       *maxfrt = nn;
       return;
     }
@@ -324,34 +430,32 @@ void ma27bd(int* n, int* nz, const int* irn, const int* icn, double* a, int* la,
     // the rejected pivots; if neither changes anything, the matrix is (numerically) singular.
     bool reordered = false;
     if (attempt < kMaxReorders) {
-      reordered = mark_tiny_diagonals_late(nn, e, values.data(), u, late)
-                      ? order(nn, e, late, perm)
-                      : move_after_neighbours(nn, e, bad, perm);
+      reordered = mark_tiny_diagonals_late(nn, pattern(), values.data(), u, late)
+                      ? order(nn, pattern(), late, perm)
+                      : move_after_neighbours(nn, pattern(), bad, perm);
     }
     if (!reordered) {
-      iw[0] = 0;  // no valid factor
       info[0] = -5;
       info[1] = bad.front() + 1;  // MA27: the pivot step at which singularity was found
       return;
     }
+    ++reorders;
   }
 }
 
 void ma27cd(int* n, double* a, int*, int* iw, int*, double* w, int*, double* rhs, int*, int*,
             int*, double*) {
   const int nn = *n;
-  if (nn < 1 || iw[0] != kSparseLdlMagic || iw[1] != nn) return;  // no factor: RHS unchanged
-  const int lnz = iw[2];
-  int* lp = iw + kHeader;
-  int* li = lp + nn + 1;
-  const int* perm = li + lnz;
+  // No factor: RHS unchanged.
+  if (nn < 1 || iw[kMagic] != kSparseLdlMagic || iw[kN] != nn || iw[kFactorValid] != 1) return;
+  const StoredAnalysis st = stored_analysis(iw, nn, iw[kNe]);
   double* d = a;
   double* lx = a + nn;
-  for (int k = 0; k < nn; ++k) w[k] = rhs[perm[k]];
-  ldl_lsolve(nn, w, lp, li, lx);
+  for (int k = 0; k < nn; ++k) w[k] = rhs[st.perm[k]];
+  ldl_lsolve(nn, w, st.lp, st.li, lx);
   ldl_dsolve(nn, w, d);
-  ldl_ltsolve(nn, w, lp, li, lx);
-  for (int k = 0; k < nn; ++k) rhs[perm[k]] = w[k];
+  ldl_ltsolve(nn, w, st.lp, st.li, lx);
+  for (int k = 0; k < nn; ++k) rhs[st.perm[k]] = w[k];
 }
 
 }  // namespace sparse_ldl

@@ -3,6 +3,8 @@
 // and singularity flags, concurrency; then whole SOCP solves against MUMPS.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+
 #include <Eigen/Dense>
 #include <cmath>
 #include <cstdlib>
@@ -171,6 +173,54 @@ TEST(SparseLdl, ZeroDualDiagonalsNeedAReorderThatIsKeptForTheNextFactorisation) 
   EXPECT_GT(s.info[19], 0);  // the analysis order put a zero pivot first
   ASSERT_EQ(s.factorize(), 0);
   EXPECT_EQ(s.info[19], 0);  // the repaired order is in IKEEP
+}
+
+TEST(SparseLdl, NewValuesOnTheStoredAnalysisAreFactorisedExactly) {
+  unsigned seed = 11;
+  while (inverse_condition(kkt(30, 12, seed).dense()) < 1e-8) ++seed;
+  Triplets t = kkt(30, 12, seed);
+  Ma27 s(t);
+  ASSERT_EQ(s.analyse(), 0);
+  ASSERT_EQ(s.factorize(), 0);
+  // Same pattern, new values (the next Ipopt iteration): the analysis in IW is reused.
+  Triplets next = t;
+  for (std::size_t k = 0; k < next.val.size(); ++k) {
+    if (next.irn[k] == next.icn[k] && next.val[k] > 0.0) next.val[k] *= 1.7;
+  }
+  s.m = &next;
+  ASSERT_EQ(s.factorize(), 0);
+  EXPECT_EQ(s.info[19], 0);
+  const std::vector<double> b = ones_rhs(t.n);
+  EXPECT_LT(relative_residual(next.dense(), s.solve(b), b), 1e-10);
+}
+
+TEST(SparseLdl, AStaleAnalysisInIwOfOtherTripletsIsNotReused) {
+  // B holds A's entries in reverse order: the same pattern (A's order is valid for it), but
+  // every value at another position. B starts with A's order and with a copy of A's IW after
+  // A's factorisation (what a reused heap block can look like); reusing that analysis would
+  // factorise a wrong matrix -- one that, A being strongly diagonally dominant, still
+  // factorises without a rejected pivot, so nothing else would notice.
+  Triplets a;
+  a.n = 12;
+  for (int i = 0; i < a.n; ++i) {
+    a.add(i, i, 10.0 + i);
+    if (i + 1 < a.n) a.add(i + 1, i, 1.0 / (i + 2.0));
+    if (i + 3 < a.n) a.add(i + 3, i, -0.5 / (i + 1.0));
+  }
+  Triplets b = a;
+  std::reverse(b.irn.begin(), b.irn.end());
+  std::reverse(b.icn.begin(), b.icn.end());
+  std::reverse(b.val.begin(), b.val.end());
+  Ma27 fa(a), fb(b);
+  ASSERT_EQ(fa.analyse(), 0);
+  ASSERT_EQ(fa.factorize(), 0);
+  ASSERT_EQ(fb.analyse(), 0);
+  fb.ikeep = fa.ikeep;
+  fb.liw = fa.liw;
+  fb.iw = fa.iw;
+  ASSERT_EQ(fb.factorize(), 0);
+  const std::vector<double> rhs = ones_rhs(b.n);
+  EXPECT_LT(relative_residual(b.dense(), fb.solve(rhs), rhs), 1e-12);
 }
 
 TEST(SparseLdl, QuasiDefiniteMatrixNeedsNoReorder) {

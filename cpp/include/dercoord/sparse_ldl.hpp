@@ -26,17 +26,29 @@
 /// Order and late set stay in IKEEP, so later factorisations of the same structure start from
 /// the repaired order. If nothing changes the order any more, MA27BD reports the matrix
 /// singular (INFO(1) = -5) and Ipopt perturbs it (delta_w, delta_c) and factorises again.
+/// The first MA27BD after MA27AD marks the tiny diagonals of its values late before it
+/// factorises (the values are not known to MA27AD), which saves the factorisation that would
+/// find them.
+///
+/// Work kept between calls, in the caller's arrays (so no state of its own): MA27BD stores its
+/// symbolic analysis (the permuted pattern, the elimination tree, the column pointers of L)
+/// in IW next to the factor, with a fingerprint of the pattern and the order. The next MA27BD
+/// with the same pattern and order (every Ipopt iteration) only gathers the values and runs
+/// the numeric factorisation; an IW the caller reallocated, or a new order, is analysed
+/// again.
 ///
 /// The MA27 contract kept (Ipopt's Ma27TSolverInterface relies on each point):
 /// - input: N, NZ and 1-based triplets IRN/ICN of one triangle; duplicates are summed, entries
 ///   out of range are ignored (MA27AD reports their number: INFO(1) = 1, INFO(2) = count);
 /// - MA27AD: INFO(5) / INFO(6) give the minimum LA / LIW for MA27BD; IKEEP (3N) and NSTEPS
-///   are the only outputs MA27BD reads (IW is scratch and may be reallocated by the caller);
-///   IFLAG is ignored (the pivot order is always computed);
+///   are the only outputs MA27BD reads (MA27AD's IW is scratch; between MA27BD calls IW may be
+///   reallocated by the caller, which only costs the stored analysis); IFLAG is ignored (the
+///   pivot order is always computed);
 /// - MA27BD: A(1..NZ) holds the values on entry; the whole factor is left in A and IW, which
 ///   is all MA27CD gets. INFO(1) = -3 / -4 with INFO(2) the LIW / LA needed when they are too
 ///   small (Ipopt grows them and calls again); -5 for a singular matrix; INFO(15) negative
-///   pivots; INFO(9) entries of L; INFO(20) (unused by MA27) reorderings needed; MAXFRT = N
+///   pivots; INFO(9) entries of L; INFO(20) (unused by MA27) reorderings this call made
+///   (the first call's marking of tiny diagonals included); MAXFRT = N
 ///   (the length of MA27CD's W); IW1 must hold 2N integers;
 /// - MA27CD: solves in place in RHS; W must hold MAXFRT doubles.
 /// ICNTL and all other CNTL entries are ignored; nothing is printed.
