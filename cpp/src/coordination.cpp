@@ -260,18 +260,20 @@ void power_flow_extremes(const Network& net, const PowerFlowResult& pf, double& 
   loading_max_percent = pf.loading_percent.size() > 0 ? pf.loading_percent.maxCoeff() : 0.0;
 }
 
-CoordinationResult coordinate(const Network& net, const Case& c, const CoordinationOptions& opt) {
+CoordinationResult coordinate(const Network& net, const Case& c, const CoordinationOptions& opt,
+                              const PrimalDualPoint* warm_start) {
   const auto t0 = Clock::now();
   const SocpStructure structure = build_socp_structure(net, c.households);
   const double build_s = seconds_since(t0);
-  CoordinationResult r = coordinate(net, c, structure, opt);
+  CoordinationResult r = coordinate(net, c, structure, opt, warm_start);
   r.timings.model_build_s += build_s;
   r.timings.total_s += build_s;
   return r;
 }
 
 CoordinationResult coordinate(const Network& net, const Case& c, const SocpStructure& given,
-                              const CoordinationOptions& opt) {
+                              const CoordinationOptions& opt,
+                              const PrimalDualPoint* warm_start) {
   net.require_radial("the coordination model (its branch-flow SOCP is exact only on radial networks)");
   const auto t_start = Clock::now();
   // Which devices have variables depends on the step (no headroom, no variable): a structure
@@ -293,6 +295,9 @@ CoordinationResult coordinate(const Network& net, const Case& c, const SocpStruc
   const double raised_loss_cost =
       opt.gap_loss_cost_factor * largest_cost_eur_per_mwh(costs, c.costs);
   const IpoptSettings settings = ipopt_settings(opt);
+  // Round 0 starts from the given point (in this step's layout), each later round where the
+  // one before stopped (its bounds moved only a little).
+  PrimalDualPoint previous_round;
 
   for (int round = 0; round <= opt.max_recheck_rounds; ++round) {
     RoundReport rep;
@@ -303,12 +308,20 @@ CoordinationResult coordinate(const Network& net, const Case& c, const SocpStruc
     r.timings.model_build_s += seconds_since(t);
 
     t = Clock::now();
-    const SocpSolution sol = solve_socp(s, d, settings);
+    if (round == 0 && warm_start != nullptr) {
+      std::string problem;
+      previous_round = point_in_layout(*warm_start, s, d, problem);
+      if (!problem.empty()) r.warm_start_note = "warm start not used: " + problem;
+    }
+    const PrimalDualPoint* start = previous_round.empty() ? nullptr : &previous_round;
+    SocpSolution sol = solve_socp(s, d, settings, start);
     rep.solve_s = seconds_since(t);
     r.timings.solve_s += rep.solve_s;
     rep.status = sol.status;
     rep.iterations = sol.iterations;
     rep.linear_solver = sol.linear_solver;
+    rep.warm_started = sol.warm_started;
+    rep.message = sol.message;
     rep.objective_eur_per_h = sol.objective_eur_per_h;
     r.iterations += sol.iterations;
     if (!solve_usable(sol.status)) {
@@ -320,12 +333,12 @@ CoordinationResult coordinate(const Network& net, const Case& c, const SocpStruc
       r.rounds.push_back(std::move(rep));
       break;
     }
-    const std::vector<double> gaps = relaxation_gaps(s, net, sol.x);
+    const std::vector<double> gaps = relaxation_gaps(s, net, sol.point.x);
     relaxation_gap(gaps, rep.relaxation_gap_max_pu, r.gap_branch);
-    rep.unmet = unmet_limits(s, net, lim, sol.x, opt.unmet_slack_tol);
+    rep.unmet = unmet_limits(s, net, lim, sol.point.x, opt.unmet_slack_tol);
 
     t = Clock::now();
-    std::vector<HouseholdSetpoint> sp = setpoints_from(s, c.households, sol.x);
+    std::vector<HouseholdSetpoint> sp = setpoints_from(s, c.households, sol.point.x);
     PowerFlowResult pf = power_flow_at(net, c, sp);
     rep.pf_status = pf.status;
     if (pf.converged()) {
@@ -340,12 +353,12 @@ CoordinationResult coordinate(const Network& net, const Case& c, const SocpStruc
     r.ipopt_status = sol.ipopt_status;
     r.curtailments = curtailments_from(c.households, sp);
     r.setpoints = std::move(sp);
-    r.objective = objective_parts(s, d, net, c, costs, sol.x);
+    r.objective = objective_parts(s, d, net, c, costs, sol.point.x);
     r.relaxation_gap_max_pu = rep.relaxation_gap_max_pu;
     r.gap_branch_id = r.gap_branch >= 0 ? branch_element_id(net, net.branches()[r.gap_branch]) : 0;
     r.gap_branch = r.gap_branch >= 0 ? branch_element_position(net, net.branches()[r.gap_branch]) : -1;
     r.unmet_limits = rep.unmet;
-    socp_state(s, net, sol.x, r.socp_vm_pu, r.socp_loading_percent);
+    socp_state(s, net, sol.point.x, r.socp_vm_pu, r.socp_loading_percent);
     r.remaining_violations = rep.violations;
     r.power_flow = std::move(pf);
     const bool pf_ok = r.power_flow.converged();
@@ -353,16 +366,18 @@ CoordinationResult coordinate(const Network& net, const Case& c, const SocpStruc
     for (const Violation& v : rep.violations) {
       if (!is_unmet(rep.unmet, v)) to_chase.push_back(v);
     }
+    r.solver_point = sol.point;
     if (!pf_ok || to_chase.empty()) {
       r.rounds.push_back(std::move(rep));
       break;
     }
     rep.loss_weight_raised = raise_loss_weights_if_inexact(
-        s, gaps, sol.lambda, opt.gap_tol_relative, raised_loss_cost, loss_cost,
+        s, gaps, sol.point.lambda, opt.gap_tol_relative, raised_loss_cost, loss_cost,
         rep.inexact_branches);
     if (!rep.loss_weight_raised) {
       for (const Violation& v : to_chase) tighten(net, v, opt, lim);
     }
+    previous_round = std::move(sol.point);
     r.rounds.push_back(std::move(rep));
   }
   r.timings.total_s = seconds_since(t_start);

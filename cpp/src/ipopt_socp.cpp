@@ -1,9 +1,12 @@
 #include "dercoord/ipopt_socp.hpp"
 
 #include <algorithm>
+#include <cmath>
+#include <utility>
 #include <exception>
 #include <mutex>
 #include <string>
+#include <unordered_map>
 
 #include "IpIpoptApplication.hpp"
 #include "IpSolveStatistics.hpp"
@@ -14,8 +17,9 @@ namespace dercoord {
 using Ipopt::Index;
 using Ipopt::Number;
 
-SocpTnlp::SocpTnlp(const SocpStructure& structure, const SocpStepData& data, SocpSolution& out)
-    : s_(structure), d_(data), out_(out) {}
+SocpTnlp::SocpTnlp(const SocpStructure& structure, const SocpStepData& data, SocpSolution& out,
+                   const PrimalDualPoint* warm)
+    : s_(structure), d_(data), out_(out), warm_(warm) {}
 
 bool SocpTnlp::get_nlp_info(Index& n, Index& m, Index& nnz_jac_g, Index& nnz_h_lag,
                             IndexStyleEnum& index_style) {
@@ -36,11 +40,20 @@ bool SocpTnlp::get_bounds_info(Index n, Number* x_l, Number* x_u, Index m, Numbe
   return true;
 }
 
-bool SocpTnlp::get_starting_point(Index n, bool init_x, Number* x, bool init_z, Number*,
-                                  Number*, Index, bool init_lambda, Number*) {
-  // Warm start is off: Ipopt asks for x only.
-  if (init_z || init_lambda || !init_x) return false;
-  std::copy(d_.x_start.begin(), d_.x_start.begin() + n, x);
+bool SocpTnlp::get_starting_point(Index n, bool init_x, Number* x, bool init_z, Number* z_L,
+                                  Number* z_U, Index m, bool init_lambda, Number* lambda) {
+  if (warm_ == nullptr) {
+    // Cold start: Ipopt asks for x only.
+    if (init_z || init_lambda || !init_x) return false;
+    std::copy(d_.x_start.begin(), d_.x_start.begin() + n, x);
+    return true;
+  }
+  if (init_x) std::copy(warm_->x.begin(), warm_->x.begin() + n, x);
+  if (init_z) {
+    std::copy(warm_->z_lo.begin(), warm_->z_lo.begin() + n, z_L);
+    std::copy(warm_->z_hi.begin(), warm_->z_hi.begin() + n, z_U);
+  }
+  if (init_lambda) std::copy(warm_->lambda.begin(), warm_->lambda.begin() + m, lambda);
   return true;
 }
 
@@ -82,12 +95,19 @@ bool SocpTnlp::eval_h(Index, const Number*, bool, Number, Index, const Number* l
   return true;
 }
 
-void SocpTnlp::finalize_solution(Ipopt::SolverReturn, Index n, const Number* x, const Number*,
-                                 const Number*, Index m, const Number*, const Number* lambda,
+void SocpTnlp::finalize_solution(Ipopt::SolverReturn, Index n, const Number* x, const Number* z_L,
+                                 const Number* z_U, Index m, const Number*, const Number* lambda,
                                  Number, const Ipopt::IpoptData*,
                                  Ipopt::IpoptCalculatedQuantities*) {
-  out_.x.assign(x, x + n);
-  out_.lambda.assign(lambda, lambda + m);
+  PrimalDualPoint& p = out_.point;
+  p.layout = s_.layout_hash;
+  p.grid = s_.grid_hash;
+  p.var_keys = s_.var_keys;
+  p.row_keys = s_.row_keys;
+  p.x.assign(x, x + n);
+  p.z_lo.assign(z_L, z_L + n);
+  p.z_hi.assign(z_U, z_U + n);
+  p.lambda.assign(lambda, lambda + m);
   // Evaluated here rather than taken from Ipopt, whose value leaves out the terms of fixed
   // variables (they become parameters) and may be the scaled one.
   out_.objective_eur_per_h = socp_objective(d_, x);
@@ -113,7 +133,7 @@ SolveStatus solve_status_from_ipopt(int application_return_status) noexcept {
 namespace {
 
 void set_options(Ipopt::IpoptApplication& app, const IpoptSettings& settings,
-                 const std::string& linear_solver, double obj_scale) {
+                 const std::string& linear_solver, double obj_scale, bool warm) {
   Ipopt::OptionsList& o = *app.Options();
   o.SetNumericValue("tol", settings.tol);
   o.SetIntegerValue("max_iter", settings.max_iter);
@@ -136,7 +156,15 @@ void set_options(Ipopt::IpoptApplication& app, const IpoptSettings& settings,
     o.SetIntegerValue("mumps_pivot_order", 0);
   }
   o.SetStringValue("mu_strategy", settings.mu_strategy);
-  o.SetStringValue("warm_start_init_point", "no");
+  if (warm) {
+    // The adaptive barrier update picks mu from the point's complementarity: no mu_init.
+    o.SetStringValue("warm_start_init_point", "yes");
+    o.SetNumericValue("warm_start_bound_push", settings.warm_bound_push);
+    o.SetNumericValue("warm_start_slack_bound_push", settings.warm_bound_push);
+    o.SetNumericValue("warm_start_mult_bound_push", settings.warm_bound_push);
+  } else {
+    o.SetStringValue("warm_start_init_point", "no");
+  }
   // The model scales its rows itself (socp_model.hpp); the objective is scaled by the largest
   // device cost here instead of by Ipopt's gradient rule, which would shrink the device costs
   // by the soft-limit penalty and blunt tol.
@@ -162,12 +190,14 @@ std::mutex& mumps_mutex() {
 /// One Ipopt solve with the given linear solver. The application (and with it the linear
 /// solver's state) lives only inside this function.
 SocpSolution run_ipopt(const SocpStructure& structure, const SocpStepData& data,
-                       const IpoptSettings& settings, const std::string& linear_solver) {
+                       const IpoptSettings& settings, const std::string& linear_solver,
+                       const PrimalDualPoint* warm) {
   SocpSolution out;
   out.linear_solver = linear_solver;
+  out.warm_started = warm != nullptr;
   try {
     Ipopt::SmartPtr<Ipopt::IpoptApplication> app = IpoptApplicationFactory();
-    set_options(*app, settings, linear_solver, data.objective_scale);
+    set_options(*app, settings, linear_solver, data.objective_scale, warm != nullptr);
     // An empty file name: no options file is read. Initialize() would read ./ipopt.opt and let
     // whatever lies in the current directory change the solve.
     Ipopt::ApplicationReturnStatus init = app->Initialize(std::string());
@@ -177,7 +207,7 @@ SocpSolution run_ipopt(const SocpStructure& structure, const SocpStepData& data,
       out.message = "Ipopt initialisation failed";
       return out;
     }
-    Ipopt::SmartPtr<Ipopt::TNLP> tnlp = new SocpTnlp(structure, data, out);
+    Ipopt::SmartPtr<Ipopt::TNLP> tnlp = new SocpTnlp(structure, data, out, warm);
     const Ipopt::ApplicationReturnStatus rc = app->OptimizeTNLP(tnlp);
     out.ipopt_status = static_cast<int>(rc);
     out.status = solve_status_from_ipopt(out.ipopt_status);
@@ -190,7 +220,7 @@ SocpSolution run_ipopt(const SocpStructure& structure, const SocpStepData& data,
     out.message = "exception inside Ipopt";
   }
   // A "success" without a solution (cannot happen with a conforming Ipopt) is not usable.
-  if (out.x.empty() && solve_usable(out.status)) out.status = SolveStatus::OtherFailure;
+  if (out.point.empty() && solve_usable(out.status)) out.status = SolveStatus::OtherFailure;
   return out;
 }
 
@@ -199,9 +229,22 @@ SocpSolution run_ipopt(const SocpStructure& structure, const SocpStepData& data,
 /// "Instance Error 1 in DMUMPS_F77", heap aborts). The instance lives until the application is
 /// destroyed, which run_ipopt does before returning, so the lock covers its whole lifetime.
 SocpSolution run_ipopt_locked(const SocpStructure& structure, const SocpStepData& data,
-                              const IpoptSettings& settings, const std::string& linear_solver) {
+                              const IpoptSettings& settings, const std::string& linear_solver,
+                              const PrimalDualPoint* warm) {
   const std::lock_guard<std::mutex> lock(mumps_mutex());
-  return run_ipopt(structure, data, settings, linear_solver);
+  return run_ipopt(structure, data, settings, linear_solver, warm);
+}
+
+std::string joined(const std::string& first, const std::string& second) {
+  return second.empty() ? first : first + "; " + second;
+}
+
+/// "<what> ended <status> after N iterations (message)".
+std::string failure_summary(const std::string& what, const SocpSolution& s) {
+  std::string out = what + " ended " + to_string(s.status) + " after " +
+                    std::to_string(s.iterations) + " iterations";
+  if (!s.message.empty()) out += " (" + s.message + ")";
+  return out;
 }
 
 bool ldl_failure_worth_a_retry(SolveStatus s) noexcept {
@@ -209,26 +252,128 @@ bool ldl_failure_worth_a_retry(SolveStatus s) noexcept {
          s == SolveStatus::OtherFailure;
 }
 
-}  // namespace
-
-SocpSolution solve_socp(const SocpStructure& structure, const SocpStepData& data,
-                        const IpoptSettings& settings) {
+/// One solve with the chosen linear solver; LDL' failures repeated with MUMPS.
+SocpSolution solve_with_fallback(const SocpStructure& structure, const SocpStepData& data,
+                                 const IpoptSettings& settings, const PrimalDualPoint* warm) {
   if (settings.linear_solver != kLinearSolverLdl) {
-    return run_ipopt_locked(structure, data, settings, settings.linear_solver);
+    return run_ipopt_locked(structure, data, settings, settings.linear_solver, warm);
   }
   // dercoord's LDL' keeps no state outside the application: no lock.
   register_sparse_ldl_with_ipopt();
-  SocpSolution ldl = run_ipopt(structure, data, settings, kLinearSolverLdl);
+  SocpSolution ldl = run_ipopt(structure, data, settings, kLinearSolverLdl, warm);
   // Only a numerical failure is the linear solver's; an iteration / time budget or a
   // detected infeasibility would end the same way with MUMPS, at twice the cost.
   if (!ldl_failure_worth_a_retry(ldl.status)) return ldl;
   // Not silent: the result names MUMPS and says why it ran.
-  SocpSolution out = run_ipopt_locked(structure, data, settings, kLinearSolverMumps);
-  std::string why = "sparse LDL' solve ended " + to_string(ldl.status) + " after " +
-                    std::to_string(ldl.iterations) + " iterations";
-  if (!ldl.message.empty()) why += " (" + ldl.message + ")";
-  why += "; solved again with MUMPS";
-  out.message = out.message.empty() ? why : why + "; " + out.message;
+  SocpSolution out = run_ipopt_locked(structure, data, settings, kLinearSolverMumps, warm);
+  out.message = joined(failure_summary("sparse LDL' solve", ldl) + "; solved again with MUMPS",
+                       out.message);
+  out.iterations += ldl.iterations;  // every iteration spent, as the timings count them
+  return out;
+}
+
+}  // namespace
+
+namespace {
+
+/// The first entry of `v` that is not finite (or, for multipliers, negative); -1 if none.
+long long first_bad_entry(const std::vector<double>& v, bool multiplier) {
+  for (std::size_t k = 0; k < v.size(); ++k) {
+    if (!std::isfinite(v[k]) || (multiplier && v[k] < 0.0)) return static_cast<long long>(k);
+  }
+  return -1;
+}
+
+/// Sizes agree with the point's own keys and every entry is usable; else why not.
+std::string point_malformed(const PrimalDualPoint& p) {
+  const std::size_t n = p.var_keys.size(), m = p.row_keys.size();
+  if (p.x.size() != n || p.z_lo.size() != n || p.z_hi.size() != n || p.lambda.size() != m) {
+    return "its arrays do not match its keys (" + std::to_string(n) + " variables, " +
+           std::to_string(m) + " rows)";
+  }
+  const std::pair<const char*, const std::vector<double>*> parts[] = {
+      {"x", &p.x}, {"z_lo", &p.z_lo}, {"z_hi", &p.z_hi}, {"lambda", &p.lambda}};
+  for (const auto& [name, v] : parts) {
+    const bool multiplier = v == &p.z_lo || v == &p.z_hi;
+    const long long k = first_bad_entry(*v, multiplier);
+    if (k >= 0) {
+      return std::string(name) + "[" + std::to_string(k) + "] is " +
+             (multiplier ? "not a finite non-negative number" : "not finite");
+    }
+  }
+  return {};
+}
+
+std::unordered_map<std::uint64_t, std::size_t> positions_of(const std::vector<std::uint64_t>& keys) {
+  std::unordered_map<std::uint64_t, std::size_t> out;
+  out.reserve(keys.size());
+  for (std::size_t k = 0; k < keys.size(); ++k) out.emplace(keys[k], k);
+  return out;
+}
+
+}  // namespace
+
+std::string warm_start_problem(const SocpStructure& s, const PrimalDualPoint& p) {
+  if (p.layout != s.layout_hash || p.grid != s.grid_hash || p.var_keys != s.var_keys ||
+      p.row_keys != s.row_keys) {
+    return "it belongs to another model layout";
+  }
+  return point_malformed(p);
+}
+
+PrimalDualPoint point_in_layout(const PrimalDualPoint& p, const SocpStructure& s,
+                                const SocpStepData& d, std::string& problem) {
+  problem = point_malformed(p);
+  if (!problem.empty()) return {};
+  if (p.grid != s.grid_hash) {
+    problem = "it belongs to another grid";
+    return {};
+  }
+  if (warm_start_problem(s, p).empty()) return p;
+  const auto old_var = positions_of(p.var_keys), old_row = positions_of(p.row_keys);
+  const auto n = static_cast<std::size_t>(s.n_vars), m = static_cast<std::size_t>(s.n_cons);
+  PrimalDualPoint out;
+  out.layout = s.layout_hash;
+  out.grid = s.grid_hash;
+  out.var_keys = s.var_keys;
+  out.row_keys = s.row_keys;
+  out.x.resize(n);
+  out.z_lo.resize(n);
+  out.z_hi.resize(n);
+  out.lambda.assign(m, 0.0);
+  for (std::size_t k = 0; k < n; ++k) {
+    const auto it = old_var.find(s.var_keys[k]);
+    if (it != old_var.end()) {
+      out.x[k] = p.x[it->second];
+      out.z_lo[k] = p.z_lo[it->second];
+      out.z_hi[k] = p.z_hi[it->second];
+    } else {  // Ipopt's own cold start for this variable
+      out.x[k] = d.x_start[k];
+      out.z_lo[k] = d.x_lo[k] > -kSocpInfinity ? 1.0 : 0.0;
+      out.z_hi[k] = d.x_hi[k] < kSocpInfinity ? 1.0 : 0.0;
+    }
+  }
+  for (std::size_t r = 0; r < m; ++r) {
+    const auto it = old_row.find(s.row_keys[r]);
+    if (it != old_row.end()) out.lambda[r] = p.lambda[it->second];
+  }
+  return out;
+}
+
+SocpSolution solve_socp(const SocpStructure& structure, const SocpStepData& data,
+                        const IpoptSettings& settings, const PrimalDualPoint* warm) {
+  if (warm == nullptr || !warm_start_problem(structure, *warm).empty()) {
+    return solve_with_fallback(structure, data, settings, nullptr);
+  }
+  SocpSolution w = solve_with_fallback(structure, data, settings, warm);
+  // Only full convergence: a warm start that ends at Ipopt's acceptable level (seen: soft-limit
+  // slacks left at 3e-4, objective 4e-5 relative high) is not as good as the cold start.
+  if (w.status == SolveStatus::Solved) return w;
+  // A poor start must not cost the step: the cold start is what a solve without one does.
+  SocpSolution out = solve_with_fallback(structure, data, settings, nullptr);
+  out.message = joined(failure_summary("warm-started solve", w) + "; solved again from the cold start",
+                       out.message);
+  out.iterations += w.iterations;
   return out;
 }
 

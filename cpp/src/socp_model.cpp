@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <map>
 #include <utility>
 
 #include "dercoord/errors.hpp"
@@ -47,49 +46,104 @@ class StructureBuilder {
   SocpStructure& s_;
 };
 
-void StructureBuilder::finish_patterns() {
-  // Unique (row, col) pairs in row-major order; duplicates of a pair are summed into one entry.
-  std::map<std::pair<Index, Index>, Index> jac_entry;
-  auto jac_index = [&](Index row, Index col) {
-    auto [it, inserted] = jac_entry.try_emplace({row, col}, 0);
-    return it;
-  };
-  for (const LinearTerm& t : s_.linear_terms) jac_index(t.row, t.col);
-  for (const ProductTerm& t : s_.product_terms) {
-    jac_index(t.row, t.i);
-    jac_index(t.row, t.j);
-  }
-  Index k = 0;
-  for (auto& [rc, idx] : jac_entry) {
-    idx = k++;
-    s_.jac_row.push_back(rc.first);
-    s_.jac_col.push_back(rc.second);
-  }
-  s_.jac_const.assign(s_.jac_row.size(), 0.0);
-  for (const LinearTerm& t : s_.linear_terms) s_.jac_const[jac_entry.at({t.row, t.col})] += t.coef;
-  for (const ProductTerm& t : s_.product_terms) {
-    if (t.i == t.j) {  // d(c x^2)/dx = 2 c x
-      s_.jac_products.push_back({jac_entry.at({t.row, t.i}), t.i, 2.0 * t.coef});
-    } else {  // d(c x y)/dx = c y, d/dy = c x
-      s_.jac_products.push_back({jac_entry.at({t.row, t.i}), t.j, t.coef});
-      s_.jac_products.push_back({jac_entry.at({t.row, t.j}), t.i, t.coef});
+/// FNV-1a over 64-bit values.
+class Fingerprint {
+ public:
+  void mix(std::int64_t v) {
+    for (int k = 0; k < 8; ++k) {
+      h_ ^= static_cast<std::uint64_t>(v >> (8 * k)) & 0xffU;
+      h_ *= 1099511628211ULL;
     }
   }
+  std::uint64_t value() const noexcept { return h_; }
 
-  std::map<std::pair<Index, Index>, Index> hess_entry;
+ private:
+  std::uint64_t h_ = 1469598103934665603ULL;
+};
+
+/// The layout: sizes, every household's variable indices, both sparsity patterns.
+std::uint64_t layout_hash_of(const SocpStructure& s) {
+  Fingerprint f;
+  auto mix = [&f](std::int64_t v) { f.mix(v); };
+  mix(s.n_vars);
+  mix(s.n_cons);
+  for (const HouseholdVariables& hv : s.households) {
+    for (Index k : {hv.p_ev, hv.q_ev, hv.p_pv, hv.q_pv, hv.p_hp_up, hv.p_hp_dn}) mix(k);
+  }
+  for (const auto* pattern : {&s.jac_row, &s.jac_col, &s.hess_row, &s.hess_col}) {
+    for (Index k : *pattern) mix(k);
+  }
+  return f.value();
+}
+
+/// The grid: node ids in internal order, each branch's ends, kind and element id.
+std::uint64_t grid_hash_of(const Network& net) {
+  Fingerprint f;
+  f.mix(net.n_nodes());
+  for (Index i = 0; i < net.n_nodes(); ++i) f.mix(net.data().nodes[net.order()[i]].id);
+  for (const BranchPu& br : net.branches()) {
+    f.mix(br.from);
+    f.mix(br.to);
+    f.mix(static_cast<std::int64_t>(br.kind));
+    f.mix(br.kind == BranchKind::Line ? net.data().lines[br.source].id
+                                      : net.data().transformers[br.source].id);
+  }
+  return f.value();
+}
+
+/// Unique (row, col) pairs in row-major order: `pairs` sorted and deduplicated, and for every
+/// input pair its entry index (a sort instead of a map: this runs once per coordinated step).
+std::vector<Index> unique_entries(std::vector<std::pair<Index, Index>> pairs,
+                                  std::vector<Index>& rows, std::vector<Index>& cols) {
+  std::vector<Index> order(pairs.size());
+  for (std::size_t k = 0; k < order.size(); ++k) order[k] = static_cast<Index>(k);
+  std::sort(order.begin(), order.end(), [&](Index x, Index y) { return pairs[x] < pairs[y]; });
+  std::vector<Index> entry(pairs.size());
+  for (std::size_t k = 0; k < order.size(); ++k) {
+    const auto& pr = pairs[order[k]];
+    if (rows.empty() || rows.back() != pr.first || cols.back() != pr.second) {
+      rows.push_back(pr.first);
+      cols.push_back(pr.second);
+    }
+    entry[order[k]] = static_cast<Index>(rows.size()) - 1;
+  }
+  return entry;
+}
+
+void StructureBuilder::finish_patterns() {
+  // Jacobian: one pair per linear term, two per product term, in that order.
+  std::vector<std::pair<Index, Index>> jac_pairs;
+  jac_pairs.reserve(s_.linear_terms.size() + 2 * s_.product_terms.size());
+  for (const LinearTerm& t : s_.linear_terms) jac_pairs.emplace_back(t.row, t.col);
   for (const ProductTerm& t : s_.product_terms) {
-    hess_entry.try_emplace({std::max(t.i, t.j), std::min(t.i, t.j)}, 0);
+    jac_pairs.emplace_back(t.row, t.i);
+    jac_pairs.emplace_back(t.row, t.j);
   }
-  k = 0;
-  for (auto& [rc, idx] : hess_entry) {
-    idx = k++;
-    s_.hess_row.push_back(rc.first);
-    s_.hess_col.push_back(rc.second);
-  }
+  const std::vector<Index> jac = unique_entries(std::move(jac_pairs), s_.jac_row, s_.jac_col);
+  s_.jac_const.assign(s_.jac_row.size(), 0.0);
+  std::size_t k = 0;
+  for (const LinearTerm& t : s_.linear_terms) s_.jac_const[jac[k++]] += t.coef;
   for (const ProductTerm& t : s_.product_terms) {
-    const Index e = hess_entry.at({std::max(t.i, t.j), std::min(t.i, t.j)});
-    s_.hess_terms.push_back({e, t.row, t.i == t.j ? 2.0 * t.coef : t.coef});
+    const Index ei = jac[k++], ej = jac[k++];
+    if (t.i == t.j) {  // d(c x^2)/dx = 2 c x
+      s_.jac_products.push_back({ei, t.i, 2.0 * t.coef});
+    } else {  // d(c x y)/dx = c y, d/dy = c x
+      s_.jac_products.push_back({ei, t.j, t.coef});
+      s_.jac_products.push_back({ej, t.i, t.coef});
+    }
   }
+  // Hessian of the Lagrangian, lower triangle: one pair per product term.
+  std::vector<std::pair<Index, Index>> hess_pairs;
+  hess_pairs.reserve(s_.product_terms.size());
+  for (const ProductTerm& t : s_.product_terms) {
+    hess_pairs.emplace_back(std::max(t.i, t.j), std::min(t.i, t.j));
+  }
+  const std::vector<Index> hess = unique_entries(std::move(hess_pairs), s_.hess_row, s_.hess_col);
+  for (std::size_t t = 0; t < s_.product_terms.size(); ++t) {
+    const ProductTerm& pt = s_.product_terms[t];
+    s_.hess_terms.push_back({hess[t], pt.row, pt.i == pt.j ? 2.0 * pt.coef : pt.coef});
+  }
+  s_.layout_hash = layout_hash_of(s_);
 }
 
 /// Squared rating of a branch in pu of the current through its series impedance (the model's
@@ -210,6 +264,58 @@ void add_household_balance_terms(StructureBuilder& sb, const HouseholdVariables&
     sb.linear(row_q, hv.p_hp_up, hv.tan_hp);
     sb.linear(row_p, hv.p_hp_dn, -1.0);
     sb.linear(row_q, hv.p_hp_dn, -hv.tan_hp);
+  }
+}
+
+}  // namespace
+
+std::uint64_t socp_element_key(SocpElement kind, std::int64_t owner) noexcept {
+  constexpr std::uint64_t kOwnerMask = (std::uint64_t{1} << 56) - 1;
+  return (static_cast<std::uint64_t>(kind) << 56) | (static_cast<std::uint64_t>(owner) & kOwnerMask);
+}
+
+namespace {
+
+/// var_keys / row_keys from the index vectors of a built structure.
+void assign_element_keys(SocpStructure& s, const std::vector<Household>& households) {
+  s.var_keys.assign(s.n_vars, 0);
+  s.row_keys.assign(s.n_cons, 0);
+  auto key = [](std::vector<std::uint64_t>& keys, Index k, SocpElement kind, std::int64_t owner) {
+    if (k >= 0) keys[k] = socp_element_key(kind, owner);
+  };
+  for (std::size_t h = 0; h < households.size(); ++h) {
+    const HouseholdVariables& hv = s.households[h];
+    const std::int64_t id = households[h].id;
+    key(s.var_keys, hv.p_ev, SocpElement::Pev, id);
+    key(s.var_keys, hv.q_ev, SocpElement::Qev, id);
+    key(s.var_keys, hv.p_pv, SocpElement::Ppv, id);
+    key(s.var_keys, hv.q_pv, SocpElement::Qpv, id);
+    key(s.var_keys, hv.p_hp_up, SocpElement::HpUp, id);
+    key(s.var_keys, hv.p_hp_dn, SocpElement::HpDn, id);
+    key(s.row_keys, hv.row_ev_disc, SocpElement::EvDisc, id);
+    key(s.row_keys, hv.row_ev_wedge_hi, SocpElement::EvWedgeHi, id);
+    key(s.row_keys, hv.row_ev_wedge_lo, SocpElement::EvWedgeLo, id);
+    key(s.row_keys, hv.row_pv_disc, SocpElement::PvDisc, id);
+    key(s.row_keys, hv.row_pv_wedge_hi, SocpElement::PvWedgeHi, id);
+    key(s.row_keys, hv.row_pv_wedge_lo, SocpElement::PvWedgeLo, id);
+  }
+  for (Index b = 0; b < static_cast<Index>(s.var_P.size()); ++b) {
+    key(s.var_keys, s.var_P[b], SocpElement::P, b);
+    key(s.var_keys, s.var_Q[b], SocpElement::Q, b);
+    key(s.var_keys, s.var_l[b], SocpElement::L, b);
+    key(s.var_keys, s.var_s_l[b], SocpElement::SlackLoading, b);
+    key(s.row_keys, s.row_voltage_drop[b], SocpElement::VoltageDrop, b);
+    key(s.row_keys, s.row_cone[b], SocpElement::Cone, b);
+    key(s.row_keys, s.loading_from[b].row, SocpElement::LoadingFrom, b);
+    key(s.row_keys, s.loading_to[b].row, SocpElement::LoadingTo, b);
+  }
+  for (Index i = 0; i < static_cast<Index>(s.var_v.size()); ++i) {
+    key(s.var_keys, s.var_v[i], SocpElement::V, i);
+    key(s.var_keys, s.var_s_lo[i], SocpElement::SlackVlo, i);
+    key(s.var_keys, s.var_s_hi[i], SocpElement::SlackVhi, i);
+    key(s.row_keys, s.row_balance_p[i], SocpElement::BalanceP, i);
+    key(s.row_keys, s.row_balance_q[i], SocpElement::BalanceQ, i);
+    key(s.row_keys, s.row_v_band[i], SocpElement::VBand, i);
   }
 }
 
@@ -359,6 +465,8 @@ SocpStructure build_socp_structure(const Network& net, const std::vector<Househo
     add_household_rows(sb, households[k], s.households[k]);
   }
   sb.finish_patterns();
+  assign_element_keys(s, households);
+  s.grid_hash = grid_hash_of(net);
   return s;
 }
 

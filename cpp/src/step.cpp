@@ -28,9 +28,23 @@ GridState grid_state(const Network& net, const PowerFlowResult& pf, const Limits
   return g;
 }
 
+namespace {
+
+/// StepResult::warm_start for a coordinated step.
+std::string warm_start_outcome(const CoordinationResult& cr) {
+  if (!cr.rounds.empty() && cr.rounds.front().warm_started) return "used";
+  if (!cr.warm_start_note.empty()) return cr.warm_start_note;
+  const std::string why = cr.rounds.empty() ? std::string("no solve ran") : cr.rounds.front().message;
+  return "not used: " + why;
+}
+
+}  // namespace
+
 StepResult run_step(const Network& net, const Case& c, const StepOptions& opt) {
   const auto t_start = Clock::now();
   StepResult r;
+  const bool warm_given = !opt.warm_start.empty();
+  if (warm_given) r.warm_start = "not needed";
   r.setpoints.reserve(c.households.size());
   for (const Household& h : c.households) r.setpoints.push_back(scheduled_setpoint(h));
   r.curtailments.assign(c.households.size(), HouseholdCurtailment{});
@@ -50,7 +64,8 @@ StepResult run_step(const Network& net, const Case& c, const StepOptions& opt) {
     return r;
   }
   r.coordinated = true;
-  r.coordination = coordinate(net, c, opt.coordination);
+  r.coordination = coordinate(net, c, opt.coordination, warm_given ? &opt.warm_start : nullptr);
+  if (warm_given) r.warm_start = warm_start_outcome(r.coordination);
   r.setpoints = r.coordination.setpoints;
   r.curtailments = r.coordination.curtailments;
   if (r.coordination.rounds.empty() || !solve_usable(r.coordination.status)) {

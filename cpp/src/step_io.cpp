@@ -89,6 +89,8 @@ json rounds_json(const Network& net, const std::vector<RoundReport>& rounds) {
                    {"status", to_string(r.status)},
                    {"iterations", r.iterations},
                    {"linear_solver", r.linear_solver},
+                   {"warm_started", r.warm_started},
+                   {"message", r.message.empty() ? json(nullptr) : json(r.message)},
                    {"objective_eur_per_h", number(r.objective_eur_per_h)},
                    {"relaxation_gap_max_pu", number(r.relaxation_gap_max_pu)},
                    {"inexact_branches", r.inexact_branches},
@@ -153,6 +155,7 @@ json step_result_to_json(const Network& net, const Case& c, const StepResult& r)
           {"before", grid_state_json(net, r.before)},
           {"after", grid_state_json(net, r.after)},
           {"rounds", rounds_json(net, cr.rounds)},
+          {"warm_start", r.warm_start},
           {"socp", socp_state_json(net, cr)},
           {"timings_s",
            {{"power_flow_before", r.timings.power_flow_before_s},
@@ -215,6 +218,70 @@ std::function<void(const json&, const std::string&)> one_of(std::string& field,
 }
 
 }  // namespace
+
+json solver_point_to_json(const PrimalDualPoint& p) {
+  return {{"format", kSolverPointFormat}, {"layout", p.layout}, {"grid", p.grid}, {"x", p.x},
+          {"z_lo", p.z_lo},  {"z_hi", p.z_hi},  {"lambda", p.lambda},
+          {"var_keys", p.var_keys}, {"row_keys", p.row_keys}};
+}
+
+namespace {
+
+std::vector<double> read_number_array(const json& obj, const std::string& key,
+                                      const std::string& path) {
+  const std::string p = path + "." + key;
+  if (!obj.contains(key)) throw InputError(p, "missing");
+  const json& a = obj.at(key);
+  if (!a.is_array()) throw InputError(p, "must be an array of numbers");
+  std::vector<double> out;
+  out.reserve(a.size());
+  for (std::size_t k = 0; k < a.size(); ++k) {
+    out.push_back(read_number(a[k], p + "[" + std::to_string(k) + "]"));
+  }
+  return out;
+}
+
+std::vector<std::uint64_t> read_key_array(const json& obj, const std::string& key,
+                                          const std::string& path) {
+  const std::string p = path + "." + key;
+  if (!obj.contains(key)) throw InputError(p, "missing");
+  const json& a = obj.at(key);
+  if (!a.is_array()) throw InputError(p, "must be an array of non-negative integers");
+  std::vector<std::uint64_t> out;
+  out.reserve(a.size());
+  for (std::size_t k = 0; k < a.size(); ++k) {
+    if (!a[k].is_number_unsigned()) {
+      throw InputError(p + "[" + std::to_string(k) + "]", "must be a non-negative integer");
+    }
+    out.push_back(a[k].get<std::uint64_t>());
+  }
+  return out;
+}
+
+}  // namespace
+
+PrimalDualPoint solver_point_from_json(const json& j, const std::string& path) {
+  if (!j.is_object()) throw InputError(path, "must be an object (a dercoord solver point)");
+  if (j.value("format", std::string()) != kSolverPointFormat) {
+    throw InputError(path + ".format", std::string("must be \"") + kSolverPointFormat + "\"");
+  }
+  if (!j.contains("layout") || !j.at("layout").is_number_unsigned()) {
+    throw InputError(path + ".layout", "must be a non-negative integer");
+  }
+  PrimalDualPoint p;
+  p.layout = j.at("layout").get<std::uint64_t>();
+  if (!j.contains("grid") || !j.at("grid").is_number_unsigned()) {
+    throw InputError(path + ".grid", "must be a non-negative integer");
+  }
+  p.grid = j.at("grid").get<std::uint64_t>();
+  p.x = read_number_array(j, "x", path);
+  p.z_lo = read_number_array(j, "z_lo", path);
+  p.z_hi = read_number_array(j, "z_hi", path);
+  p.lambda = read_number_array(j, "lambda", path);
+  p.var_keys = read_key_array(j, "var_keys", path);
+  p.row_keys = read_key_array(j, "row_keys", path);
+  return p;
+}
 
 CoordinationOptions read_coordination_options(const json& obj, const std::string& path) {
   CoordinationOptions o;

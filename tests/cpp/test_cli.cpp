@@ -279,3 +279,44 @@ TEST_F(CliTest, CommandLineSolverAndCostOptionsReachTheStep) {
   EXPECT_NEAR(b.at("objective_eur_per_h").at("loss").get<double>(),
               a.at("objective_eur_per_h").at("loss").get<double>() * 50.0 / 32.0, 1e-6);
 }
+
+TEST_F(CliTest, SolverPointFilesCarryAWarmStartToTheNextRun) {
+  const std::string c = kData + "/cases/two_bus_ev_overload/case.json";
+  const std::string point = (dir_ / "point.json").string();
+  // First run of a 15-minute job: no point yet; it is written.
+  const CliRun first = run({c, "--warm-start", point, "--save-point", point});
+  ASSERT_EQ(first.code, 0) << first.err;
+  const json a = json::parse(first.out);
+  EXPECT_EQ(a.at("warm_start"), "not used: " + point + " does not exist");
+  ASSERT_TRUE(fs::exists(point));
+  EXPECT_EQ(json::parse(read_text(point)).at("format"), "dercoord-solver-point");
+  // The next run starts from it and reaches the same set-point.
+  const CliRun second = run({c, "--warm-start", point});
+  ASSERT_EQ(second.code, 0) << second.err;
+  const json b = json::parse(second.out);
+  EXPECT_EQ(b.at("warm_start"), "used");
+  EXPECT_TRUE(b.at("rounds").at(0).at("warm_started").get<bool>());
+  EXPECT_NEAR(b.at("households").at("7").at("p_ev_kw").get<double>(),
+              a.at("households").at("7").at("p_ev_kw").get<double>(), 1e-6);
+}
+
+TEST_F(CliTest, NoSolveLeavesTheSolverPointFileAsItWas) {
+  const std::string point = (dir_ / "point.json").string();
+  const CliRun r = run({kTwoBus, "--save-point", point});  // no limit violated
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_FALSE(json::parse(r.out).at("coordinated").get<bool>());
+  EXPECT_FALSE(fs::exists(point));
+}
+
+TEST_F(CliTest, MalformedSolverPointFileIsBadInput) {
+  const std::string c = kData + "/cases/two_bus_ev_overload/case.json";
+  const fs::path point = dir_ / "point.json";
+  std::ofstream(point) << R"({"format": "dercoord-solver-point", "grid": 1, "x": []})";
+  const CliRun r = run({c, "--warm-start", point.string()});
+  EXPECT_EQ(r.code, 1);
+  expect_one_error_line(r, point.string() + ": warm_start.layout: must be a non-negative integer");
+  std::ofstream(point) << "{ not json";
+  const CliRun syntax = run({c, "--warm-start", point.string()});
+  EXPECT_EQ(syntax.code, 1);
+  expect_one_error_line(syntax, point.string());
+}

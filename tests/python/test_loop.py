@@ -93,3 +93,20 @@ def test_results_folder(day, tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["controlled"]["grid"]["violating_steps"] == 0
     assert (tmp_path / "households_controlled.csv").exists() and len(paths) == 9
+
+
+def test_coordinated_steps_start_from_the_previous_one(day):
+    scenario, scan, _, controlled = day
+    steps = controlled.steps[controlled.steps["coordinated"]]
+    assert steps["warm_start"].iloc[0] == "none"
+    assert (steps["warm_start"].iloc[1:] == "used").all()
+    cold = run_window(scenario, controlled.window,
+                      LoopOptions(control=True, progress=False, warm_start=False))
+    cold_steps = cold.steps[cold.steps["coordinated"]]
+    assert (cold_steps["warm_start"] == "none").all()
+    assert window_kpis(cold)["grid"]["violating_steps"] == 0
+    # Same decisions to the solver's tolerance (the states then drift apart by as little),
+    # for fewer Ipopt iterations (measured: 218 against 252).
+    np.testing.assert_allclose(steps["objective_eur_per_h"].to_numpy(),
+                               cold_steps["objective_eur_per_h"].to_numpy(), rtol=1e-3)
+    assert steps["iterations"].sum() < cold_steps["iterations"].sum()

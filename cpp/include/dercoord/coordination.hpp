@@ -24,6 +24,9 @@
 ///    model; the objective parts are always evaluated with the paper's c_loss.
 /// 5. the result holds the last round whose solve was usable; every round is reported.
 /// A failed first solve leaves the schedules unchanged and says so in `status`.
+/// Warm start: round 0 may start from the solver point of an earlier step (`warm_start`,
+/// usually the previous step's `solver_point`); every later round starts from the round before.
+/// A point that does not fit is not used (`warm_start_note` says why) and costs nothing else.
 ///
 /// Units of the result: set-points kW / kvar; objective parts EUR/h (cost rate of the step's
 /// deviations: EUR/MWh x MW; multiply by the step length in hours for EUR per step).
@@ -31,6 +34,7 @@
 #include <vector>
 
 #include "dercoord/case.hpp"
+#include "dercoord/ipopt_socp.hpp"
 #include "dercoord/limits.hpp"
 #include "dercoord/power_flow.hpp"
 #include "dercoord/socp_model.hpp"
@@ -96,6 +100,8 @@ struct RoundReport {
   SolveStatus status = SolveStatus::NotRun;
   int iterations = 0;
   std::string linear_solver;           ///< the one that produced this round's solution
+  bool warm_started = false;           ///< its solution came from a warm-started solve
+  std::string message;                 ///< why a fallback solve ran (MUMPS, cold start), if one did
   double objective_eur_per_h = 0.0;
   double relaxation_gap_max_pu = 0.0;
   PowerFlowStatus pf_status = PowerFlowStatus::Diverged;
@@ -134,15 +140,23 @@ struct CoordinationResult {
   std::vector<Violation> remaining_violations;  ///< of that power flow (beyond recheck_tol_*)
   std::vector<RoundReport> rounds;
   CoordinationTimings timings;
+  /// Where the solver stopped in the round the set-points come from: the warm start of the
+  /// next step (empty if no solve was usable).
+  PrimalDualPoint solver_point;
+  /// Why a given warm start was not used (empty if it was, or if none was given).
+  std::string warm_start_note;
 };
 
 /// Solve + re-check rounds for one step. Throws InputError only for bad input (e.g. a
 /// household at an unknown node); solver trouble is a status.
-CoordinationResult coordinate(const Network& net, const Case& c, const CoordinationOptions& opt);
+/// `warm_start` (may be null): the solver point of an earlier solve, see the header block.
+CoordinationResult coordinate(const Network& net, const Case& c, const CoordinationOptions& opt,
+                              const PrimalDualPoint* warm_start = nullptr);
 
 /// Same, with a structure built earlier for this network and household set (saves the build).
 CoordinationResult coordinate(const Network& net, const Case& c, const SocpStructure& structure,
-                              const CoordinationOptions& opt);
+                              const CoordinationOptions& opt,
+                              const PrimalDualPoint* warm_start = nullptr);
 
 /// Violations of `pf` beyond the re-check tolerances of `opt`.
 std::vector<Violation> significant_violations(const Network& net, const PowerFlowResult& pf,

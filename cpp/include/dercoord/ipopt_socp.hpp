@@ -7,6 +7,15 @@
 /// sparse LDL' (`sparse_ldl.hpp`, thread-safe, no lock) or by MUMPS (one process-wide lock);
 /// an LDL' solve that fails numerically is repeated once with MUMPS and
 /// `SocpSolution::linear_solver` says so (an iteration or time limit is not retried).
+///
+/// Warm start: a solve may start from the primal-dual point another solve of the same
+/// structure ended at (the previous 15-minute step, or the previous re-check round). An
+/// interior point started at a near-optimal point with a small barrier parameter needs a
+/// fraction of a cold start's iterations (docs/coordination.md, "Warm start"). A point of
+/// another layout is carried over element by element (point_in_layout); a warm solve that does
+/// not converge fully (Ipopt's "acceptable" level included) is repeated from the cold start,
+/// and the solution says so.
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -24,19 +33,48 @@ struct IpoptSettings {
   /// once with MUMPS); "mumps": MUMPS only (docs/coordination.md, "Linear solver").
   std::string linear_solver = "ldl";
   std::string mu_strategy = "adaptive";
+  /// Warm starts (ignored for cold ones): how far Ipopt moves the given point and multipliers
+  /// inside their bounds (warm_start_bound_push, _slack_bound_push, _mult_bound_push). Tuned
+  /// on consecutive steps of the closed loop (docs/coordination.md, "Warm start"): 3e-2 took a
+  /// median 26 iterations against the cold start's 36; 1e-3 took 42, 1e-7 over 100 (a previous
+  /// optimum at bounds that moved is a poor point for a small barrier parameter).
+  double warm_bound_push = 3e-2;
 };
+
+/// Ipopt's primal-dual point at the end of a solve, in the model's layout (unscaled
+/// multipliers: z_lo, z_hi >= 0 of the variable bounds, lambda of the rows).
+struct PrimalDualPoint {
+  std::uint64_t layout = 0;  ///< SocpStructure::layout_hash of the solve it came from
+  std::uint64_t grid = 0;    ///< SocpStructure::grid_hash of that solve
+  std::vector<double> x, z_lo, z_hi, lambda;
+  /// SocpStructure::var_keys / row_keys of that layout (what each entry stands for).
+  std::vector<std::uint64_t> var_keys, row_keys;
+  bool empty() const noexcept { return x.empty(); }
+};
+
+/// Why `point` cannot start a solve of `s` as it is (empty if it can): another layout, wrong
+/// sizes, a non-finite or negative-multiplier entry (named with its index).
+std::string warm_start_problem(const SocpStructure& s, const PrimalDualPoint& point);
+
+/// `point` in the layout of `s`: as it is if the layout is the same; otherwise element by
+/// element (var_keys / row_keys), with the model's own start (`d.x_start`, unit bound
+/// multipliers, zero row multipliers) for elements the point does not have (an EV that began
+/// charging). Sets `problem` and returns an empty point if the point is malformed or belongs
+/// to another grid.
+PrimalDualPoint point_in_layout(const PrimalDualPoint& point, const SocpStructure& s,
+                                const SocpStepData& d, std::string& problem);
 
 /// What a solve returns. x / multipliers are in the model's layout; empty if Ipopt stopped
 /// before finalize_solution.
 struct SocpSolution {
   SolveStatus status = SolveStatus::NotRun;
   int ipopt_status = 0;          ///< Ipopt's ApplicationReturnStatus as an integer
-  int iterations = 0;
-  double objective_eur_per_h = 0.0;  ///< unscaled objective at x
-  std::vector<double> x;
-  std::vector<double> lambda;    ///< constraint multipliers
-  std::string message;           ///< exception text if Ipopt threw, or the fallback to MUMPS
+  int iterations = 0;            ///< all Ipopt iterations, a failed attempt's included
+  double objective_eur_per_h = 0.0;  ///< unscaled objective at point.x
+  PrimalDualPoint point;         ///< where Ipopt stopped (x empty if it never finalised)
+  std::string message;           ///< exception text if Ipopt threw, or a fallback's reason
   std::string linear_solver;     ///< the linear solver of the solve that produced this result
+  bool warm_started = false;     ///< whether that solve started from the given point
 };
 
 /// `IpoptSettings::linear_solver` values.
@@ -46,7 +84,10 @@ inline constexpr const char* kLinearSolverMumps = "mumps";
 /// Ipopt's TNLP interface over one model and one step's data; writes into `out`.
 class SocpTnlp : public Ipopt::TNLP {
  public:
-  SocpTnlp(const SocpStructure& structure, const SocpStepData& data, SocpSolution& out);
+  /// `warm`: the starting point (x, multipliers) or nullptr for the model's own start (x
+  /// only); it must fit the structure (warm_start_problem) and outlive the solve.
+  SocpTnlp(const SocpStructure& structure, const SocpStepData& data, SocpSolution& out,
+           const PrimalDualPoint* warm = nullptr);
   SocpTnlp(const SocpTnlp&) = delete;
   SocpTnlp& operator=(const SocpTnlp&) = delete;
   SocpTnlp(SocpTnlp&&) = delete;
@@ -83,6 +124,7 @@ class SocpTnlp : public Ipopt::TNLP {
   const SocpStructure& s_;
   const SocpStepData& d_;
   SocpSolution& out_;
+  const PrimalDualPoint* warm_;
 };
 
 /// Map Ipopt's return code to dercoord's status.
@@ -90,7 +132,9 @@ SolveStatus solve_status_from_ipopt(int application_return_status) noexcept;
 
 /// Solve one step's model with Ipopt. Never throws for numerical trouble: see `status`.
 /// Any `linear_solver` other than "ldl" is passed to Ipopt as is and runs under the MUMPS lock.
+/// `warm` (may be null): start there if warm_start_problem finds nothing; a warm solve that
+/// does not end Solved is repeated from the cold start (`message` says why).
 SocpSolution solve_socp(const SocpStructure& structure, const SocpStepData& data,
-                        const IpoptSettings& settings);
+                        const IpoptSettings& settings, const PrimalDualPoint* warm = nullptr);
 
 }  // namespace dercoord

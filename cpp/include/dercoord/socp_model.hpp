@@ -50,6 +50,7 @@
 /// so the model is stored as such terms once per network + household set (`SocpStructure`);
 /// the Jacobian and the Hessian of the Lagrangian follow exactly from them. What changes per
 /// step (bounds, schedules, costs, tightened limits) is `SocpStepData`.
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -153,9 +154,32 @@ struct SocpStructure {
   };
   std::vector<HessianTerm> hess_terms;
 
+  /// Fingerprint of the layout (sizes, variable indices, Jacobian and Hessian patterns): a
+  /// solver point (ipopt_socp.hpp, PrimalDualPoint) with the same value fits as it is.
+  std::uint64_t layout_hash = 0;
+  /// Fingerprint of the grid (nodes, branches with their ends and element ids): a solver
+  /// point of another grid is never carried over.
+  std::uint64_t grid_hash = 0;
+  /// What each variable / row stands for (socp_element_key): a solver point of another
+  /// layout (an EV started or stopped charging) is carried over element by element.
+  std::vector<std::uint64_t> var_keys, row_keys;
+
   Index nnz_jacobian() const noexcept { return static_cast<Index>(jac_row.size()); }
   Index nnz_hessian() const noexcept { return static_cast<Index>(hess_row.size()); }
 };
+
+/// Kinds of model elements, for socp_element_key. Values are stored in solver points:
+/// append only.
+enum class SocpElement : std::uint8_t {
+  Pev = 1, Qev, Ppv, Qpv, HpUp, HpDn,            // household variables (owner: household id)
+  P, Q, L, SlackLoading,                         // branch variables (owner: branch position)
+  V, SlackVlo, SlackVhi,                         // node variables (owner: internal node)
+  BalanceP, BalanceQ, VBand,                     // node rows
+  VoltageDrop, Cone, LoadingFrom, LoadingTo,     // branch rows
+  EvDisc, EvWedgeHi, EvWedgeLo, PvDisc, PvWedgeHi, PvWedgeLo,  // household rows
+};
+/// (kind, owner) as one integer: kind in the top byte, the owner's low 56 bits below.
+std::uint64_t socp_element_key(SocpElement kind, std::int64_t owner) noexcept;
 
 /// Build the structure. Throws InputError if a household's node is unknown.
 SocpStructure build_socp_structure(const Network& net, const std::vector<Household>& households);

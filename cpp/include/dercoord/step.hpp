@@ -13,6 +13,10 @@ namespace dercoord {
 
 struct StepOptions {
   CoordinationOptions coordination;
+  /// Start of the coordination solve: the `coordination.solver_point` of an earlier step of
+  /// the same grid and devices (empty: cold start). Only speed depends on it, never the result
+  /// beyond the solver's tolerance.
+  PrimalDualPoint warm_start;
 };
 
 /// Grid state of one power flow, summarised.
@@ -43,6 +47,10 @@ struct StepResult {
   PowerFlowResult power_flow_after;
   CoordinationResult coordination;             ///< status NotRun when not coordinated
   StepTimings timings;
+  /// What became of StepOptions::warm_start: "none" (none given), "not needed" (no
+  /// coordination), "used", or "not used: <why>" (another layout, or the warm solve failed
+  /// and the cold start answered).
+  std::string warm_start = "none";
 };
 
 StepResult run_step(const Network& net, const Case& c, const StepOptions& opt = {});

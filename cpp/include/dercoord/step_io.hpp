@@ -22,6 +22,17 @@ inline constexpr const char* kStepResultFormat = "dercoord-step-result";
 /// grid state before / after, solver statistics, rounds, SOCP voltages / loadings, timings.
 nlohmann::json step_result_to_json(const Network& net, const Case& c, const StepResult& r);
 
+/// A solver point (StepOptions::warm_start, CoordinationResult::solver_point) as JSON:
+/// {"format": "dercoord-solver-point", "layout": <uint64>, "grid": <uint64>, "x": [...],
+///  "z_lo": [...], "z_hi": [...], "lambda": [...], "var_keys": [...], "row_keys": [...]}
+/// (pu and unscaled multipliers; meaningful only to a later step of the same grid).
+inline constexpr const char* kSolverPointFormat = "dercoord-solver-point";
+nlohmann::json solver_point_to_json(const PrimalDualPoint& p);
+/// Throws InputError("<path>.<key>", ...) for a missing key, a wrong format tag or a
+/// non-numeric entry (whether the point fits a model is decided later, by warm_start_problem).
+PrimalDualPoint solver_point_from_json(const nlohmann::json& j,
+                                       const std::string& path = "warm_start");
+
 /// Parse the `coordination` object. Throws InputError("<path>.<key>", ...) for unknown keys
 /// ("unknown field"), wrong types and out-of-range values.
 CoordinationOptions read_coordination_options(const nlohmann::json& obj,

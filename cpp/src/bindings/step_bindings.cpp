@@ -1,6 +1,9 @@
 // Python bindings of one operation step (`run_step`) and of the cost formulas.
 // Results cross as plain dicts (households keyed by household id) with numpy arrays for the
 // per-node / per-branch vectors; the C++ call runs with the GIL released.
+#include <cmath>
+#include <cstdint>
+
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
@@ -41,7 +44,7 @@ py::object to_python(const nlohmann::json& j) {
 
 /// Keyword options -> the JSON object read_coordination_options parses (same checks and
 /// messages as the case's "coordination" object).
-nlohmann::json options_json(const nlohmann::json& from_case, const py::kwargs& kwargs) {
+nlohmann::json options_json(const nlohmann::json& from_case, const py::dict& kwargs) {
   nlohmann::json o = from_case.is_object() ? from_case : nlohmann::json::object();
   for (const auto& [key, value] : kwargs) {
     const std::string k = py::str(key);
@@ -66,6 +69,93 @@ py::array_t<double> array_of(const VectorXd& v) {
   return a;
 }
 
+py::array_t<double> array_of(const std::vector<double>& v) {
+  py::array_t<double> a(static_cast<py::ssize_t>(v.size()));
+  std::copy(v.begin(), v.end(), a.mutable_data());
+  return a;
+}
+
+py::array_t<std::uint64_t> keys_array_of(const std::vector<std::uint64_t>& v) {
+  py::array_t<std::uint64_t> a(static_cast<py::ssize_t>(v.size()));
+  std::copy(v.begin(), v.end(), a.mutable_data());
+  return a;
+}
+
+std::vector<std::uint64_t> key_vector(const py::dict& d, const char* key) {
+  const std::string path = std::string("warm_start.") + key;
+  if (!d.contains(key)) throw InputError(path, "missing");
+  py::array a = py::array::ensure(d[key]);
+  if (!a || a.ndim() != 1 || a.dtype().kind() != 'u' || a.itemsize() != 8) {
+    throw InputError(path, "must be a 1-D array of uint64 keys (as step results carry it)");
+  }
+  auto typed = a.cast<py::array_t<std::uint64_t, py::array::c_style | py::array::forcecast>>();
+  return {typed.data(), typed.data() + typed.size()};
+}
+
+/// CoordinationResult::solver_point as a dict of numpy arrays (None when there is none).
+py::object solver_point_dict(const PrimalDualPoint& p) {
+  if (p.empty()) return py::none();
+  py::dict d;
+  d["format"] = kSolverPointFormat;
+  d["layout"] = py::int_(p.layout);
+  d["grid"] = py::int_(p.grid);
+  d["x"] = array_of(p.x);
+  d["z_lo"] = array_of(p.z_lo);
+  d["z_hi"] = array_of(p.z_hi);
+  d["lambda"] = array_of(p.lambda);
+  d["var_keys"] = keys_array_of(p.var_keys);
+  d["row_keys"] = keys_array_of(p.row_keys);
+  return std::move(d);
+}
+
+std::vector<double> finite_vector(const py::dict& d, const char* key) {
+  const std::string path = std::string("warm_start.") + key;
+  if (!d.contains(key)) throw InputError(path, "missing");
+  py::array_t<double, py::array::c_style | py::array::forcecast> a;
+  try {
+    a = py::array_t<double, py::array::c_style | py::array::forcecast>::ensure(d[key]);
+  } catch (const py::error_already_set&) {
+    throw InputError(path, "must be a 1-D array of numbers");
+  }
+  if (!a || a.ndim() != 1) throw InputError(path, "must be a 1-D array of numbers");
+  std::vector<double> out(a.data(), a.data() + a.size());
+  for (std::size_t k = 0; k < out.size(); ++k) {
+    if (!std::isfinite(out[k])) throw InputError(path + "[" + std::to_string(k) + "]", "must be finite");
+  }
+  return out;
+}
+
+/// The `warm_start` keyword: None, a step result (its "solver_point" is used) or a solver
+/// point dict as step results carry it.
+PrimalDualPoint warm_start_from_python(const py::object& value) {
+  PrimalDualPoint p;
+  if (value.is_none()) return p;
+  if (!py::isinstance<py::dict>(value)) {
+    throw InputError("warm_start", "must be None, a step result or its \"solver_point\" dict");
+  }
+  py::dict d = value.cast<py::dict>();
+  if (d.contains("solver_point")) return warm_start_from_python(d["solver_point"]);
+  if (!d.contains("format") || py::str(d["format"]).cast<std::string>() != kSolverPointFormat) {
+    throw InputError("warm_start.format", std::string("must be \"") + kSolverPointFormat + "\"");
+  }
+  for (const char* key : {"layout", "grid"}) {
+    const std::string path = std::string("warm_start.") + key;
+    if (!d.contains(key)) throw InputError(path, "missing");
+    try {
+      (std::string(key) == "layout" ? p.layout : p.grid) = d[key].cast<std::uint64_t>();
+    } catch (const py::cast_error&) {
+      throw InputError(path, "must be a non-negative integer");
+    }
+  }
+  p.x = finite_vector(d, "x");
+  p.z_lo = finite_vector(d, "z_lo");
+  p.z_hi = finite_vector(d, "z_hi");
+  p.lambda = finite_vector(d, "lambda");
+  p.var_keys = key_vector(d, "var_keys");
+  p.row_keys = key_vector(d, "row_keys");
+  return p;
+}
+
 /// The step as a dict: the JSON document's content, with household keys as ints and numpy
 /// arrays for the node / branch vectors (case node order; lines then transformers).
 py::dict step_dict(const CaseHandle& h, const StepResult& r) {
@@ -81,6 +171,7 @@ py::dict step_dict(const CaseHandle& h, const StepResult& r) {
   d["loading_percent_after"] = array_of(r.power_flow_after.loading_percent);
   d["socp_vm_pu"] = array_of(r.coordination.socp_vm_pu);
   d["socp_loading_percent"] = array_of(r.coordination.socp_loading_percent);
+  d["solver_point"] = solver_point_dict(r.coordination.solver_point);
   return d;
 }
 
@@ -91,7 +182,15 @@ void bind_step(py::module_& m) {
       "run_step",
       [](const CaseHandle& h, py::kwargs kwargs) {
         StepOptions opt;
-        opt.coordination = read_coordination_options(options_json(h.coordination_raw, kwargs));
+        py::dict options;  // the coordination options: every keyword but warm_start
+        for (const auto& [key, value] : kwargs) {
+          if (py::str(key).cast<std::string>() == "warm_start") {
+            opt.warm_start = warm_start_from_python(py::reinterpret_borrow<py::object>(value));
+          } else {
+            options[key] = value;
+          }
+        }
+        opt.coordination = read_coordination_options(options_json(h.coordination_raw, options));
         StepResult r;
         {
           py::gil_scoped_release release;
@@ -105,7 +204,10 @@ void bind_step(py::module_& m) {
       "the case's `coordination` object (tol, max_iter, max_recheck_rounds, slack_penalty, "
       "...). Returns a dict: households keyed by id (kW / kvar), before / after grid state, "
       "status, iterations, objective parts (EUR/h), rounds, timings_s, and numpy arrays "
-      "vm_pu_before/after, loading_percent_before/after, socp_vm_pu, socp_loading_percent.");
+      "vm_pu_before/after, loading_percent_before/after, socp_vm_pu, socp_loading_percent, "
+      "and solver_point (None unless the SOCP was solved). warm_start=<an earlier step's "
+      "result or its solver_point> starts the solve there (result key \"warm_start\" says "
+      "whether it was used).");
   m.def("cost_ev", &ev_curtailment_cost_eur_per_mwh, py::arg("soc"), py::arg("t"),
         py::arg("t_max") = 96, py::arg("c0") = 1440.0,
         "EV curtailment cost c0 (1 - SoC) / (T_max - t + 1) (EUR/MWh); SoC clipped to [0, 1], "

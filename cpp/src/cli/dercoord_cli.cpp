@@ -51,6 +51,7 @@ constexpr const char* kUsage =
     "                    [--verify] [--v-min PU] [--v-max PU] [--loading-max PERCENT]\n"
     "                    [--solver-tol X] [--max-rounds N] [--linear-solver NAME]\n"
     "                    [--c-loss EUR_PER_MWH] [--c-pv EUR_PER_MWH] [--c0-ev EUR_PER_MWH]\n"
+    "                    [--warm-start FILE] [--save-point FILE]\n"
     "                    [--power-flow | --step] [--help] [--version]\n"
     "\n"
     "Runs one real-time step of a dercoord case: the power flow with every household at its\n"
@@ -75,6 +76,12 @@ constexpr const char* kUsage =
     "  --c-loss EUR_PER_MWH   cost of losses, overrides costs.c_loss\n"
     "  --c-pv EUR_PER_MWH     cost of PV curtailment, overrides costs.c_pv\n"
     "  --c0-ev EUR_PER_MWH    EV curtailment cost scale, overrides costs.c0_ev\n"
+    "  --warm-start FILE      start the SOCP solve from the solver point in FILE (written by\n"
+    "                         --save-point in an earlier step of the same grid); a missing\n"
+    "                         FILE or one of another layout means a cold start (the result's\n"
+    "                         \"warm_start\" says which); a malformed one is bad input\n"
+    "  --save-point FILE      write the solver point of this step to FILE (only when the SOCP\n"
+    "                         was solved; otherwise FILE is left as it was)\n"
     "  --power-flow           only the power flow and the limit check (no coordination)\n"
     "  --step                 the real-time step (the default; solver options come from the\n"
     "                         case's \"coordination\" object)\n"
@@ -105,6 +112,7 @@ class OutputError : public std::runtime_error {
 struct CliOptions {
   std::string case_path;
   std::optional<std::string> output_path;
+  std::optional<std::string> warm_start_path, save_point_path;
   std::optional<double> tol_pu, v_min_pu, v_max_pu, loading_max_percent;
   std::optional<int> max_iter;
   std::optional<dercoord::PowerFlowMethod> method;
@@ -166,6 +174,8 @@ bool set_valued_option(const std::string& name, const std::string& value, CliOpt
   else if (name == "--c-loss") o.c_loss = parse_real(name, value);
   else if (name == "--c-pv") o.c_pv = parse_real(name, value);
   else if (name == "--c0-ev") o.c0_ev = parse_real(name, value);
+  else if (name == "--warm-start") o.warm_start_path = value;
+  else if (name == "--save-point") o.save_point_path = value;
   else return false;
   return true;
 }
@@ -173,7 +183,7 @@ bool set_valued_option(const std::string& name, const std::string& value, CliOpt
 bool is_valued_option(const std::string& name) {
   for (const char* v : {"-o", "--output", "--tol", "--max-iter", "--method", "--v-min", "--v-max",
                         "--loading-max", "--solver-tol", "--max-rounds", "--linear-solver",
-                        "--c-loss", "--c-pv", "--c0-ev"})
+                        "--c-loss", "--c-pv", "--c0-ev", "--warm-start", "--save-point"})
     if (name == v) return true;
   return false;
 }
@@ -213,6 +223,50 @@ CliOptions parse_args(const std::vector<std::string>& args) {
   if (positional.size() > 1) throw UsageError("expected one case file, got " + std::to_string(positional.size()));
   o.case_path = positional.front();
   return o;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Output: stdout, or a temporary file in the target's directory renamed over the target, so a
+// reader of FILE sees either the old content or the complete new one, never a partial write.
+
+bool write_all(int fd, const std::string& text) {
+  const char* p = text.data();
+  std::size_t left = text.size();
+  while (left > 0) {
+    const ssize_t n = ::write(fd, p, left);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) return false;
+    p += n;
+    left -= static_cast<std::size_t>(n);
+  }
+  return true;
+}
+
+void write_file_atomically(const std::string& path, const std::string& text) {
+  const std::filesystem::path target(path);
+  const std::filesystem::path dir = target.has_parent_path() ? target.parent_path() : ".";
+  std::string tmp = (dir / ("." + target.filename().string() + ".tmp-XXXXXX")).string();
+  const int fd = ::mkstemp(tmp.data());
+  if (fd < 0) throw OutputError(path + ": cannot create a temporary file: " + std::strerror(errno));
+  // mkstemp creates the file 0600; give the result the mode a plain open() would give it.
+  const mode_t mask = ::umask(0);
+  ::umask(mask);
+  bool ok = ::fchmod(fd, 0666 & ~mask) == 0 && write_all(fd, text) && ::fsync(fd) == 0;
+  ok = ::close(fd) == 0 && ok;
+  if (ok && std::rename(tmp.c_str(), path.c_str()) == 0) return;
+  const int err = errno;
+  ::unlink(tmp.c_str());
+  throw OutputError(path + ": cannot write: " + std::strerror(err));
+}
+
+void emit(const nlohmann::json& result, const std::optional<std::string>& output_path) {
+  const std::string text = result.dump(2) + "\n";
+  if (output_path) {
+    write_file_atomically(*output_path, text);
+    return;
+  }
+  std::cout << text << std::flush;
+  if (!std::cout) throw OutputError("cannot write to stdout");
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -305,61 +359,41 @@ dercoord::CoordinationOptions load_coordination_options(const std::string& path,
   }
 }
 
+/// The solver point of an earlier step; nullopt if the file does not exist (a cold start).
+std::optional<dercoord::PrimalDualPoint> load_solver_point(const std::string& path) {
+  if (!std::filesystem::exists(path)) return std::nullopt;
+  std::ifstream in(path);
+  if (!in) throw BadInput(path + ": cannot be read");
+  std::stringstream text;
+  text << in.rdbuf();
+  try {
+    return dercoord::solver_point_from_json(dercoord::parse_case_json(text.str(), path));
+  } catch (const dercoord::InputError& e) {
+    if (e.path() == path) throw BadInput(e.what());
+    throw BadInput(path + ": " + e.what());
+  }
+}
+
 /// The real-time step: power flow, coordination when a limit is violated, re-check.
 nlohmann::json run_step_case(const dercoord::Case& c, const dercoord::Network& net,
-                             const std::string& path, const nlohmann::json& overrides,
-                             bool& converged) {
+                             const CliOptions& o, bool& converged) {
   dercoord::StepOptions opt;
-  opt.coordination = load_coordination_options(path, overrides);
+  opt.coordination = load_coordination_options(o.case_path, o.coordination);
+  std::optional<dercoord::PrimalDualPoint> warm;
+  if (o.warm_start_path) warm = load_solver_point(*o.warm_start_path);
+  if (warm) opt.warm_start = std::move(*warm);
   const dercoord::StepResult r = dercoord::run_step(net, c, opt);
   converged = r.before.status == dercoord::PowerFlowStatus::Converged;
   nlohmann::json out = dercoord::step_result_to_json(net, c, r);
   out["case"] = c.name;
+  if (o.warm_start_path && !warm && r.coordinated) {
+    out["warm_start"] = "not used: " + *o.warm_start_path + " does not exist";
+  }
+  if (o.save_point_path && !r.coordination.solver_point.empty()) {
+    write_file_atomically(*o.save_point_path,
+                          dercoord::solver_point_to_json(r.coordination.solver_point).dump() + "\n");
+  }
   return out;
-}
-
-// ---------------------------------------------------------------------------------------------
-// Output: stdout, or a temporary file in the target's directory renamed over the target, so a
-// reader of FILE sees either the old content or the complete new one, never a partial write.
-
-bool write_all(int fd, const std::string& text) {
-  const char* p = text.data();
-  std::size_t left = text.size();
-  while (left > 0) {
-    const ssize_t n = ::write(fd, p, left);
-    if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) return false;
-    p += n;
-    left -= static_cast<std::size_t>(n);
-  }
-  return true;
-}
-
-void write_file_atomically(const std::string& path, const std::string& text) {
-  const std::filesystem::path target(path);
-  const std::filesystem::path dir = target.has_parent_path() ? target.parent_path() : ".";
-  std::string tmp = (dir / ("." + target.filename().string() + ".tmp-XXXXXX")).string();
-  const int fd = ::mkstemp(tmp.data());
-  if (fd < 0) throw OutputError(path + ": cannot create a temporary file: " + std::strerror(errno));
-  // mkstemp creates the file 0600; give the result the mode a plain open() would give it.
-  const mode_t mask = ::umask(0);
-  ::umask(mask);
-  bool ok = ::fchmod(fd, 0666 & ~mask) == 0 && write_all(fd, text) && ::fsync(fd) == 0;
-  ok = ::close(fd) == 0 && ok;
-  if (ok && std::rename(tmp.c_str(), path.c_str()) == 0) return;
-  const int err = errno;
-  ::unlink(tmp.c_str());
-  throw OutputError(path + ": cannot write: " + std::strerror(err));
-}
-
-void emit(const nlohmann::json& result, const std::optional<std::string>& output_path) {
-  const std::string text = result.dump(2) + "\n";
-  if (output_path) {
-    write_file_atomically(*output_path, text);
-    return;
-  }
-  std::cout << text << std::flush;
-  if (!std::cout) throw OutputError("cannot write to stdout");
 }
 
 int fail(int code, const std::string& message) {
@@ -381,7 +415,7 @@ int run(const std::vector<std::string>& args) {
   dercoord::Case c = load_case(o.case_path, net);
   apply_overrides(o, c, *net);
   bool converged = false;
-  emit(o.step ? run_step_case(c, *net, o.case_path, o.coordination, converged) : run_case(c, *net, converged),
+  emit(o.step ? run_step_case(c, *net, o, converged) : run_case(c, *net, converged),
        o.output_path);
   return converged ? kExitOk : kExitNotConverged;
 }

@@ -48,7 +48,8 @@ def _simulate(args: argparse.Namespace) -> int:
           flush=True)
     summary = simulate(args.grid, day=args.day, start_hour=args.start, n_steps=args.steps,
                        seed=args.seed, limits=limits, out_dir=args.out, validate=args.validate,
-                       figures=not args.no_figures, cache_dir=args.cache_dir)
+                       figures=not args.no_figures, cache_dir=args.cache_dir,
+                       warm_start=not args.cold_start)
     timings = summary["timings_s"]
     print(f"  grid {summary['grid']}, {summary['households']} households, window "
           f"{summary['window']['start']} + {summary['window']['steps']} steps")
@@ -99,6 +100,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--validate", action="store_true",
                      help="re-run the controlled window in pandapower and report the difference")
     sim.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    sim.add_argument("--cold-start", action="store_true",
+                     help="solve every coordinated step from the cold start (default: from the "
+                          "previous coordinated step's solver point)")
     sim.add_argument("--cache-dir", default=None,
                      help="pickle cache for SimBench nets (a directory only you write to)")
     sim.set_defaults(run=_simulate)

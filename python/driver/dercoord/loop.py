@@ -6,8 +6,10 @@ pump from its profile plus catch-up) -> power flow -> if a limit is violated, co
 what was implemented (the reported grid state) -> update EV energy and tank temperatures.
 
 Steps without a violation cost one power flow (numpy injections, no JSON). A coordinated step
-builds its case as JSON (about 2 ms on a 120-household grid, against 0.3-1 s for the solve), so
-no extra binding is needed. Every step is recorded, whatever its status.
+builds its case as JSON (about 2 ms on a 120-household grid), so no extra binding is needed.
+Each coordinated step starts its solve from the solver point of the last coordinated step
+(``LoopOptions.warm_start``; the step's ``warm_start`` column says whether it was used).
+Every step is recorded, whatever its status.
 """
 from __future__ import annotations
 
@@ -135,6 +137,20 @@ class LoopOptions:
     control: bool = True
     coordination: dict = field(default_factory=dict)   # keyword options of run_step
     progress: bool = True
+    #: Start each coordination solve from the previous coordinated step's solver point (same
+    #: optimum to the solver's tolerance, a fraction of the iterations; docs/coordination.md).
+    warm_start: bool = True
+
+
+class _WarmStart:
+    """The solver point the next coordinated step starts from (None: cold start)."""
+
+    def __init__(self, enabled: bool):
+        self.enabled, self.point = enabled, None
+
+    def keep(self, step: dict) -> None:
+        if self.enabled and step.get("solver_point") is not None:
+            self.point = step["solver_point"]
 
 
 @dataclass
@@ -178,15 +194,16 @@ def run_window(scenario: Scenario, window: Window, options: LoopOptions | None =
     ev = EvFleet(sessions, params.step_h)
     tanks = TankFleet(scenario.hp_p_max_kw, scenario.tank_volume_l, params.hp_cop, params.step_h)
     recorder = _Recorder(scenario, window)
+    warm = _WarmStart(options.warm_start)
     label = f"{scenario.grid} {'controlled' if options.control else 'uncontrolled'}"
     for k in tqdm(range(window.n_steps), desc=label, unit="step", disable=not options.progress,
                   leave=False):
-        _one_step(scenario, window, k, ev, tanks, options, recorder)
+        _one_step(scenario, window, k, ev, tanks, options, recorder, warm)
     return recorder.result(ev, tanks, options.control, time.perf_counter() - started)
 
 
 def _one_step(scenario: Scenario, window: Window, k: int, ev: EvFleet, tanks: TankFleet,
-              options: LoopOptions, recorder: "_Recorder") -> None:
+              options: LoopOptions, recorder: "_Recorder", warm: _WarmStart) -> None:
     step_started = time.perf_counter()
     row = window.start_step + k
     plan = _step_plan(scenario, row, k, ev, tanks)
@@ -194,12 +211,12 @@ def _one_step(scenario: Scenario, window: Window, k: int, ev: EvFleet, tanks: Ta
     outcome = {"coordinated": False, "status": "not_needed"}
     setpoints = _schedule_setpoints(scenario, plan)
     if options.control and (pf_schedule["n_violations"] > 0 or not pf_schedule["converged"]):
-        outcome, setpoints = _coordinate(scenario, plan, options.coordination, setpoints)
+        outcome, setpoints = _coordinate(scenario, plan, options.coordination, setpoints, warm)
     pf_implemented = _power_flow(scenario, plan, setpoints)
     if outcome["coordinated"] and pf_implemented["n_violations"] != 0:
         outcome, setpoints, pf_implemented = _retry_coordination(scenario, plan, options,
                                                                  outcome, setpoints,
-                                                                 pf_implemented)
+                                                                 pf_implemented, warm)
     ev.apply(k, setpoints["ev_p_kw"])
     tanks.apply(setpoints["hp_p_kw"], plan["hp_p_profile_kw"])
     outcome["time_step_s"] = time.perf_counter() - step_started
@@ -292,11 +309,12 @@ def _household_of_step(household: dict, plan: dict, j: int) -> dict:
 
 
 def _retry_coordination(scenario: Scenario, plan: dict, options: LoopOptions, outcome: dict,
-                        setpoints: dict, pf_implemented: dict) -> tuple[dict, dict, dict]:
+                        setpoints: dict, pf_implemented: dict,
+                        warm: _WarmStart) -> tuple[dict, dict, dict]:
     """Coordinate again with RETRY_COORDINATION_OPTIONS; keep whichever result violates less
     (the step's ``retried`` column says it happened, ``status`` which one was kept)."""
     retry_options = {**options.coordination, **RETRY_COORDINATION_OPTIONS}
-    second, second_setpoints = _coordinate(scenario, plan, retry_options, setpoints)
+    second, second_setpoints = _coordinate(scenario, plan, retry_options, setpoints, warm)
     second_pf = _power_flow(scenario, plan, second_setpoints)
     first_time = outcome.get("time_coordination_s", 0.0)
     if second["coordinated"] and 0 <= second_pf["n_violations"] < pf_implemented["n_violations"] \
@@ -309,14 +327,15 @@ def _retry_coordination(scenario: Scenario, plan: dict, options: LoopOptions, ou
     return outcome, setpoints, pf_implemented
 
 
-def _coordinate(scenario: Scenario, plan: dict, options: dict,
-                schedule: dict) -> tuple[dict, dict]:
+def _coordinate(scenario: Scenario, plan: dict, options: dict, schedule: dict,
+                warm: _WarmStart) -> tuple[dict, dict]:
     """run_step on the step's case; on failure the schedules stand and the status says why."""
     started = time.perf_counter()
     try:
         handle = _core.CaseHandle.from_json(json.dumps(step_case_dict(scenario, plan)))
         seconds_case = time.perf_counter() - started
-        step = _core.run_step(handle, **options)
+        step = _core.run_step(handle, warm_start=warm.point, **options)
+        warm.keep(step)
     except (Error, _core.Error, RuntimeError, ValueError) as exc:
         return {"coordinated": False, "status": f"error: {exc}",
                 "time_coordination_s": time.perf_counter() - started}, schedule
@@ -325,6 +344,7 @@ def _coordinate(scenario: Scenario, plan: dict, options: dict,
         "coordinated": bool(step["coordinated"]), "status": str(step["status"]),
         "ipopt_status": step.get("ipopt_status"), "iterations": step.get("iterations"),
         "rounds": len(step.get("rounds", [])),
+        "warm_start": str(step.get("warm_start", "none")),
         "relaxation_gap_max_pu": step.get("relaxation_gap_max_pu"),
         "unmet_limits": len(step.get("unmet_limits", [])),
         "objective_eur_per_h": _objective_total(step.get("objective_eur_per_h")),

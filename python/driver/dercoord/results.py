@@ -109,10 +109,11 @@ def format_kpi_table(uncontrolled: LoopResult, controlled: LoopResult) -> str:
 def simulate(grid: str | None = None, *, day=None, start_hour: float = 8.0, n_steps: int = 96,
              seed: int = 0, limits: dict | None = None, out_dir="out/simulate",
              validate: bool = False, figures: bool = True, progress: bool = True,
-             cache_dir=None, coordination: dict | None = None) -> dict:
+             cache_dir=None, coordination: dict | None = None, warm_start: bool = True) -> dict:
     """The case study end to end: scenario, year scan, the window with and without control,
     tables, summary, figures and (optionally) the pandapower validation. Returns the summary
-    plus ``paths`` and ``seconds``."""
+    plus ``paths`` and ``seconds``. ``warm_start=False`` solves every coordinated step from
+    the cold start (LoopOptions.warm_start)."""
     import time
 
     from dercoord.loop import LoopOptions, run_window, window_of_day, worst_winter_window, year_scan
@@ -131,7 +132,8 @@ def simulate(grid: str | None = None, *, day=None, start_hour: float = 8.0, n_st
         window = type(window)(window.start_step, n_steps)
     uncontrolled = run_window(scenario, window, LoopOptions(control=False, progress=False))
     controlled = run_window(scenario, window, LoopOptions(control=True, progress=progress,
-                                                          coordination=coordination or {}))
+                                                          coordination=coordination or {},
+                                                          warm_start=warm_start))
     timings["loop_uncontrolled_s"], timings["loop_controlled_s"] = (uncontrolled.seconds_total,
                                                                     controlled.seconds_total)
     extra = {"timings_s": timings, "year_scan": _scan_summary(scan)}
