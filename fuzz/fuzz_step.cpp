@@ -1,6 +1,8 @@
 // libFuzzer harness: JSON text -> parse_case -> run_step (power flow, Ipopt SOCP when a limit
-// is violated, re-check). Only small cases are stepped: Ipopt's time grows with the network and
-// the fuzzer needs many executions per second, not big grids.
+// is violated, re-check), then the same step warm-started from its own solver point with some
+// entries overwritten by bytes of the input (a stale or damaged point must never crash or
+// change the answer's shape). Only small cases are stepped: Ipopt's time grows with the
+// network and the fuzzer needs many executions per second, not big grids.
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
@@ -23,6 +25,27 @@ bool finite_setpoint(const dercoord::HouseholdSetpoint& s) {
          std::isfinite(s.q_pv_kvar) && std::isfinite(s.p_hp_kw) && std::isfinite(s.q_hp_kvar);
 }
 
+void check_step(const dercoord::Network& net, const dercoord::Case& c,
+                const dercoord::StepResult& r) {
+  using namespace dercoord;
+  if (r.setpoints.size() != c.households.size()) fuzz::fail("one set-point per household");
+  for (const HouseholdSetpoint& s : r.setpoints)
+    if (!finite_setpoint(s)) fuzz::fail("non-finite set-point");
+  fuzz::check_power_flow(net, r.power_flow_before);
+  fuzz::check_power_flow(net, r.power_flow_after);
+}
+
+/// The point with every k-th entry replaced by a value made of the input's bytes.
+dercoord::PrimalDualPoint damaged(dercoord::PrimalDualPoint p, const std::string& text) {
+  if (text.empty()) return p;
+  for (std::size_t k = 0; k < p.x.size(); k += 1 + static_cast<unsigned char>(text[k % text.size()]) % 7) {
+    const double v = static_cast<signed char>(text[(3 * k) % text.size()]) * 0.37;
+    p.x[k] = v;
+    p.z_lo[k] = std::abs(v);
+  }
+  return p;
+}
+
 void step(const std::string& text) {
   using namespace dercoord;
   const nlohmann::json j = parse_case_json(text);
@@ -37,11 +60,12 @@ void step(const std::string& text) {
   opt.coordination.max_recheck_rounds = std::min(opt.coordination.max_recheck_rounds, 2);
   opt.coordination.print_level = 0;
   const StepResult r = run_step(net, c, opt);
-  if (r.setpoints.size() != c.households.size()) fuzz::fail("one set-point per household");
-  for (const HouseholdSetpoint& s : r.setpoints)
-    if (!finite_setpoint(s)) fuzz::fail("non-finite set-point");
-  fuzz::check_power_flow(net, r.power_flow_before);
-  fuzz::check_power_flow(net, r.power_flow_after);
+  check_step(net, c, r);
+  if (r.coordination.solver_point.empty()) return;
+  opt.warm_start = damaged(r.coordination.solver_point, text);
+  const StepResult warm = run_step(net, c, opt);
+  check_step(net, c, warm);
+  if (warm.coordinated != r.coordinated) fuzz::fail("a warm start changed whether to coordinate");
 }
 
 }  // namespace

@@ -26,6 +26,7 @@ IpoptSettings ipopt_settings(const CoordinationOptions& opt) {
   s.max_cpu_time_s = opt.max_cpu_time_s;
   s.print_level = opt.print_level;
   s.linear_solver = opt.linear_solver;
+  s.warm_bound_push = opt.warm_start_bound_push;
   return s;
 }
 

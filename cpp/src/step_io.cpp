@@ -199,6 +199,15 @@ std::function<void(const json&, const std::string&)> non_negative(double& field)
   };
 }
 
+/// A number in (0, 0.5] (Ipopt's range for its bound pushes).
+std::function<void(const json&, const std::string&)> fraction(double& field) {
+  return [&field](const json& v, const std::string& p) {
+    const double x = read_number(v, p);
+    if (!(x > 0.0 && x <= 0.5)) throw InputError(p, "must be in (0, 0.5]");
+    field = x;
+  };
+}
+
 std::function<void(const json&, const std::string&)> integer(int& field, int lo, int hi) {
   return [&field, lo, hi](const json& v, const std::string& p) { field = read_int(v, p, lo, hi); };
 }
@@ -302,6 +311,7 @@ CoordinationOptions read_coordination_options(const json& obj, const std::string
       {"gap_loss_cost_factor", positive(o.gap_loss_cost_factor)},
       {"print_level", integer(o.print_level, 0, 12)},
       {"linear_solver", one_of(o.linear_solver, {kLinearSolverLdl, kLinearSolverMumps})},
+      {"warm_start_bound_push", fraction(o.warm_start_bound_push)},
   };
   for (const auto& [key, value] : obj.items()) {
     if (key == "meta") continue;

@@ -229,6 +229,8 @@ def test_power_flow_non_integer_max_iter_is_a_clear_error(three_bus):
     ({"linear_solver": "ma57"}, "coordination.linear_solver"),
     ({"linear_solver": 1}, "coordination.linear_solver"),
     ({"max_iter": True}, "coordination.max_iter"),
+    ({"warm_start_bound_push": 0.0}, "coordination.warm_start_bound_push"),
+    ({"warm_start_bound_push": 0.7}, "coordination.warm_start_bound_push"),
 ])
 def test_run_step_options_are_checked(three_bus, options, path):
     with pytest.raises(InputError) as info:

@@ -64,6 +64,9 @@ struct CoordinationOptions {
   /// "ldl" (default: SuiteSparse LDL' behind Ipopt's MA27 hook, no lock; a failed solve is
   /// retried with MUMPS) or "mumps" (Debian's MUMPS; solves serialised by a process-wide lock).
   std::string linear_solver = "ldl";
+  /// Warm starts only: how far Ipopt moves the given point and multipliers inside their bounds
+  /// (its warm_start_*bound_push; docs/coordination.md, "Warm start").
+  double warm_start_bound_push = 3e-2;
 };
 
 /// Deviation of one household from its schedules (kW, all >= 0).

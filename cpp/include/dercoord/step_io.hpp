@@ -7,7 +7,8 @@
 ///   slack_penalty (> 0, multiple of the largest device cost), recheck_tol_vm_pu (>= 0),
 ///   recheck_tol_loading_percent (>= 0), tighten_margin_vm_pu (>= 0),
 ///   tighten_margin_loading_percent (>= 0), unmet_slack_tol (> 0), gap_tol_relative (> 0),
-///   gap_loss_cost_factor (> 0), print_level (int 0..12).
+///   gap_loss_cost_factor (> 0), print_level (int 0..12), linear_solver ("ldl" | "mumps"),
+///   warm_start_bound_push (in (0, 0.5]).
 #include <string>
 
 #include <nlohmann/json.hpp>

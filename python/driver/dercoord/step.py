@@ -4,6 +4,7 @@ Power flow at the schedules, the limit check, the coordination SOCP only when a 
 violated, its power-flow re-check rounds; the result is the dict of the step JSON
 (docs/coordination.md, "Step result"), with household keys as the case's own household ids
 (ints) and the node / branch vectors as numpy arrays in case order. Set-points are in kW / kvar.
+A coordinated step also returns its ``"solver_point"``, the warm start of the next step.
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from dercoord.case import Case
 __all__ = ["run_step"]
 
 
-def run_step(case, **options) -> dict:
+def run_step(case, warm_start=None, **options) -> dict:
     """Run one real-time step of `case`.
 
     Parameters
@@ -22,6 +23,11 @@ def run_step(case, **options) -> dict:
     case : dercoord.Case, dict or path
         A ``Case`` (its parsed C++ network is reused across calls), a case dict, or the path of
         a case file.
+    warm_start : dict, optional
+        The result of an earlier step of the same grid (or its ``"solver_point"``): the solve
+        starts where that one stopped (docs/coordination.md, "Warm start"). Only speed depends
+        on it; the result's ``"warm_start"`` says whether it was used and if not, why. A
+        malformed point raises ``dercoord.InputError`` naming ``warm_start.<key>``.
     **options
         Coordination options over the case's ``coordination`` object, e.g. ``tol``,
         ``max_recheck_rounds``, ``linear_solver="ldl" | "mumps"``, ``slack_penalty``,
@@ -30,7 +36,7 @@ def run_step(case, **options) -> dict:
     """
     from dercoord import _core
 
-    return _core.run_step(_as_case(case).handle, **options)
+    return _core.run_step(_as_case(case).handle, warm_start=warm_start, **options)
 
 
 def _as_case(case) -> Case:
