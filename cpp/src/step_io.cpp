@@ -271,7 +271,8 @@ std::vector<std::uint64_t> read_key_array(const json& obj, const std::string& ke
 
 PrimalDualPoint solver_point_from_json(const json& j, const std::string& path) {
   if (!j.is_object()) throw InputError(path, "must be an object (a dercoord solver point)");
-  if (j.value("format", std::string()) != kSolverPointFormat) {
+  const auto format = j.find("format");
+  if (format == j.end() || !format->is_string() || format->get<std::string>() != kSolverPointFormat) {
     throw InputError(path + ".format", std::string("must be \"") + kSolverPointFormat + "\"");
   }
   if (!j.contains("layout") || !j.at("layout").is_number_unsigned()) {

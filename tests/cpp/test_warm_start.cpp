@@ -206,6 +206,8 @@ TEST(WarmStart, MalformedSolverPointJsonNamesTheField) {
   nlohmann::json j = good;
   j["format"] = "something else";
   expect_point_error(j, "warm_start.format");
+  j["format"] = 5;  // found by fuzz_case_reader: a number where the tag's string belongs
+  expect_point_error(j, "warm_start.format");
   j = good;
   j.erase("lambda");
   expect_point_error(j, "warm_start.lambda");
