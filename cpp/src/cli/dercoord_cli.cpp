@@ -1,12 +1,12 @@
-/// dercoord_cli: run the uncontrolled power flow of one case and report it as JSON.
+/// dercoord_cli: one real-time step of a case (or, with --power-flow, its power flow alone),
+/// reported as JSON. Options: see kUsage below (`dercoord_cli --help`).
 ///
-///   dercoord_cli case.json [-o FILE] [--tol PU] [--max-iter N] [--method NAME] [--verify]
-///                [--v-min PU] [--v-max PU] [--loading-max PERCENT] [--help] [--version]
-///
-/// Every household is at its schedule (scheduled_setpoint); the result lists the limit
-/// violations. Exit codes: 0 ok (violations included), 1 bad input or unwritable output,
-/// 2 usage error, 3 power flow did not converge (the JSON is still written, with its status),
-/// 4 internal error (a bug). Errors are one line on stderr: "dercoord_cli: error: <message>".
+/// The step: power flow with every household at its schedule; if a limit is violated, the
+/// coordination SOCP and its power-flow re-check (docs/coordination.md); --warm-start /
+/// --save-point carry the solver point from one run to the next. Exit codes: 0 ok (violations
+/// included), 1 bad input or unwritable output, 2 usage error, 3 power flow did not converge
+/// (the JSON is still written, with its status), 4 internal error (a bug). Errors are one line
+/// on stderr: "dercoord_cli: error: <message>".
 #include <fcntl.h>
 #include <sys/stat.h>
 #include <unistd.h>
