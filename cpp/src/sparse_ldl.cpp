@@ -430,9 +430,17 @@ void ma27bd(int* n, int* nz, const int* irn, const int* icn, double* a, int* la,
     // the rejected pivots; if neither changes anything, the matrix is (numerically) singular.
     bool reordered = false;
     if (attempt < kMaxReorders) {
-      reordered = mark_tiny_diagonals_late(nn, pattern(), values.data(), u, late)
-                      ? order(nn, pattern(), late, perm)
-                      : move_after_neighbours(nn, pattern(), bad, perm);
+      // The first rows found tiny (the dual rows: the first values already show them) go into
+      // CAMD's late set; rows that become tiny later (flow variables whose curvature, a cone
+      // multiplier, is ~0) move just after their neighbours instead. Adding them to the late
+      // set put them among the dual rows, where CAMD still ordered them first in 256 of 256
+      // cases on rural3 winter, and left 9 % more entries in L (21,569 against 19,747).
+      const bool late_known = std::any_of(late, late + nn, [](int v) { return v != 0; });
+      if (!late_known && mark_tiny_diagonals_late(nn, pattern(), values.data(), u, late)) {
+        reordered = order(nn, pattern(), late, perm);
+      } else {
+        reordered = move_after_neighbours(nn, pattern(), bad, perm);
+      }
     }
     if (!reordered) {
       info[0] = -5;

@@ -175,6 +175,34 @@ TEST(SparseLdl, ZeroDualDiagonalsNeedAReorderThatIsKeptForTheNextFactorisation) 
   EXPECT_EQ(s.info[19], 0);  // the repaired order is in IKEEP
 }
 
+TEST(SparseLdl, VariablesThatLoseTheirCurvatureLaterAreMovedNotAddedToTheLateSet) {
+  // First values: every primal diagonal positive, so only the dual rows are tiny and form the
+  // late set. Then some variables lose their curvature (diagonal 0, as Ipopt's flow variables
+  // when their cone multiplier vanishes): they are moved after a neighbour; the late set stays.
+  unsigned seed = 5;
+  while (inverse_condition(kkt(30, 12, seed, 0.0, 0.0).dense()) < 1e-8) ++seed;
+  const Triplets first = kkt(30, 12, seed, 0.0, 0.0);
+  Ma27 s(first);
+  ASSERT_EQ(s.analyse(), 0);
+  ASSERT_EQ(s.factorize(), 0);
+  auto late_rows = [&] {
+    return std::count_if(s.ikeep.begin() + s.n, s.ikeep.begin() + 2 * s.n, [](int v) { return v != 0; });
+  };
+  EXPECT_EQ(late_rows(), 12);  // the dual rows
+  Triplets later = first;
+  for (std::size_t k = 0; k < later.val.size(); ++k) {
+    if (later.irn[k] == later.icn[k] && later.irn[k] < 6) later.val[k] = 0.0;
+  }
+  if (inverse_condition(later.dense()) < 1e-8) GTEST_SKIP() << "singular variant";
+  s.m = &later;
+  ASSERT_EQ(s.factorize(), 0);
+  EXPECT_GT(s.info[19], 0);
+  EXPECT_EQ(late_rows(), 12);
+  EXPECT_EQ(s.info[14], negative_eigenvalues(later.dense()));
+  const std::vector<double> b = ones_rhs(later.n);
+  EXPECT_LT(relative_residual(later.dense(), s.solve(b), b), 1e-10);
+}
+
 TEST(SparseLdl, NewValuesOnTheStoredAnalysisAreFactorisedExactly) {
   unsigned seed = 11;
   while (inverse_condition(kkt(30, 12, seed).dense()) < 1e-8) ++seed;

@@ -16,13 +16,15 @@
 /// CNTL(1) (Ipopt's ma27_pivtol, 1e-8, raised by Ipopt up to ma27_pivtolmax when its solves
 /// are inaccurate), or when it is zero or not finite. One pass finds all rejected pivots. Then
 /// the order is repaired and the factorisation repeated (at most `kMaxReorders` times a call):
-/// - rows whose diagonal is tiny against the rest of their row (dual rows with delta_c = 0,
-///   variables without curvature or bounds) join a "late" CAMD constraint set, and CAMD orders
-///   the matrix again with them after all others: a dual row then comes after its primal
-///   partners, whose updates make its pivot nonzero;
-/// - if no row joined, each rejected pivot moves to just after its last-ordered neighbour (a
-///   slack with a tiny barrier term after its dual row, a free variable after its constraints'
-///   rows), a local change that keeps the fill low.
+/// - while the "late" CAMD constraint set is empty: the rows whose diagonal is tiny against the
+///   rest of their row (the dual rows with delta_c = 0, and variables without curvature or
+///   bounds at that point) form it, and CAMD orders the matrix again with them after all
+///   others: a dual row then comes after its primal partners, whose updates make its pivot
+///   nonzero;
+/// - otherwise each rejected pivot moves to just after its last-ordered neighbour (a slack with
+///   a tiny barrier term after its dual row, a free variable that lost its curvature after its
+///   constraints' rows), a local change that keeps the fill low (putting such variables into
+///   the late set as well left them before their rows there and 9 % more entries in L).
 /// Order and late set stay in IKEEP, so later factorisations of the same structure start from
 /// the repaired order. If nothing changes the order any more, MA27BD reports the matrix
 /// singular (INFO(1) = -5) and Ipopt perturbs it (delta_w, delta_c) and factorises again.
