@@ -104,4 +104,20 @@ inline Case make_case(NetworkData data, std::vector<Household> households) {
   return c;
 }
 
+/// Twelve households with 4.4 kW of PV each on the branched grid, v_max 1.02 pu, slack at 1.0
+/// pu: the SOCP's first optimum is inexact (fictitious losses), so the step needs re-check
+/// rounds.
+inline Case pv_over_voltage_case() {
+  std::vector<Household> hh;
+  for (Id k = 0; k < 12; ++k) {
+    Household h = household(k + 1, 1 + k % 5, 0.3, 0.05);
+    h.pv = pv(4.4, 4.5, 0.9);
+    hh.push_back(h);
+  }
+  Case c = make_case(small_lv_grid(), hh);
+  c.limits.v_max_pu = 1.02;
+  c.network.slack.vm_pu = 1.0;
+  return c;
+}
+
 }  // namespace dercoord::testing

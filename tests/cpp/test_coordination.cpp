@@ -171,16 +171,7 @@ TEST(Coordination, NoViolationMeansNoSolveAndSchedulesUnchanged) {
 }
 
 TEST(Coordination, PvOverVoltageOnABranchedGridIsRemovedAfterTheRecheck) {
-  std::vector<Household> hh;
-  for (Id k = 0; k < 12; ++k) {
-    Household h = household(k + 1, 1 + k % 5, 0.3, 0.05);
-    h.pv = pv(4.5, 4.5, 0.9);
-    h.pv->p_fore_kw = 4.4;
-    hh.push_back(h);
-  }
-  Case c = make_case(small_lv_grid(), hh);
-  c.limits.v_max_pu = 1.02;
-  c.network.slack.vm_pu = 1.0;
+  const Case c = pv_over_voltage_case();
   const Network net = Network::build(c.network);
   const StepResult r = run_step(net, c);
   ASSERT_TRUE(r.coordinated);

@@ -154,16 +154,8 @@ TEST(WarmStart, NotNeededWhenNoLimitIsViolated) {
 }
 
 TEST(WarmStart, RecheckRoundsStartFromTheRoundBefore) {
-  // The over-voltage case of test_coordination.cpp: round 0 is inexact, later rounds re-solve.
-  std::vector<Household> hh;
-  for (Id k = 0; k < 12; ++k) {
-    Household h = household(k + 1, 1 + k % 5, 0.3, 0.05);
-    h.pv = pv(4.4, 4.5, 0.9);
-    hh.push_back(h);
-  }
-  Case c = make_case(small_lv_grid(), hh);
-  c.limits.v_max_pu = 1.02;
-  c.network.slack.vm_pu = 1.0;
+  // Round 0 is inexact, later rounds re-solve.
+  const Case c = pv_over_voltage_case();
   const Network net = Network::build(c.network);
   const StepResult r = run_step(net, c);
   ASSERT_GE(r.coordination.rounds.size(), 2u);
