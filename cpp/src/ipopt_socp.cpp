@@ -2,11 +2,11 @@
 
 #include <algorithm>
 #include <cmath>
-#include <utility>
 #include <exception>
 #include <mutex>
 #include <string>
 #include <unordered_map>
+#include <utility>
 
 #include "IpIpoptApplication.hpp"
 #include "IpSolveStatistics.hpp"
