@@ -311,13 +311,15 @@ std::unordered_map<std::uint64_t, std::size_t> positions_of(const std::vector<st
   return out;
 }
 
+bool same_layout(const SocpStructure& s, const PrimalDualPoint& p) {
+  return p.layout == s.layout_hash && p.grid == s.grid_hash && p.var_keys == s.var_keys &&
+         p.row_keys == s.row_keys;
+}
+
 }  // namespace
 
 std::string warm_start_problem(const SocpStructure& s, const PrimalDualPoint& p) {
-  if (p.layout != s.layout_hash || p.grid != s.grid_hash || p.var_keys != s.var_keys ||
-      p.row_keys != s.row_keys) {
-    return "it belongs to another model layout";
-  }
+  if (!same_layout(s, p)) return "it belongs to another model layout";
   return point_malformed(p);
 }
 
@@ -329,7 +331,7 @@ PrimalDualPoint point_in_layout(const PrimalDualPoint& p, const SocpStructure& s
     problem = "it belongs to another grid";
     return {};
   }
-  if (warm_start_problem(s, p).empty()) return p;
+  if (same_layout(s, p)) return p;  // checked above: not malformed
   const auto old_var = positions_of(p.var_keys), old_row = positions_of(p.row_keys);
   const auto n = static_cast<std::size_t>(s.n_vars), m = static_cast<std::size_t>(s.n_cons);
   PrimalDualPoint out;

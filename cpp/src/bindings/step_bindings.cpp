@@ -69,14 +69,9 @@ py::array_t<double> array_of(const VectorXd& v) {
   return a;
 }
 
-py::array_t<double> array_of(const std::vector<double>& v) {
-  py::array_t<double> a(static_cast<py::ssize_t>(v.size()));
-  std::copy(v.begin(), v.end(), a.mutable_data());
-  return a;
-}
-
-py::array_t<std::uint64_t> keys_array_of(const std::vector<std::uint64_t>& v) {
-  py::array_t<std::uint64_t> a(static_cast<py::ssize_t>(v.size()));
+template <class T>
+py::array_t<T> array_of(const std::vector<T>& v) {
+  py::array_t<T> a(static_cast<py::ssize_t>(v.size()));
   std::copy(v.begin(), v.end(), a.mutable_data());
   return a;
 }
@@ -103,8 +98,8 @@ py::object solver_point_dict(const PrimalDualPoint& p) {
   d["z_lo"] = array_of(p.z_lo);
   d["z_hi"] = array_of(p.z_hi);
   d["lambda"] = array_of(p.lambda);
-  d["var_keys"] = keys_array_of(p.var_keys);
-  d["row_keys"] = keys_array_of(p.row_keys);
+  d["var_keys"] = array_of(p.var_keys);
+  d["row_keys"] = array_of(p.row_keys);
   return std::move(d);
 }
 
