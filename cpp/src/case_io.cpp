@@ -534,7 +534,7 @@ nlohmann::json parse_case_json(const std::string& text, const std::string& sourc
 
 Case parse_case(const std::string& text) { return read_case(parse_json(text, "<input>")); }
 
-Case read_case_file(const std::string& path) {
+nlohmann::json read_json_file(const std::string& path) {
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec)) throw InputError(path, "cannot open file: is a directory");
   std::ifstream in(path, std::ios::binary);
@@ -542,8 +542,10 @@ Case read_case_file(const std::string& path) {
   std::ostringstream text;
   text << in.rdbuf();
   if (in.bad()) throw InputError(path, "cannot read file");
-  return read_case(parse_json(text.str(), path));
+  return parse_json(text.str(), path);
 }
+
+Case read_case_file(const std::string& path) { return read_case(read_json_file(path)); }
 
 json read_coordination_options_raw(const json& case_json) {
   if (!case_json.is_object()) return json::object();

@@ -48,6 +48,11 @@ Case parse_case(const std::string& text);
 /// are reported like parse_case's, with the file path instead of "<input>".
 Case read_case_file(const std::string& path);
 
+/// The JSON document in the file at `path` (a case, a solver point), parsed like
+/// parse_case_json with the path as its source. Throws InputError(path, ...) if the file cannot
+/// be opened or read (a directory included).
+nlohmann::json read_json_file(const std::string& path);
+
 /// The `coordination` object of a case document (its keys belong to the coordination code), or
 /// an empty object when the case has none. Throws InputError("coordination", ...) when present
 /// but not an object.

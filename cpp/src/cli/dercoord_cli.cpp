@@ -362,12 +362,8 @@ dercoord::CoordinationOptions load_coordination_options(const std::string& path,
 /// The solver point of an earlier step; nullopt if the file does not exist (a cold start).
 std::optional<dercoord::PrimalDualPoint> load_solver_point(const std::string& path) {
   if (!std::filesystem::exists(path)) return std::nullopt;
-  std::ifstream in(path);
-  if (!in) throw BadInput(path + ": cannot be read");
-  std::stringstream text;
-  text << in.rdbuf();
   try {
-    return dercoord::solver_point_from_json(dercoord::parse_case_json(text.str(), path));
+    return dercoord::solver_point_from_json(dercoord::read_json_file(path));
   } catch (const dercoord::InputError& e) {
     if (e.path() == path) throw BadInput(e.what());
     throw BadInput(path + ": " + e.what());
