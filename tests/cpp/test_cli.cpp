@@ -57,8 +57,10 @@ class CliTest : public ::testing::Test {
     fs::remove_all(dir_, ec);
   }
 
-  CliRun run(const std::vector<std::string>& args) const {
-    std::string cmd = quote(kCli);
+  /// Runs the CLI; with `piped_input`, that file reaches it through a pipe on stdin (which,
+  /// unlike a file, can be read only once).
+  CliRun run(const std::vector<std::string>& args, const std::string& piped_input = "") const {
+    std::string cmd = piped_input.empty() ? quote(kCli) : "cat " + quote(piped_input) + " | " + quote(kCli);
     for (const auto& a : args) cmd += " " + quote(a);
     const fs::path out = dir_ / "stdout.txt", err = dir_ / "stderr.txt";
     cmd += " >" + quote(out.string()) + " 2>" + quote(err.string());
@@ -278,6 +280,24 @@ TEST_F(CliTest, CommandLineSolverAndCostOptionsReachTheStep) {
               a.at("households").at("7").at("p_ev_kw").get<double>(), 1e-4);
   EXPECT_NEAR(b.at("objective_eur_per_h").at("loss").get<double>(),
               a.at("objective_eur_per_h").at("loss").get<double>() * 50.0 / 32.0, 1e-6);
+}
+
+TEST_F(CliTest, CaseFromAPipeIsReadOnceWithItsCoordinationOptions) {
+  // A case from a pipe (`dercoord_cli <(make_case)`, `... | dercoord_cli /dev/stdin`) can be
+  // read only once: the case and its "coordination" object must come from that one read.
+  nlohmann::json c =
+      nlohmann::json::parse(read_text(kData + "/cases/two_bus_ev_overload/case.json"));
+  c["coordination"] = {{"linear_solver", "mumps"}, {"max_recheck_rounds", 0}};
+  const fs::path file = dir_ / "case.json";
+  std::ofstream(file) << c.dump();
+  const CliRun piped = run({"/dev/stdin"}, file.string());
+  const CliRun from_file = run({file.string()});
+  ASSERT_EQ(piped.code, 0) << piped.err;
+  ASSERT_EQ(from_file.code, 0) << from_file.err;
+  const nlohmann::json a = nlohmann::json::parse(piped.out), b = nlohmann::json::parse(from_file.out);
+  EXPECT_EQ(a.at("rounds").at(0).at("linear_solver"), "mumps");
+  EXPECT_EQ(a.at("rounds").size(), 1u);
+  EXPECT_EQ(a.at("households").at("7").at("p_ev_kw"), b.at("households").at("7").at("p_ev_kw"));
 }
 
 TEST_F(CliTest, SolverPointFilesCarryAWarmStartToTheNextRun) {

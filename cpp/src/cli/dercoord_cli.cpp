@@ -17,9 +17,7 @@
 #include <cstring>
 #include <filesystem>
 #include <iostream>
-#include <fstream>
 #include <optional>
-#include <sstream>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -57,7 +55,8 @@ constexpr const char* kUsage =
     "Runs one real-time step of a dercoord case: the power flow with every household at its\n"
     "schedule and, when a voltage or loading limit is violated, the coordination SOCP and its\n"
     "power-flow re-check; prints the result (JSON): set-points per household, grid state\n"
-    "before and after, solver statistics and timings.\n"
+    "before and after, solver statistics and timings. CASE.json may be a pipe\n"
+    "(/dev/stdin, <(...)): it is read once.\n"
     "\n"
     "options:\n"
     "  -o, --output FILE      write the result to FILE (atomically) instead of stdout\n"
@@ -272,13 +271,24 @@ void emit(const nlohmann::json& result, const std::optional<std::string>& output
 // ---------------------------------------------------------------------------------------------
 // The run.
 
+/// A case file read once: the case, its network and its raw "coordination" object (read from
+/// the same document, so the options always belong to the case that is run).
+struct LoadedCase {
+  dercoord::Case c;
+  std::optional<dercoord::Network> net;
+  nlohmann::json coordination_raw;
+};
+
 /// Read the case and build its network. Errors in the file's content carry only the JSON path;
 /// the file name is added so the line on stderr says where to look.
-dercoord::Case load_case(const std::string& path, std::optional<dercoord::Network>& net) {
+LoadedCase load_case(const std::string& path) {
   try {
-    dercoord::Case c = dercoord::read_case_file(path);
-    net.emplace(dercoord::Network::build(c.network, dercoord::topology_of(c.power_flow)));
-    return c;
+    const nlohmann::json doc = dercoord::read_json_file(path);
+    LoadedCase loaded{dercoord::read_case(doc), std::nullopt,
+                      dercoord::read_coordination_options_raw(doc)};
+    loaded.net.emplace(
+        dercoord::Network::build(loaded.c.network, dercoord::topology_of(loaded.c.power_flow)));
+    return loaded;
   } catch (const dercoord::InputError& e) {
     if (e.path() == path) throw BadInput(e.what());  // already names the file (open, syntax)
     throw BadInput(path + ": " + e.what());
@@ -337,20 +347,15 @@ nlohmann::json run_case(const dercoord::Case& c, const dercoord::Network& net, b
 /// The coordination options of the case file's "coordination" object, with the command
 /// line's on top. A bad value from the file is bad input; one from the command line a usage
 /// error.
-dercoord::CoordinationOptions load_coordination_options(const std::string& path,
-                                                        const nlohmann::json& overrides) {
-  std::ifstream in(path);
-  std::stringstream text;
-  text << in.rdbuf();
-  nlohmann::json raw;
+dercoord::CoordinationOptions coordination_options(const std::string& path,
+                                                   const nlohmann::json& from_case,
+                                                   const nlohmann::json& overrides) {
   try {
-    const nlohmann::json j = dercoord::parse_case_json(text.str(), path);
-    raw = dercoord::read_coordination_options_raw(j);
-    dercoord::read_coordination_options(raw);
+    dercoord::read_coordination_options(from_case);
   } catch (const dercoord::InputError& e) {
     throw BadInput(path + ": " + e.what());
   }
-  if (!raw.is_object()) raw = nlohmann::json::object();
+  nlohmann::json raw = from_case.is_object() ? from_case : nlohmann::json::object();
   raw.update(overrides);
   try {
     return dercoord::read_coordination_options(raw);
@@ -371,10 +376,11 @@ std::optional<dercoord::PrimalDualPoint> load_solver_point(const std::string& pa
 }
 
 /// The real-time step: power flow, coordination when a limit is violated, re-check.
-nlohmann::json run_step_case(const dercoord::Case& c, const dercoord::Network& net,
-                             const CliOptions& o, bool& converged) {
+nlohmann::json run_step_case(const LoadedCase& loaded, const CliOptions& o, bool& converged) {
+  const dercoord::Case& c = loaded.c;
+  const dercoord::Network& net = *loaded.net;
   dercoord::StepOptions opt;
-  opt.coordination = load_coordination_options(o.case_path, o.coordination);
+  opt.coordination = coordination_options(o.case_path, loaded.coordination_raw, o.coordination);
   std::optional<dercoord::PrimalDualPoint> warm;
   if (o.warm_start_path) warm = load_solver_point(*o.warm_start_path);
   if (warm) opt.warm_start = std::move(*warm);
@@ -407,11 +413,10 @@ int run(const std::vector<std::string>& args) {
     std::cout << "dercoord_cli " << DERCOORD_VERSION << '\n';
     return kExitOk;
   }
-  std::optional<dercoord::Network> net;
-  dercoord::Case c = load_case(o.case_path, net);
-  apply_overrides(o, c, *net);
+  LoadedCase loaded = load_case(o.case_path);
+  apply_overrides(o, loaded.c, *loaded.net);
   bool converged = false;
-  emit(o.step ? run_step_case(c, *net, o, converged) : run_case(c, *net, converged),
+  emit(o.step ? run_step_case(loaded, o, converged) : run_case(loaded.c, *loaded.net, converged),
        o.output_path);
   return converged ? kExitOk : kExitNotConverged;
 }
