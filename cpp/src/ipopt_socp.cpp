@@ -179,6 +179,10 @@ void set_options(Ipopt::IpoptApplication& app, const IpoptSettings& settings,
   // Every bound pair leaves ~mu in the objective; Ipopt's floor 1e-11 times ~1000 pairs would
   // cap the objective's accuracy at ~1e-6 relative.
   o.SetNumericValue("mu_min", 1e-12);
+  // Iterative refinement only where a solve's residual asks for it (residual_ratio_max) instead
+  // of at least once per right-hand side: the same iterates on every test grid, cold and warm,
+  // and 3.5-5 % fewer instructions per solve (callgrind).
+  o.SetIntegerValue("min_refinement_steps", 0);
 }
 
 /// The one lock around MUMPS (see solve_socp).
