@@ -19,27 +19,31 @@ namespace {
 
 // IW after MA27BD (the caller keeps IW between calls, so the symbolic analysis stored there is
 // reused by the next MA27BD of the same structure and order; MA27CD reads the factor):
-//   [header (kHeader) | Lp (n+1) | parent (n) | perm (n) | Ap (n+1) | Ai (ne) | Apos (ne) | Li (lnz)]
+//   [header (kHeader) | Lp (n+1) | parent (n) | perm (n) | Ap (n+1) | Ai (ne) | Apos (ne) | Li (lnz)
+//    | Rp (n+1) | Rc (lnz) | Rpos (lnz)]
 //   header: magic, n, lnz, ne, nz, fingerprint (2 ints), factor valid (0 / 1)
 //   A: [D (n) | Lx (lnz)]
 // Ap / Ai: the upper triangle of P A P' by columns (duplicates kept); Apos[p]: the position in
-// A of the value of entry p. IKEEP (kept by the caller from MA27AD on):
+// A of the value of entry p. Rp / Rc / Rpos: the rows of L, each in the order in which the
+// up-looking factorisation visits its columns (topological in the elimination tree), with the
+// position in Lx of each entry; L's pattern is fixed by the analysis, so the numeric
+// factorisation does not walk the tree again. IKEEP (kept by the caller from MA27AD on):
 //   [perm (n) | late flag (n) | flags (n)]; flags[0] = 1 once a MA27BD has seen values.
 // perm[k] is the 0-based original index of the k-th pivot.
 constexpr int kHeader = 8;
 enum HeaderSlot { kMagic = 0, kN, kLnz, kNe, kNz, kPrintLo, kPrintHi, kFactorValid };
 
 long long iw_needed(int n, long long ne, long long lnz) {
-  return kHeader + 3LL * n + 2LL * (n + 1) + 2 * ne + lnz;
+  return kHeader + 3LL * n + 3LL * (n + 1) + 2 * ne + 3 * lnz;
 }
 long long a_needed(int n, int nz, int lnz) { return std::max<long long>(nz, n + 0LL + lnz); }
 
 /// Pointers into a stored analysis (IW layout above).
 struct StoredAnalysis {
-  int *lp, *parent, *perm, *ap, *ai, *apos, *li;
+  int *lp, *parent, *perm, *ap, *ai, *apos, *li, *rp, *rc, *rpos;
 };
 
-StoredAnalysis stored_analysis(int* iw, int n, int ne) {
+StoredAnalysis stored_analysis(int* iw, int n, int ne, int lnz) {
   StoredAnalysis a{};
   a.lp = iw + kHeader;
   a.parent = a.lp + n + 1;
@@ -48,6 +52,9 @@ StoredAnalysis stored_analysis(int* iw, int n, int ne) {
   a.ai = a.ap + n + 1;
   a.apos = a.ai + ne;
   a.li = a.apos + ne;
+  a.rp = a.li + lnz;
+  a.rc = a.rp + n + 1;
+  a.rpos = a.rc + lnz;
   return a;
 }
 
@@ -148,9 +155,40 @@ std::vector<int> inverse(int n, const int* perm) {
   return pinv;
 }
 
+/// The rows of L (Rp / Rc / Rpos, IW layout above) and its row indices Li: the up-looking
+/// factorisation's walk of the elimination tree, done once per analysis.
+void store_rows_of_l(int n, const StoredAnalysis& st) {
+  std::vector<int> count(static_cast<size_t>(n), 0), pattern(static_cast<size_t>(n)),
+      flag(static_cast<size_t>(n), -1);
+  int q = 0;
+  for (int k = 0; k < n; ++k) {
+    // Nonzero pattern of row k of L: the etree paths from the entries of column k of A.
+    st.rp[k] = q;
+    int top = n;
+    flag[k] = k;
+    for (int p = st.ap[k]; p < st.ap[k + 1]; ++p) {
+      int len = 0;
+      for (int i = st.ai[p]; flag[i] != k; i = st.parent[i]) {
+        pattern[len++] = i;
+        flag[i] = k;
+      }
+      while (len > 0) pattern[--top] = pattern[--len];
+    }
+    for (; top < n; ++top, ++q) {
+      const int i = pattern[top];
+      const int pos = st.lp[i] + count[i]++;
+      st.rc[q] = i;
+      st.rpos[q] = pos;
+      st.li[pos] = k;
+    }
+  }
+  st.rp[n] = q;
+}
+
 /// Store the analysis of the pattern `e` in the order `perm` in IW: the permuted upper
-/// triangle, the elimination tree and the column pointers of L (SuiteSparse LDL's symbolic
-/// step). Returns lnz, or -1 with INFO(1) = -3 / INFO(2) = the LIW needed if IW is too small.
+/// triangle, the elimination tree, the column pointers of L (SuiteSparse LDL's symbolic
+/// step) and the rows of L. Returns lnz, or -1 with INFO(1) = -3 / INFO(2) = the LIW needed
+/// if IW is too small.
 int store_analysis(int n, int nz, const Entries& e, const int* perm, std::uint64_t print,
                    int* iw, int liw, int* info) {
   const PermutedUpper m = permuted_upper(n, e, inverse(n, perm));
@@ -165,13 +203,14 @@ int store_analysis(int n, int nz, const Entries& e, const int* perm, std::uint64
     info[1] = static_cast<int>(std::min<long long>(iw_needed(n, ne, lnz), std::numeric_limits<int>::max()));
     return -1;
   }
-  const StoredAnalysis st = stored_analysis(iw, n, ne);
+  const StoredAnalysis st = stored_analysis(iw, n, ne, lnz);
   std::copy(lp.begin(), lp.end(), st.lp);
   std::copy(parent.begin(), parent.end(), st.parent);
   std::copy(perm, perm + n, st.perm);
   std::copy(m.ap.begin(), m.ap.end(), st.ap);
   std::copy(m.ai.begin(), m.ai.end(), st.ai);
   for (int p = 0; p < ne; ++p) st.apos[p] = e.pos[m.src[p]];
+  store_rows_of_l(n, st);
   iw[kMagic] = kSparseLdlMagic;
   iw[kN] = n;
   iw[kLnz] = lnz;
@@ -185,51 +224,34 @@ int store_analysis(int n, int nz, const Entries& e, const int* perm, std::uint64
 
 void clear_info(int* info) { std::fill(info, info + 20, 0); }
 
-/// Numeric LDL' of the stored analysis `st` (upper-triangle columns, elimination tree,
-/// column pointers of L) with the values `ax` of its entries: row k of L is found by a sparse
-/// triangular solve with the rows above it (the up-looking method of SuiteSparse LDL, written
-/// out here because LDL's ldl_numeric stops at the first zero pivot and has no stability
-/// test). A pivot is rejected when it is zero or not finite, or when it divides an entry of L
-/// to more than `growth_limit` in magnitude (MA27's threshold test with u = 1 / growth_limit).
-/// A rejected pivot is then taken as infinite, which decouples its row, so that one pass finds
-/// all of them. Returns the rejected pivot positions (empty: D and L are the factor).
-/// Workspace: `y` (n doubles), `pattern` and `flag` (n ints each).
+/// Numeric LDL' of the stored analysis `st` (upper-triangle columns, column pointers and rows
+/// of L) with the values `ax` of its entries: row k of L is found by a sparse triangular solve
+/// with the rows above it (the up-looking method of SuiteSparse LDL, written out here because
+/// LDL's ldl_numeric stops at the first zero pivot and has no stability test). A pivot is
+/// rejected when it is zero or not finite, or when it divides an entry of L to more than
+/// `growth_limit` in magnitude (MA27's threshold test with u = 1 / growth_limit). A rejected
+/// pivot is then taken as infinite, which decouples its row, so that one pass finds all of
+/// them. Returns the rejected pivot positions (empty: D and L are the factor).
+/// Workspace: `y` (n doubles, zero on entry and on return).
 std::vector<int> factorize(int n, const StoredAnalysis& st, const double* ax, double growth_limit,
-                           double* lx, double* d, double* y, int* pattern, int* flag) {
+                           double* lx, double* d, double* y) {
   constexpr double kRejected = std::numeric_limits<double>::infinity();
-  std::vector<int> count(static_cast<size_t>(n), 0);  // entries so far in each column of L
   std::vector<char> bad(static_cast<size_t>(n), 0);
-  int* li = st.li;
+  const int* li = st.li;
   for (int k = 0; k < n; ++k) {
-    // Nonzero pattern of row k of L: the etree paths from the entries of column k of A.
-    y[k] = 0.0;
-    int top = n;
-    flag[k] = k;
-    for (int p = st.ap[k]; p < st.ap[k + 1]; ++p) {
-      int i = st.ai[p];
-      y[i] += ax[p];  // duplicates are summed here
-      int len = 0;
-      for (; flag[i] != k; i = st.parent[i]) {
-        pattern[len++] = i;
-        flag[i] = k;
-      }
-      while (len > 0) pattern[--top] = pattern[--len];
-    }
-    // Sparse triangular solve for row k, then its pivot.
+    for (int p = st.ap[k]; p < st.ap[k + 1]; ++p) y[st.ai[p]] += ax[p];  // duplicates summed
     double dk = y[k];
     y[k] = 0.0;
-    for (; top < n; ++top) {
-      const int i = pattern[top];
+    for (int q = st.rp[k]; q < st.rp[k + 1]; ++q) {
+      const int i = st.rc[q];
+      const int p_end = st.rpos[q];
       const double yi = y[i];
       y[i] = 0.0;
-      const int p_end = st.lp[i] + count[i];
       for (int p = st.lp[i]; p < p_end; ++p) y[li[p]] -= lx[p] * yi;
       const double lki = yi / d[i];
       if (!(std::abs(lki) <= growth_limit)) bad[i] = 1;  // NaN too
       dk -= lki * yi;
-      li[p_end] = k;
       lx[p_end] = lki;
-      ++count[i];
     }
     if (!(std::isfinite(dk) && dk != 0.0)) bad[k] = 1;
     d[k] = bad[k] ? kRejected : dk;
@@ -263,25 +285,40 @@ bool mark_tiny_diagonals_late(int n, const Entries& e, const double* values, dou
   return grew;
 }
 
-/// Move each rejected pivot to just after its last-eliminated neighbour, so that its pivot
-/// gets the updates of all of them (a slack after its dual row, a variable without curvature
-/// after its constraints' rows). A local change of the order, unlike a constraint set, which
-/// would move the row after all rows of the set and fill L. Returns whether any pivot moved.
-bool move_after_neighbours(int n, const Entries& e, const std::vector<int>& bad, int* perm) {
+/// Move each rejected pivot to just after its strongest later neighbour (the largest |entry|
+/// among the rows eliminated after it: for a flow variable without curvature, a dual row in
+/// which it has a fixed coefficient), so that its pivot gets that row's update. A local change
+/// of the order, unlike a constraint set, which would move the row after all rows of the set
+/// and fill L. On rural3 winter this leaves 8 % fewer entries in L and 17 % fewer flops than
+/// moving it after its last-eliminated neighbour, with one reorder as before; after the first
+/// later neighbour instead, pivots were rejected again (reorders in 8 factorisations of one
+/// solve instead of 2).
+/// Returns whether any pivot moved.
+bool move_after_neighbours(int n, const Entries& e, const double* values,
+                           const std::vector<int>& bad, int* perm) {
   std::vector<int> pinv = inverse(n, perm);
   std::vector<double> key(static_cast<size_t>(n));
   for (int i = 0; i < n; ++i) key[i] = pinv[i];
-  std::vector<int> last(static_cast<size_t>(n), -1);
+  std::vector<int> target(static_cast<size_t>(n), -1);  // position of the strongest later neighbour
+  std::vector<double> strength(static_cast<size_t>(n), -1.0);
+  auto offer = [&](int i, int j, double a) {
+    if (pinv[j] > pinv[i] && a > strength[i]) {
+      strength[i] = a;
+      target[i] = pinv[j];
+    }
+  };
   for (size_t t = 0; t < e.row.size(); ++t) {
     const int i = e.row[t], j = e.col[t];
-    last[i] = std::max(last[i], pinv[j]);
-    last[j] = std::max(last[j], pinv[i]);
+    if (i == j) continue;
+    const double a = std::abs(values[e.pos[t]]);
+    offer(i, j, a);
+    offer(j, i, a);
   }
   bool moved = false;
   for (int k : bad) {
     const int i = perm[k];
-    if (last[i] > k) {
-      key[i] = last[i] + 0.5;  // between that neighbour and the next pivot
+    if (target[i] > k) {
+      key[i] = target[i] + 0.5;  // between that neighbour and the next pivot
       moved = true;
     }
   }
@@ -368,7 +405,7 @@ void ma27ad(int* n, int* nz, const int* irn, const int* icn, int*, int*, int* ik
 }
 
 void ma27bd(int* n, int* nz, const int* irn, const int* icn, double* a, int* la, int* iw,
-            int* liw, int* ikeep, int*, int* maxfrt, int* iw1, int*, double* cntl, int* info) {
+            int* liw, int* ikeep, int*, int* maxfrt, int*, int*, double* cntl, int* info) {
   if (!sizes_valid(*n, *nz, info)) return;
   const int nn = *n;
   int* perm = ikeep;
@@ -410,14 +447,14 @@ void ma27bd(int* n, int* nz, const int* irn, const int* icn, double* a, int* la,
       info[1] = clamp_to_int(a_needed(nn, *nz, lnz));
       return;
     }
-    const StoredAnalysis st = stored_analysis(iw, nn, ne);
+    const StoredAnalysis st = stored_analysis(iw, nn, ne, lnz);
     ax.resize(static_cast<size_t>(ne));
     for (int p = 0; p < ne; ++p) ax[p] = values[st.apos[p]];
     double* d = a;
     double* lx = a + nn;
     iw[kFactorValid] = 0;
     const std::vector<int> bad =
-        factorize(nn, st, ax.data(), growth_limit, lx, d, y.data(), iw1, iw1 + nn);
+        factorize(nn, st, ax.data(), growth_limit, lx, d, y.data());
     if (bad.empty()) {
       iw[kFactorValid] = 1;
       info[14] = static_cast<int>(std::count_if(d, d + nn, [](double v) { return v < 0.0; }));
@@ -439,7 +476,7 @@ void ma27bd(int* n, int* nz, const int* irn, const int* icn, double* a, int* la,
       if (!late_known && mark_tiny_diagonals_late(nn, pattern(), values.data(), u, late)) {
         reordered = order(nn, pattern(), late, perm);
       } else {
-        reordered = move_after_neighbours(nn, pattern(), bad, perm);
+        reordered = move_after_neighbours(nn, pattern(), values.data(), bad, perm);
       }
     }
     if (!reordered) {
@@ -456,7 +493,7 @@ void ma27cd(int* n, double* a, int*, int* iw, int*, double* w, int*, double* rhs
   const int nn = *n;
   // No factor: RHS unchanged.
   if (nn < 1 || iw[kMagic] != kSparseLdlMagic || iw[kN] != nn || iw[kFactorValid] != 1) return;
-  const StoredAnalysis st = stored_analysis(iw, nn, iw[kNe]);
+  const StoredAnalysis st = stored_analysis(iw, nn, iw[kNe], iw[kLnz]);
   double* d = a;
   double* lx = a + nn;
   for (int k = 0; k < nn; ++k) w[k] = rhs[st.perm[k]];
