@@ -39,22 +39,6 @@ CLARABEL_DEFAULTS = {"tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8, "tol_feas": 1e-8,
                      "equilibrate_enable": True}
 
 
-def ieee_winter_evening() -> dict:
-    """The IEEE European LV feeder, balanced equivalent, with the winter-evening devices."""
-    import copy
-    import numpy as np
-    import pandapower.networks as pn
-    from dercoord.importers.pandapower import balanced_equivalent, from_pandapower
-    case = from_pandapower(balanced_equivalent(pn.ieee_european_lv_asymmetric("on_peak_566")))
-    case = copy.deepcopy(case)
-    case["name"] = "IEEE European LV winter evening"
-    case["step"] = {"t": 40, "t_max": 96}
-    # The feeder's loads are light (on-peak 566, ~1 kW each) and its cables strong: every EV
-    # charging and 3x the base load make it violate.
-    return cases._with_devices(case, np.random.default_rng(cases.WINTER_SEED), load_factor=3.0,
-                               ev_share=1.0, hp_set_kw=1.5, pv_fore_kw=0.0, dev_span=4.0)
-
-
 def runopp_s(code: str, case: dict, repeat: int) -> float | None:
     """Median pandapower runopp time on an active-power-only version of the problem: each
     household's EV and HP as one controllable load between 0 and its schedule (cost = its
@@ -91,7 +75,7 @@ def runopp_s(code: str, case: dict, repeat: int) -> float | None:
 
 
 def bench_grid(code: str, repeat: int, with_runopp: bool) -> dict:
-    case = ieee_winter_evening() if code == "ieee-eu-lv" else cases.winter_evening(code)
+    case = cases.ieee_winter_evening() if code == "ieee-eu-lv" else cases.winter_evening(code)
     handle = _core.CaseHandle.from_json(json.dumps(case))
     solve_s, e2e_s, iters = [], [], 0
     for _ in range(repeat):

@@ -229,14 +229,21 @@ void clear_info(int* info) { std::fill(info, info + 20, 0); }
 /// with the rows above it (the up-looking method of SuiteSparse LDL, written out here because
 /// LDL's ldl_numeric stops at the first zero pivot and has no stability test). A pivot is
 /// rejected when it is zero or not finite, or when it divides an entry of L to more than
-/// `growth_limit` in magnitude (MA27's threshold test with u = 1 / growth_limit). A rejected
-/// pivot is then taken as infinite, which decouples its row, so that one pass finds all of
-/// them. Returns the rejected pivot positions (empty: D and L are the factor).
-/// Workspace: `y` (n doubles, zero on entry and on return).
-std::vector<int> factorize(int n, const StoredAnalysis& st, const double* ax, double growth_limit,
-                           double* lx, double* d, double* y) {
+/// `growth_limit` in magnitude (MA27's threshold test with u = 1 / growth_limit). A zero or
+/// non-finite pivot is then taken as infinite, which decouples its row, so that one pass finds
+/// all of them. Workspace: `y` (n doubles, zero on entry and on return).
+struct Rejections {
+  std::vector<int> pivots;  ///< rejected pivot positions (empty: D and L are the factor)
+  /// Whether some pivot is zero or not finite, or grows its column past `hard_growth_limit`;
+  /// if not, D and L are a factor, only a less stable one than asked for.
+  bool hard = false;
+};
+
+Rejections factorize(int n, const StoredAnalysis& st, const double* ax, double growth_limit,
+                     double hard_growth_limit, double* lx, double* d, double* y) {
   constexpr double kRejected = std::numeric_limits<double>::infinity();
-  std::vector<char> bad(static_cast<size_t>(n), 0);
+  enum : char { kGood = 0, kGrowth = 1, kHard = 2 };
+  std::vector<char> bad(static_cast<size_t>(n), kGood);
   const int* li = st.li;
   for (int k = 0; k < n; ++k) {
     for (int p = st.ap[k]; p < st.ap[k + 1]; ++p) y[st.ai[p]] += ax[p];  // duplicates summed
@@ -249,18 +256,21 @@ std::vector<int> factorize(int n, const StoredAnalysis& st, const double* ax, do
       y[i] = 0.0;
       for (int p = st.lp[i]; p < p_end; ++p) y[li[p]] -= lx[p] * yi;
       const double lki = yi / d[i];
-      if (!(std::abs(lki) <= growth_limit)) bad[i] = 1;  // NaN too
+      if (!(std::abs(lki) <= growth_limit)) {  // NaN too
+        bad[i] = std::max<char>(bad[i], std::abs(lki) <= hard_growth_limit ? kGrowth : kHard);
+      }
       dk -= lki * yi;
       lx[p_end] = lki;
     }
-    if (!(std::isfinite(dk) && dk != 0.0)) bad[k] = 1;
-    d[k] = bad[k] ? kRejected : dk;
+    if (!(std::isfinite(dk) && dk != 0.0)) bad[k] = kHard;
+    d[k] = bad[k] == kHard ? kRejected : dk;
   }
-  std::vector<int> rejected;
+  Rejections r;
   for (int k = 0; k < n; ++k) {
-    if (bad[k]) rejected.push_back(k);
+    if (bad[k] != kGood) r.pivots.push_back(k);
+    if (bad[k] == kHard) r.hard = true;
   }
-  return rejected;
+  return r;
 }
 
 /// Put every row whose diagonal is tiny against the rest of its row (a dual row with delta_c
@@ -413,6 +423,7 @@ void ma27bd(int* n, int* nz, const int* irn, const int* icn, double* a, int* la,
   int* values_seen = ikeep + 2 * nn;
   const double u = std::min(std::max(cntl[0], 0.0), 0.5);
   const double growth_limit = u > 0.0 ? 1.0 / u : std::numeric_limits<double>::infinity();
+  const double hard_growth_limit = std::max(growth_limit, kMaxPivotGrowth);
   // The values are read once: from here on A is the factor's storage.
   const std::vector<double> values(a, a + *nz);
   // The triplets are collected only when an analysis or a reorder needs them.
@@ -435,34 +446,47 @@ void ma27bd(int* n, int* nz, const int* irn, const int* icn, double* a, int* la,
     }
   }
   std::vector<double> ax, y(static_cast<size_t>(nn));
-  for (int attempt = 0;; ++attempt) {
+  int lnz = 0;
+  // Analysis (unless stored) and numeric factorisation in the current order. Returns false
+  // with INFO(1) = -3 / -4 when IW / A are too small.
+  auto factorize_in_order = [&](Rejections& bad) {
     const std::uint64_t print = fingerprint(nn, *nz, irn, icn, perm);
     if (!analysis_stored(iw, *liw, nn, *nz, print) &&
         store_analysis(nn, *nz, pattern(), perm, print, iw, *liw, info) < 0) {
-      return;  // INFO(1) = -3
+      return false;  // INFO(1) = -3
     }
-    const int lnz = iw[kLnz], ne = iw[kNe];
+    lnz = iw[kLnz];
+    const int ne = iw[kNe];
     if (a_needed(nn, *nz, lnz) > *la) {
       info[0] = -4;
       info[1] = clamp_to_int(a_needed(nn, *nz, lnz));
-      return;
+      return false;
     }
     const StoredAnalysis st = stored_analysis(iw, nn, ne, lnz);
     ax.resize(static_cast<size_t>(ne));
     for (int p = 0; p < ne; ++p) ax[p] = values[st.apos[p]];
-    double* d = a;
-    double* lx = a + nn;
     iw[kFactorValid] = 0;
-    const std::vector<int> bad =
-        factorize(nn, st, ax.data(), growth_limit, lx, d, y.data());
-    if (bad.empty()) {
-      iw[kFactorValid] = 1;
-      info[14] = static_cast<int>(std::count_if(d, d + nn, [](double v) { return v < 0.0; }));
-      info[8] = lnz;
-      info[19] = reorders;  // INFO(20), not used by MA27: reorderings this call needed
-      *maxfrt = nn;
+    bad = factorize(nn, st, ax.data(), growth_limit, hard_growth_limit, a + nn, a, y.data());
+    return true;
+  };
+  auto accept = [&](int unstable_pivots) {
+    iw[kFactorValid] = 1;
+    info[14] = static_cast<int>(std::count_if(a, a + nn, [](double v) { return v < 0.0; }));
+    info[8] = lnz;
+    info[18] = unstable_pivots;  // INFO(19), not used by MA27: pivots kept past 1 / u
+    info[19] = reorders;  // INFO(20), not used by MA27: reorderings this call needed
+    *maxfrt = nn;
+  };
+  // The first order whose factor failed only the threshold 1 / u, not kMaxPivotGrowth.
+  std::vector<int> fallback_perm;
+  for (int attempt = 0;; ++attempt) {
+    Rejections bad;
+    if (!factorize_in_order(bad)) return;
+    if (bad.pivots.empty()) {
+      accept(0);
       return;
     }
+    if (!bad.hard && fallback_perm.empty()) fallback_perm.assign(perm, perm + nn);
     // First let CAMD put the rows with a tiny diagonal late; if there are no new ones, move
     // the rejected pivots; if neither changes anything, the matrix is (numerically) singular.
     bool reordered = false;
@@ -476,15 +500,30 @@ void ma27bd(int* n, int* nz, const int* irn, const int* icn, double* a, int* la,
       if (!late_known && mark_tiny_diagonals_late(nn, pattern(), values.data(), u, late)) {
         reordered = order(nn, pattern(), late, perm);
       } else {
-        reordered = move_after_neighbours(nn, pattern(), values.data(), bad, perm);
+        reordered = move_after_neighbours(nn, pattern(), values.data(), bad.pivots, perm);
       }
     }
-    if (!reordered) {
-      info[0] = -5;
-      info[1] = bad.front() + 1;  // MA27: the pivot step at which singularity was found
-      return;
+    if (reordered) {
+      ++reorders;
+      continue;
     }
-    ++reorders;
+    if (!fallback_perm.empty()) {
+      // No order met the threshold that Ipopt raises when its iterative refinement stalls
+      // (late on the barrier path, where entries of L legitimately pass 1e9), but one had
+      // every pivot nonzero and every column of L within kMaxPivotGrowth: that factor is the
+      // best this solver has, as MA27's would be without a better pivot. Reporting the matrix
+      // singular instead sent Ipopt into its emergency mode and a restoration at an acceptable
+      // point (IEEE feeder: 3.4e-6 relative above the optimum that MUMPS reaches).
+      std::copy(fallback_perm.begin(), fallback_perm.end(), perm);
+      if (!factorize_in_order(bad)) return;
+      if (!bad.hard) {
+        accept(static_cast<int>(bad.pivots.size()));
+        return;
+      }
+    }
+    info[0] = -5;
+    info[1] = bad.pivots.front() + 1;  // MA27: the pivot step at which singularity was found
+    return;
   }
 }
 

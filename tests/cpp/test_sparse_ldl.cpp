@@ -175,6 +175,69 @@ TEST(SparseLdl, ZeroDualDiagonalsNeedAReorderThatIsKeptForTheNextFactorisation) 
   EXPECT_EQ(s.info[19], 0);  // the repaired order is in IKEEP
 }
 
+/// [[eps, 1], [1, eps]]: eigenvalues 1 +- eps, so well conditioned, but without 2x2 pivots each
+/// order divides by eps: |L(1,0)| = 1 / eps whichever pivot comes first.
+Triplets swapped_pair(double eps) {
+  Triplets t;
+  t.n = 2;
+  t.add(0, 0, eps);
+  t.add(1, 0, 1.0);
+  t.add(1, 1, eps);
+  return t;
+}
+
+TEST(SparseLdl, AFactorPastTheRaisedThresholdButWithinTheHardLimitIsKept) {
+  // Ipopt raises u (ma27_pivtol) when its iterative refinement stalls. When no order meets
+  // 1 / u but every column of L stays within kMaxPivotGrowth, the factor is returned (with the
+  // number of such pivots in INFO(19)) instead of "singular", which sent Ipopt into its
+  // emergency mode.
+  const double eps = 1e-10;  // |L| = 1e10: past 1 / u = 1e8, within 1e12
+  const Triplets t = swapped_pair(eps);
+  Ma27 s(t);
+  ASSERT_EQ(s.analyse(), 0);
+  s.cntl[0] = 1e-8;
+  ASSERT_EQ(s.factorize(), 0);
+  EXPECT_EQ(s.info[18], 1);
+  EXPECT_EQ(s.info[14], negative_eigenvalues(t.dense()));
+  const std::vector<double> b = ones_rhs(t.n);
+  // Growth 1e10 costs ~10 of 16 digits.
+  EXPECT_LT(relative_residual(t.dense(), s.solve(b), b), 1e-5);
+}
+
+TEST(SparseLdl, AFactorPastTheHardGrowthLimitIsReportedSingular) {
+  const Triplets t = swapped_pair(1e-14);  // |L| = 1e14 > kMaxPivotGrowth
+  Ma27 s(t);
+  ASSERT_EQ(s.analyse(), 0);
+  s.cntl[0] = 1e-8;
+  EXPECT_EQ(s.factorize(), -5);
+}
+
+TEST(SparseLdl, AReorderThatMeetsTheThresholdIsPreferredToAnUnstableFactor) {
+  // Tridiagonal [[1, 1, 0], [1, 1 + d, 1], [0, 1, 1]] in the order 0, 1, 2: the pivot of row 1
+  // cancels to d, so |L(2,1)| = 1 / d, past 1 / u. Moving row 1 after row 2 gives a stable
+  // factor (pivots 1, 1, d - 1), which is taken instead of the unstable one.
+  const double d = 1e-10;
+  Triplets t;
+  t.n = 3;
+  t.add(0, 0, 1.0);
+  t.add(1, 0, 1.0);
+  t.add(1, 1, 1.0 + d);
+  t.add(2, 1, 1.0);
+  t.add(2, 2, 1.0);
+  Ma27 s(t);
+  ASSERT_EQ(s.analyse(), 0);
+  for (int k = 0; k < 3; ++k) s.ikeep[k] = k;          // the order 0, 1, 2
+  std::fill(s.ikeep.begin() + 3, s.ikeep.end(), 0);    // no late set ...
+  s.ikeep[6] = 1;                                      // ... and the first values seen
+  s.cntl[0] = 1e-8;
+  ASSERT_EQ(s.factorize(), 0);
+  EXPECT_EQ(s.info[18], 0);
+  EXPECT_GT(s.info[19], 0);
+  EXPECT_EQ(s.info[14], negative_eigenvalues(t.dense()));
+  const std::vector<double> b = ones_rhs(t.n);
+  EXPECT_LT(relative_residual(t.dense(), s.solve(b), b), 1e-14);
+}
+
 TEST(SparseLdl, VariablesThatLoseTheirCurvatureLaterAreMovedNotAddedToTheLateSet) {
   // First values: every primal diagonal positive, so only the dual rows are tiny and form the
   // late set. Then some variables lose their curvature (diagonal 0, as Ipopt's flow variables

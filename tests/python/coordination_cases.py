@@ -50,6 +50,19 @@ def winter_evening(code: str = "1-LV-rural3--2-sw") -> dict:
                          ev_share=0.5, hp_set_kw=1.5, pv_fore_kw=0.0, dev_span=4.0)
 
 
+def ieee_winter_evening() -> dict:
+    """The IEEE European LV feeder (pandapower's ieee_european_lv_asymmetric('on_peak_566'),
+    balanced equivalent, 907 nodes) with the winter-evening devices. Its loads are light
+    (~1 kW each) and its cables strong: every EV charging and 3x the base load make it violate."""
+    import pandapower.networks as pn
+    from dercoord.importers.pandapower import balanced_equivalent, from_pandapower
+    case = from_pandapower(balanced_equivalent(pn.ieee_european_lv_asymmetric("on_peak_566")))
+    case["name"] = "IEEE European LV winter evening"
+    case["step"] = {"t": 40, "t_max": 96}
+    return _with_devices(case, np.random.default_rng(WINTER_SEED), load_factor=3.0,
+                         ev_share=1.0, hp_set_kw=1.5, pv_fore_kw=0.0, dev_span=4.0)
+
+
 def summer_noon(code: str = "1-LV-rural3--2-sw") -> dict:
     """Clear-sky noon: every PV at 3.8 kW, low load, no EV charging, HPs on hot water only."""
     case = copy.deepcopy(_imported(code))

@@ -21,20 +21,26 @@
 ///   bounds at that point) form it, and CAMD orders the matrix again with them after all
 ///   others: a dual row then comes after its primal partners, whose updates make its pivot
 ///   nonzero;
-/// - otherwise each rejected pivot moves to just after its last-ordered neighbour (a slack with
-///   a tiny barrier term after its dual row, a free variable that lost its curvature after its
-///   constraints' rows), a local change that keeps the fill low (putting such variables into
-///   the late set as well left them before their rows there and 9 % more entries in L).
+/// - otherwise each rejected pivot moves to just after its strongest later neighbour (the
+///   largest |entry| among the rows ordered after it: a slack with a tiny barrier term after
+///   its dual row, a free variable that lost its curvature after a constraint row in which it
+///   has a fixed coefficient), a local change that keeps the fill low (putting such variables
+///   into the late set as well left them before their rows there and 9 % more entries in L).
 /// Order and late set stay in IKEEP, so later factorisations of the same structure start from
 /// the repaired order. If nothing changes the order any more, MA27BD reports the matrix
-/// singular (INFO(1) = -5) and Ipopt perturbs it (delta_w, delta_c) and factorises again.
+/// singular (INFO(1) = -5) and Ipopt perturbs it (delta_w, delta_c) and factorises again --
+/// unless one of the orders tried failed only the threshold 1 / u, with every pivot nonzero
+/// and every |L(i,j)| within kMaxPivotGrowth: then that factor is returned (INFO(19) counts
+/// its pivots past 1 / u). Ipopt raises u when its iterative refinement stalls, late on the
+/// barrier path, where entries of L legitimately pass 1e9; MA27 too keeps the best pivot it
+/// has, and calling such a matrix singular sent Ipopt into its emergency mode.
 /// The first MA27BD after MA27AD marks the tiny diagonals of its values late before it
 /// factorises (the values are not known to MA27AD), which saves the factorisation that would
 /// find them.
 ///
 /// Work kept between calls, in the caller's arrays (so no state of its own): MA27BD stores its
-/// symbolic analysis (the permuted pattern, the elimination tree, the column pointers of L)
-/// in IW next to the factor, with a fingerprint of the pattern and the order. The next MA27BD
+/// symbolic analysis (the permuted pattern, the elimination tree, the column pointers and the
+/// rows of L) in IW next to the factor, with a fingerprint of the pattern and the order. The next MA27BD
 /// with the same pattern and order (every Ipopt iteration) only gathers the values and runs
 /// the numeric factorisation; an IW the caller reallocated, or a new order, is analysed
 /// again.
@@ -49,9 +55,9 @@
 /// - MA27BD: A(1..NZ) holds the values on entry; the whole factor is left in A and IW, which
 ///   is all MA27CD gets. INFO(1) = -3 / -4 with INFO(2) the LIW / LA needed when they are too
 ///   small (Ipopt grows them and calls again); -5 for a singular matrix; INFO(15) negative
-///   pivots; INFO(9) entries of L; INFO(20) (unused by MA27) reorderings this call made
-///   (the first call's marking of tiny diagonals included); MAXFRT = N
-///   (the length of MA27CD's W); IW1 must hold 2N integers;
+///   pivots; INFO(9) entries of L; INFO(19) and INFO(20) (unused by MA27) the pivots kept
+///   past 1 / u (see above) and the reorderings this call made (the first call's marking of
+///   tiny diagonals included); MAXFRT = N (the length of MA27CD's W); IW1 is not used;
 /// - MA27CD: solves in place in RHS; W must hold MAXFRT doubles.
 /// ICNTL and all other CNTL entries are ignored; nothing is printed.
 ///
@@ -60,9 +66,12 @@
 namespace dercoord {
 
 /// Storage layout version written into IW by MA27BD and checked by MA27CD.
-inline constexpr int kSparseLdlMagic = 0x4c444c31;  // "LDL1"
+inline constexpr int kSparseLdlMagic = 0x4c444c32;  // "LDL2": with the rows of L
 /// Reorderings tried by one MA27BD call before it reports the matrix singular.
 inline constexpr int kMaxReorders = 4;
+/// Largest |L(i,j)| a factor may have when no order meets the threshold 1 / u asked for: such
+/// a factor is returned (INFO(19) counts the pivots past 1 / u) instead of "singular".
+inline constexpr double kMaxPivotGrowth = 1e12;
 
 namespace sparse_ldl {
 
