@@ -28,7 +28,8 @@ namespace {
 // up-looking factorisation visits its columns (topological in the elimination tree), with the
 // position in Lx of each entry; L's pattern is fixed by the analysis, so the numeric
 // factorisation does not walk the tree again. IKEEP (kept by the caller from MA27AD on):
-//   [perm (n) | late flag (n) | flags (n)]; flags[0] = 1 once a MA27BD has seen values.
+//   [perm (n) | late flag (n) | flags (n)]; flags[0] = 1 once a MA27BD has seen values;
+//   flags[1] (n > 1) = 1 once a MA27BD kept a factor that failed only the threshold 1 / u.
 // perm[k] is the 0-based original index of the k-th pivot.
 constexpr int kHeader = 8;
 enum HeaderSlot { kMagic = 0, kN, kLnz, kNe, kNz, kPrintLo, kPrintHi, kFactorValid };
@@ -421,6 +422,10 @@ void ma27bd(int* n, int* nz, const int* irn, const int* icn, double* a, int* la,
   int* perm = ikeep;
   int* late = ikeep + nn;  // constraint level of each row for CAMD
   int* values_seen = ikeep + 2 * nn;
+  // Set once no reorder met a raised threshold; Ipopt never lowers u again in a solve, so
+  // later calls keep such factors at once instead of trying the same reorders every time
+  // (which doubled the IEEE feeder's solve time). n = 1 has no L to fail the threshold.
+  int* kept_unstable = nn > 1 ? ikeep + 2 * nn + 1 : nullptr;
   const double u = std::min(std::max(cntl[0], 0.0), 0.5);
   const double growth_limit = u > 0.0 ? 1.0 / u : std::numeric_limits<double>::infinity();
   const double hard_growth_limit = std::max(growth_limit, kMaxPivotGrowth);
@@ -486,6 +491,10 @@ void ma27bd(int* n, int* nz, const int* irn, const int* icn, double* a, int* la,
       accept(0);
       return;
     }
+    if (!bad.hard && kept_unstable != nullptr && *kept_unstable == 1) {
+      accept(static_cast<int>(bad.pivots.size()));
+      return;
+    }
     if (!bad.hard && fallback_perm.empty()) fallback_perm.assign(perm, perm + nn);
     // First let CAMD put the rows with a tiny diagonal late; if there are no new ones, move
     // the rejected pivots; if neither changes anything, the matrix is (numerically) singular.
@@ -517,6 +526,7 @@ void ma27bd(int* n, int* nz, const int* irn, const int* icn, double* a, int* la,
       std::copy(fallback_perm.begin(), fallback_perm.end(), perm);
       if (!factorize_in_order(bad)) return;
       if (!bad.hard) {
+        if (kept_unstable != nullptr) *kept_unstable = 1;
         accept(static_cast<int>(bad.pivots.size()));
         return;
       }

@@ -202,6 +202,12 @@ TEST(SparseLdl, AFactorPastTheRaisedThresholdButWithinTheHardLimitIsKept) {
   const std::vector<double> b = ones_rhs(t.n);
   // Growth 1e10 costs ~10 of 16 digits.
   EXPECT_LT(relative_residual(t.dense(), s.solve(b), b), 1e-5);
+  // Ipopt does not lower u again: the next factorisation keeps such a factor without trying
+  // the reorders again.
+  EXPECT_GT(s.info[19], 0);
+  ASSERT_EQ(s.factorize(), 0);
+  EXPECT_EQ(s.info[18], 1);
+  EXPECT_EQ(s.info[19], 0);
 }
 
 TEST(SparseLdl, AFactorPastTheHardGrowthLimitIsReportedSingular) {
