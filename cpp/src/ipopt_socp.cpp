@@ -183,6 +183,12 @@ void set_options(Ipopt::IpoptApplication& app, const IpoptSettings& settings,
   // of at least once per right-hand side: the same iterates on every test grid, cold and warm,
   // and 3.5-5 % fewer instructions per solve (callgrind).
   o.SetIntegerValue("min_refinement_steps", 0);
+  // A solve is refined until its residual is 1e-9 of the right-hand side (Ipopt's default
+  // 1e-10). The refinement steps from 1e-9 down to 1e-10, and on the IEEE feeder the pivot
+  // threshold increases they triggered late on the barrier path, changed no iterate on any
+  // test grid (cold or warm, objectives equal to 10 digits) and cost 3-4 % of the
+  // instructions on the SimBench grids, 15 % on the IEEE feeder.
+  o.SetNumericValue("residual_ratio_max", 1e-9);
 }
 
 /// The one lock around MUMPS (see solve_socp).
