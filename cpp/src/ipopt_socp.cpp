@@ -185,8 +185,9 @@ void set_options(Ipopt::IpoptApplication& app, const IpoptSettings& settings,
   o.SetIntegerValue("min_refinement_steps", 0);
   // A solve is refined until its residual is 1e-9 of the right-hand side (Ipopt's default
   // 1e-10). The refinement steps from 1e-9 down to 1e-10, and on the IEEE feeder the pivot
-  // threshold increases they triggered late on the barrier path, changed no iterate on any
-  // test grid (cold or warm, objectives equal to 10 digits) and cost 3-4 % of the
+  // threshold increases they triggered late on the barrier path, changed no iteration count
+  // on the curated cases and the 15 coordinated SimBench snapshots (objectives equal to 10
+  // digits; a few closed-loop steps take one iteration fewer or more) and cost 3-4 % of the
   // instructions on the SimBench grids, 15 % on the IEEE feeder.
   o.SetNumericValue("residual_ratio_max", 1e-9);
 }

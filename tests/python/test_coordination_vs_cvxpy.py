@@ -164,7 +164,7 @@ def test_ieee_feeder_solves_to_the_reference_optimum():
 def test_ldl_and_mumps_take_the_same_path(code):
     """The default LDL' solver against MUMPS on winter snapshots of other SimBench grids: same
     iterations, same objective to 1e-9 relative (measured on all 15 coordinated SimBench LV
-    winter / summer snapshots: identical iteration counts, objectives within 2.1e-15)."""
+    winter / summer snapshots: identical iteration counts, objectives within 5.3e-14)."""
     handle = _core.CaseHandle.from_json(json.dumps(cases.winter_evening(code)))
     ldl = _core.run_step(handle, linear_solver="ldl")
     mumps = _core.run_step(handle, linear_solver="mumps")
