@@ -424,7 +424,8 @@ void ma27bd(int* n, int* nz, const int* irn, const int* icn, double* a, int* la,
   int* values_seen = ikeep + 2 * nn;
   // Set once no reorder met a raised threshold; Ipopt never lowers u again in a solve, so
   // later calls keep such factors at once instead of trying the same reorders every time
-  // (which doubled the IEEE feeder's solve time). n = 1 has no L to fail the threshold.
+  // (2 % of the IEEE feeder's instructions when its u was raised). n = 1 has no L to fail
+  // the threshold.
   int* kept_unstable = nn > 1 ? ikeep + 2 * nn + 1 : nullptr;
   const double u = std::min(std::max(cntl[0], 0.0), 0.5);
   const double growth_limit = u > 0.0 ? 1.0 / u : std::numeric_limits<double>::infinity();
