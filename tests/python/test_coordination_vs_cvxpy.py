@@ -147,17 +147,11 @@ def test_ldl_linear_solver_reaches_the_reference_optimum(code):
 
 
 def test_ieee_feeder_solves_to_the_reference_optimum():
-    """The 907-node IEEE European LV feeder: late on the barrier path Ipopt raises MA27's pivot
-    threshold; the LDL' used to report the matrix singular there, and Ipopt stopped at an
-    "acceptable" point 3.4e-6 relative above the optimum. Now fully solved, within 1e-6."""
-    case = cases.ieee_winter_evening()
-    ours = run(case, max_recheck_rounds=0)
-    assert ours["status"] == "solved"
+    """The 907-node IEEE European LV feeder: once Ipopt raised MA27's pivot threshold late on the
+    barrier path, the LDL' reported the matrix singular and Ipopt stopped at an "acceptable"
+    point 3.4e-6 relative above the optimum. Now fully solved by the LDL', within 1e-6."""
+    ours, _ = compare_with_reference(cases.ieee_winter_evening(), compare_setpoints=False)
     assert [r["linear_solver"] for r in ours["rounds"]] == ["ldl"]
-    ref = ReferenceSocp(case).solve(case)
-    assert ref["status"] in ("optimal", "optimal_inaccurate")
-    o_ours, o_ref = ours["objective_eur_per_h"]["total"], ref["objective_eur_per_h"]
-    assert abs(o_ours - o_ref) <= OBJ_RTOL * abs(o_ref)
 
 
 @pytest.mark.parametrize("code", ["1-LV-rural2--0-sw", "1-LV-semiurb5--2-sw", "1-LV-urban6--2-sw"])
