@@ -2,6 +2,8 @@
 
 #include <chrono>
 
+#include "step_path.hpp"
+
 namespace dercoord {
 
 namespace {
@@ -38,9 +40,19 @@ std::string warm_start_outcome(const CoordinationResult& cr) {
   return "not used: " + why;
 }
 
+/// Re-check power flows `coordinate` ran: one after every usable solve.
+int recheck_power_flows(const CoordinationResult& cr) {
+  int n = 0;
+  for (const RoundReport& rep : cr.rounds) n += solve_usable(rep.status) ? 1 : 0;
+  return n;
+}
+
 }  // namespace
 
-StepResult run_step(const Network& net, const Case& c, const StepOptions& opt) {
+namespace detail {
+
+StepResult run_step_on(const Network& net, const Case& c, const StepOptions& opt,
+                       const StructureSource* structure) {
   const auto t_start = Clock::now();
   StepResult r;
   const bool warm_given = !opt.warm_start.empty();
@@ -52,19 +64,32 @@ StepResult run_step(const Network& net, const Case& c, const StepOptions& opt) {
   VectorXd p_kw, q_kvar;
   node_injections(net, c.households, r.setpoints, p_kw, q_kvar);
   r.power_flow_before = solve_power_flow_auto(net, p_kw, q_kvar, c.power_flow);
+  r.power_flow_solves = 1;
   r.timings.power_flow_before_s = seconds_since(t_start);
   r.before = grid_state(net, r.power_flow_before, c.limits);
 
   // A power flow that does not converge is a grid in trouble, not a grid without violations.
   const bool needs_control = !r.power_flow_before.converged() || !r.before.violations.empty();
-  if (!needs_control) {
+  if (!needs_control || !opt.control) {
     r.after = r.before;
     r.power_flow_after = r.power_flow_before;
     r.timings.total_s = seconds_since(t_start);
     return r;
   }
   r.coordinated = true;
-  r.coordination = coordinate(net, c, opt.coordination, warm_given ? &opt.warm_start : nullptr);
+  const PrimalDualPoint* warm = warm_given ? &opt.warm_start : nullptr;
+  if (structure != nullptr) {
+    const auto t_build = Clock::now();
+    const SocpStructure& s = (*structure)(r.structure_builds);
+    const double build_s = seconds_since(t_build);
+    r.coordination = coordinate(net, c, s, opt.coordination, warm);
+    r.coordination.timings.model_build_s += build_s;
+    r.coordination.timings.total_s += build_s;
+  } else {
+    r.coordination = coordinate(net, c, opt.coordination, warm);
+    r.structure_builds = 1;
+  }
+  r.power_flow_solves += recheck_power_flows(r.coordination);
   if (warm_given) r.warm_start = warm_start_outcome(r.coordination);
   r.setpoints = r.coordination.setpoints;
   r.curtailments = r.coordination.curtailments;
@@ -80,6 +105,12 @@ StepResult run_step(const Network& net, const Case& c, const StepOptions& opt) {
   r.timings.recheck_s = r.coordination.timings.recheck_s;
   r.timings.total_s = seconds_since(t_start);
   return r;
+}
+
+}  // namespace detail
+
+StepResult run_step(const Network& net, const Case& c, const StepOptions& opt) {
+  return detail::run_step_on(net, c, opt, nullptr);
 }
 
 }  // namespace dercoord

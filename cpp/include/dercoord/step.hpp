@@ -5,6 +5,8 @@
 /// 3. no violation: return the schedules unchanged -- no model is built, nothing is solved;
 /// 4. violation (or a power flow that does not converge): `coordinate` (SOCP + re-check rounds)
 ///    and return its set-points with the grid state before and after.
+/// `run_step` is the one-off form; `StepSession` (step_session.hpp) binds a case once and
+/// steps it with new inputs, keeping the model structure and the solver point.
 #include <vector>
 
 #include "dercoord/coordination.hpp"
@@ -17,6 +19,9 @@ struct StepOptions {
   /// the same grid and devices (empty: cold start). Only speed depends on it, never the result
   /// beyond the solver's tolerance.
   PrimalDualPoint warm_start;
+  /// false: never coordinate (the schedules are implemented as they are; the grid state is
+  /// still computed and checked). The uncontrolled runs of the closed loop use it.
+  bool control = true;
 };
 
 /// Grid state of one power flow, summarised.
@@ -51,8 +56,14 @@ struct StepResult {
   /// coordination), "used", or "not used: <why>" (another layout, or the warm solve failed
   /// and the cold start answered).
   std::string warm_start = "none";
+  /// Instrumentation: power flows this step solved (1 at the schedules + 1 per re-check
+  /// round) and coordination-model structures it built (0 when a kept one fitted).
+  int power_flow_solves = 0;
+  int structure_builds = 0;
 };
 
+/// One-off step: builds the model structure when it coordinates (`StepSession` keeps it
+/// between steps; both run the same code).
 StepResult run_step(const Network& net, const Case& c, const StepOptions& opt = {});
 
 /// The summary of one power flow against `limits` (violations empty if it did not converge).

@@ -1,0 +1,94 @@
+#include "dercoord/step_session.hpp"
+
+#include <string>
+#include <utility>
+
+#include "dercoord/errors.hpp"
+#include "step_path.hpp"
+
+namespace dercoord {
+
+namespace {
+
+void require_size(const VectorXd& v, std::size_t n, const char* name) {
+  if (static_cast<std::size_t>(v.size()) != n) {
+    throw InputError(std::string("step_inputs.") + name,
+                     "has " + std::to_string(v.size()) + " entries, expected one per household (" +
+                         std::to_string(n) + ")");
+  }
+}
+
+}  // namespace
+
+void apply_step_inputs(const StepInputs& in, std::vector<Household>& households) {
+  const std::size_t n = households.size();
+  require_size(in.p_load_kw, n, "p_load_kw");
+  require_size(in.q_load_kvar, n, "q_load_kvar");
+  require_size(in.pv_p_fore_kw, n, "pv_p_fore_kw");
+  require_size(in.ev_p_sched_kw, n, "ev_p_sched_kw");
+  require_size(in.ev_soc, n, "ev_soc");
+  require_size(in.hp_p_set_kw, n, "hp_p_set_kw");
+  require_size(in.hp_temp_dev_degc, n, "hp_temp_dev_degc");
+  for (std::size_t k = 0; k < n; ++k) {
+    const Eigen::Index i = static_cast<Eigen::Index>(k);
+    Household& h = households[k];
+    h.p_load_kw = in.p_load_kw[i];
+    h.q_load_kvar = in.q_load_kvar[i];
+    if (h.pv) h.pv->p_fore_kw = in.pv_p_fore_kw[i];
+    if (h.ev) {
+      h.ev->p_sched_kw = in.ev_p_sched_kw[i];
+      h.ev->soc = in.ev_soc[i];
+    }
+    if (h.hp) {
+      h.hp->p_set_kw = in.hp_p_set_kw[i];
+      h.hp->temp_dev_degc = in.hp_temp_dev_degc[i];
+    }
+  }
+}
+
+StepSession::StepSession(Network net, Case c) : net_(std::move(net)), case_(std::move(c)) {}
+
+StepResult StepSession::step(const StepInputs& in, const StepOptions& opt) {
+  // Checked on a copy of the households first: a bad input leaves the session as it was.
+  std::vector<Household> next = case_.households;
+  apply_step_inputs(in, next);
+  std::swap(case_.households, next);
+  const StepInfo previous_step = case_.step;
+  case_.step = in.step;
+  try {
+    validate_case_data(case_, net_);
+  } catch (...) {
+    std::swap(case_.households, next);
+    case_.step = previous_step;
+    throw;
+  }
+  return step(opt);
+}
+
+StepResult StepSession::step(const StepOptions& opt) {
+  const detail::StructureSource source = [this](int& builds) -> const SocpStructure& {
+    return structure_for_step(builds);
+  };
+  StepResult r;
+  if (opt.warm_start.empty() && warm_from_last_ && !last_point_.empty()) {
+    StepOptions warm = opt;
+    warm.warm_start = last_point_;
+    r = detail::run_step_on(net_, case_, warm, &source);
+  } else {
+    r = detail::run_step_on(net_, case_, opt, &source);
+  }
+  if (!r.coordination.solver_point.empty()) last_point_ = r.coordination.solver_point;
+  return r;
+}
+
+const SocpStructure& StepSession::structure_for_step(int& builds) {
+  if (!has_structure_ || !socp_structure_fits(structure_, case_.households)) {
+    structure_ = build_socp_structure(net_, case_.households);
+    has_structure_ = true;
+    ++structure_builds_;
+    ++builds;
+  }
+  return structure_;
+}
+
+}  // namespace dercoord
