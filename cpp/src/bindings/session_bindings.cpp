@@ -1,0 +1,308 @@
+// Python bindings of StepSession and of the typed step result: enums for statuses, numpy
+// arrays in household / node / branch order for every vector, read-only. The step runs with
+// the GIL released; the result is converted once, after it.
+#include <string>
+#include <vector>
+
+#include <pybind11/eigen.h>
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include "case_handle.hpp"
+#include "dercoord/errors.hpp"
+#include "dercoord/step_io.hpp"
+#include "dercoord/step_session.hpp"
+#include "step_convert.hpp"
+
+namespace py = pybind11;
+using namespace dercoord;
+using namespace dercoord::bindings;
+
+namespace {
+
+/// A violated (or unmet) limit as Python sees it: element kind as a word, not a position.
+struct PyLimitBreach {
+  std::string kind;     ///< under_voltage | over_voltage | overloading
+  std::string element;  ///< node | line | transformer
+  Id id = 0;
+  double value = 0.0;   ///< vm_pu or loading_percent (the SOCP's for unmet limits)
+  double limit = 0.0;
+  double excess = 0.0;
+};
+
+std::string element_label(const Network& net, ViolationKind kind, Index element) {
+  if (kind != ViolationKind::Overloading) return "node";
+  return element < net.n_lines() ? "line" : "transformer";
+}
+
+std::vector<PyLimitBreach> breaches(const Network& net, const std::vector<Violation>& vs) {
+  std::vector<PyLimitBreach> out;
+  for (const Violation& v : vs)
+    out.push_back({to_string(v.kind), element_label(net, v.kind, v.element), v.id, v.value,
+                   v.limit, v.excess()});
+  return out;
+}
+
+std::vector<PyLimitBreach> breaches(const Network& net, const std::vector<UnmetLimit>& us) {
+  std::vector<PyLimitBreach> out;
+  for (const UnmetLimit& u : us)
+    out.push_back({to_string(u.kind), element_label(net, u.kind, u.element), u.id, u.value,
+                   u.limit, u.excess()});
+  return out;
+}
+
+struct PyGridState {
+  PowerFlowStatus status = PowerFlowStatus::Diverged;
+  double vm_min_pu = 0.0, vm_max_pu = 0.0, loading_max_percent = 0.0, losses_kw = 0.0;
+  std::vector<PyLimitBreach> violations;
+};
+
+PyGridState grid_state_of(const Network& net, const GridState& g) {
+  return {g.status, g.vm_min_pu, g.vm_max_pu, g.loading_max_percent, g.losses_kw,
+          breaches(net, g.violations)};
+}
+
+struct PyRound {
+  RoundReport report;
+  std::vector<PyLimitBreach> violations, unmet;
+};
+
+/// A step result with its element labels resolved (the network is not kept).
+struct PyStepResult {
+  StepResult r;
+  PyGridState before, after;
+  std::vector<PyLimitBreach> unmet_limits, remaining_violations;
+  std::vector<PyRound> rounds;
+};
+
+PyStepResult typed_result(const Network& net, StepResult r) {
+  PyStepResult out;
+  out.before = grid_state_of(net, r.before);
+  out.after = grid_state_of(net, r.after);
+  out.unmet_limits = breaches(net, r.coordination.unmet_limits);
+  out.remaining_violations = breaches(net, r.coordination.remaining_violations);
+  for (const RoundReport& rep : r.coordination.rounds)
+    out.rounds.push_back({rep, breaches(net, rep.violations), breaches(net, rep.unmet)});
+  out.r = std::move(r);
+  return out;
+}
+
+/// One member of every household set-point (or curtailment) as an array in household order.
+template <class Struct>
+py::array_t<double> per_household(const std::vector<Struct>& rows, double Struct::*member) {
+  py::array_t<double> a(static_cast<py::ssize_t>(rows.size()));
+  double* out = a.mutable_data();
+  for (std::size_t k = 0; k < rows.size(); ++k) out[k] = rows[k].*member;
+  return a;
+}
+
+/// A read-only numpy view of a vector owned by the Python object `owner`.
+py::array_t<double> view(const VectorXd& v, py::handle owner) {
+  py::array_t<double> a({v.size()}, {sizeof(double)}, v.data(), owner);
+  py::detail::array_proxy(a.ptr())->flags &= ~py::detail::npy_api::NPY_ARRAY_WRITEABLE_;
+  return a;
+}
+
+void bind_enums(py::module_& m) {
+  py::enum_<SolveStatus>(m, "SolveStatus", "How a coordination solve ended.")
+      .value("not_run", SolveStatus::NotRun)
+      .value("solved", SolveStatus::Solved)
+      .value("solved_acceptable", SolveStatus::SolvedAcceptable)
+      .value("max_iterations", SolveStatus::MaxIterations)
+      .value("restoration_failed", SolveStatus::RestorationFailed)
+      .value("infeasible_detected", SolveStatus::InfeasibleDetected)
+      .value("numerical_error", SolveStatus::NumericalError)
+      .value("other_failure", SolveStatus::OtherFailure);
+  py::enum_<PowerFlowStatus>(m, "PowerFlowStatus", "How a power flow ended.")
+      .value("converged", PowerFlowStatus::Converged)
+      .value("iteration_limit", PowerFlowStatus::IterationLimit)
+      .value("diverged", PowerFlowStatus::Diverged);
+}
+
+void bind_parts(py::module_& m) {
+  py::class_<PyLimitBreach>(m, "LimitBreach",
+                            "A violated limit (power flow) or an unmet one (the SOCP's soft "
+                            "limit): value and limit in pu (voltage) or % (loading).")
+      .def_readonly("kind", &PyLimitBreach::kind)
+      .def_readonly("element", &PyLimitBreach::element)
+      .def_readonly("id", &PyLimitBreach::id)
+      .def_readonly("value", &PyLimitBreach::value)
+      .def_readonly("limit", &PyLimitBreach::limit)
+      .def_readonly("excess", &PyLimitBreach::excess)
+      .def("__repr__", [](const PyLimitBreach& b) {
+        return "LimitBreach(" + b.kind + ", " + b.element + " " + std::to_string(b.id) + ", " +
+               std::to_string(b.value) + " vs " + std::to_string(b.limit) + ")";
+      });
+  py::class_<PyGridState>(m, "GridState", "One power flow's summary over non-slack nodes.")
+      .def_readonly("status", &PyGridState::status)
+      .def_readonly("vm_min_pu", &PyGridState::vm_min_pu)
+      .def_readonly("vm_max_pu", &PyGridState::vm_max_pu)
+      .def_readonly("loading_max_percent", &PyGridState::loading_max_percent)
+      .def_readonly("losses_kw", &PyGridState::losses_kw)
+      .def_readonly("violations", &PyGridState::violations);
+  py::class_<ObjectiveParts>(m, "ObjectiveParts", "The objective's terms (EUR/h).")
+      .def_readonly("loss_eur_per_h", &ObjectiveParts::loss_eur_per_h)
+      .def_readonly("ev_eur_per_h", &ObjectiveParts::ev_eur_per_h)
+      .def_readonly("pv_eur_per_h", &ObjectiveParts::pv_eur_per_h)
+      .def_readonly("hp_up_eur_per_h", &ObjectiveParts::hp_up_eur_per_h)
+      .def_readonly("hp_dn_eur_per_h", &ObjectiveParts::hp_dn_eur_per_h)
+      .def_readonly("slack_penalty_eur_per_h", &ObjectiveParts::slack_penalty_eur_per_h)
+      .def_readonly("total_eur_per_h", &ObjectiveParts::total_eur_per_h);
+  py::class_<PyRound>(m, "RoundReport", "One solve of the coordination and its re-check.")
+      .def_property_readonly("round", [](const PyRound& p) { return p.report.round; })
+      .def_property_readonly("status", [](const PyRound& p) { return p.report.status; })
+      .def_property_readonly("iterations", [](const PyRound& p) { return p.report.iterations; })
+      .def_property_readonly("linear_solver", [](const PyRound& p) { return p.report.linear_solver; })
+      .def_property_readonly("warm_started", [](const PyRound& p) { return p.report.warm_started; })
+      .def_property_readonly("objective_eur_per_h",
+                             [](const PyRound& p) { return p.report.objective_eur_per_h; })
+      .def_property_readonly("relaxation_gap_max_pu",
+                             [](const PyRound& p) { return p.report.relaxation_gap_max_pu; })
+      .def_property_readonly("power_flow_status", [](const PyRound& p) { return p.report.pf_status; })
+      .def_readonly("violations", &PyRound::violations)
+      .def_readonly("unmet_limits", &PyRound::unmet)
+      .def_property_readonly("solve_s", [](const PyRound& p) { return p.report.solve_s; })
+      .def_property_readonly("recheck_s", [](const PyRound& p) { return p.report.recheck_s; });
+}
+
+void def_household_arrays(py::class_<PyStepResult>& c) {
+  const std::pair<const char*, double HouseholdSetpoint::*> setpoints[] = {
+      {"p_ev_kw", &HouseholdSetpoint::p_ev_kw}, {"q_ev_kvar", &HouseholdSetpoint::q_ev_kvar},
+      {"p_pv_kw", &HouseholdSetpoint::p_pv_kw}, {"q_pv_kvar", &HouseholdSetpoint::q_pv_kvar},
+      {"p_hp_kw", &HouseholdSetpoint::p_hp_kw}, {"q_hp_kvar", &HouseholdSetpoint::q_hp_kvar}};
+  for (const auto& [name, member] : setpoints)
+    c.def_property_readonly(name, [member = member](const PyStepResult& s) {
+      return per_household(s.r.setpoints, member);
+    }, "Set-point per household (household order; kW / kvar, natural signs).");
+  const std::pair<const char*, double HouseholdCurtailment::*> curtailments[] = {
+      {"p_ev_dn_kw", &HouseholdCurtailment::p_ev_dn_kw},
+      {"p_pv_dn_kw", &HouseholdCurtailment::p_pv_dn_kw},
+      {"p_hp_up_kw", &HouseholdCurtailment::p_hp_up_kw},
+      {"p_hp_dn_kw", &HouseholdCurtailment::p_hp_dn_kw}};
+  for (const auto& [name, member] : curtailments)
+    c.def_property_readonly(name, [member = member](const PyStepResult& s) {
+      return per_household(s.r.curtailments, member);
+    }, "Deviation from the schedule per household (kW, >= 0).");
+}
+
+void def_grid_arrays(py::class_<PyStepResult>& c) {
+  const std::pair<const char*, const VectorXd& (*)(const StepResult&)> arrays[] = {
+      {"vm_pu_before", [](const StepResult& r) -> const VectorXd& { return r.power_flow_before.vm_pu; }},
+      {"vm_pu_after", [](const StepResult& r) -> const VectorXd& { return r.power_flow_after.vm_pu; }},
+      {"loading_percent_before",
+       [](const StepResult& r) -> const VectorXd& { return r.power_flow_before.loading_percent; }},
+      {"loading_percent_after",
+       [](const StepResult& r) -> const VectorXd& { return r.power_flow_after.loading_percent; }},
+      {"socp_vm_pu", [](const StepResult& r) -> const VectorXd& { return r.coordination.socp_vm_pu; }},
+      {"socp_loading_percent",
+       [](const StepResult& r) -> const VectorXd& { return r.coordination.socp_loading_percent; }}};
+  for (const auto& [name, get] : arrays)
+    c.def_property_readonly(name, [get = get](py::object self) {
+      return view(get(self.cast<const PyStepResult&>().r), self);
+    }, "Per node (case order) or per branch (lines, then transformers); read-only.");
+}
+
+void bind_step_result(py::module_& m) {
+  py::class_<PyStepResult> c(m, "StepResult",
+                             "One real-time step: set-points per household, the grid state at "
+                             "the schedules (before) and at the set-points (after), the solve.");
+  c.def_property_readonly("coordinated", [](const PyStepResult& s) { return s.r.coordinated; })
+      .def_property_readonly("status", [](const PyStepResult& s) { return s.r.coordination.status; },
+                             "SolveStatus of the round the set-points come from (not_run: "
+                             "no coordination).")
+      .def_property_readonly("ipopt_status",
+                             [](const PyStepResult& s) { return s.r.coordination.ipopt_status; })
+      .def_property_readonly("iterations",
+                             [](const PyStepResult& s) { return s.r.coordination.iterations; })
+      .def_property_readonly("objective",
+                             [](const PyStepResult& s) { return s.r.coordination.objective; })
+      .def_property_readonly("relaxation_gap_max_pu",
+                             [](const PyStepResult& s) { return s.r.coordination.relaxation_gap_max_pu; })
+      .def_readonly("before", &PyStepResult::before)
+      .def_readonly("after", &PyStepResult::after)
+      .def_readonly("unmet_limits", &PyStepResult::unmet_limits,
+                    "Soft limits the SOCP could not meet (its slack is active).")
+      .def_readonly("remaining_violations", &PyStepResult::remaining_violations)
+      .def_readonly("rounds", &PyStepResult::rounds)
+      .def_property_readonly("warm_start", [](const PyStepResult& s) { return s.r.warm_start; })
+      .def_property_readonly("power_flow_solves",
+                             [](const PyStepResult& s) { return s.r.power_flow_solves; })
+      .def_property_readonly("structure_builds",
+                             [](const PyStepResult& s) { return s.r.structure_builds; })
+      .def_property_readonly("timings_s", [](const PyStepResult& s) {
+        const StepTimings& t = s.r.timings;
+        py::dict d;
+        d["power_flow_before"] = t.power_flow_before_s;
+        d["model_build"] = t.model_build_s;
+        d["solve"] = t.solve_s;
+        d["recheck"] = t.recheck_s;
+        d["total"] = t.total_s;
+        return d;
+      })
+      .def_property_readonly("solver_point", [](const PyStepResult& s) {
+        return solver_point_dict(s.r.coordination.solver_point);
+      }, "Where the solver stopped (a warm start for a later step of this grid), or None.");
+  def_household_arrays(c);
+  def_grid_arrays(c);
+}
+
+/// The session with the case's `coordination` object, which keyword options override.
+struct BoundSession {
+  StepSession session;
+  nlohmann::json coordination_raw;
+};
+
+void bind_session(py::module_& m) {
+  py::class_<BoundSession> s(m, "StepSession",
+                            "A case bound once and stepped with new inputs: the network, "
+                            "ratings, limits and costs are kept; the model structure is "
+                            "rebuilt only when the device layout changes. One per thread.");
+  s.def(py::init([](const CaseHandle& h, bool warm_start) {
+          BoundSession b{StepSession(h.net, h.case_), h.coordination_raw};
+          b.session.set_warm_start_from_last(warm_start);
+          return b;
+        }),
+        py::arg("case"), py::arg("warm_start") = false,
+        "warm_start=True: each coordinated step starts from the last coordinated step's "
+        "solver point.");
+  s.def(
+      "step",
+      [](BoundSession& self, Eigen::Ref<const VectorXd> p_load_kw,
+         Eigen::Ref<const VectorXd> q_load_kvar, Eigen::Ref<const VectorXd> pv_p_fore_kw,
+         Eigen::Ref<const VectorXd> ev_p_sched_kw, Eigen::Ref<const VectorXd> ev_soc,
+         Eigen::Ref<const VectorXd> hp_p_set_kw, Eigen::Ref<const VectorXd> hp_temp_dev_degc,
+         int t, int t_max, bool control, py::kwargs kwargs) {
+        StepInputs in{p_load_kw,   q_load_kvar, pv_p_fore_kw,     ev_p_sched_kw,
+                      ev_soc,      hp_p_set_kw, hp_temp_dev_degc, StepInfo{t, t_max}};
+        StepOptions opt;
+        opt.control = control;
+        opt.coordination = read_coordination_options(options_json(self.coordination_raw, kwargs));
+        StepResult r;
+        {
+          py::gil_scoped_release release;
+          r = self.session.step(in, opt);
+        }
+        return typed_result(self.session.network(), std::move(r));
+      },
+      py::arg("p_load_kw"), py::arg("q_load_kvar"), py::arg("pv_p_fore_kw"),
+      py::arg("ev_p_sched_kw"), py::arg("ev_soc"), py::arg("hp_p_set_kw"),
+      py::arg("hp_temp_dev_degc"), py::arg("t"), py::arg("t_max"), py::arg("control") = true,
+      "One step on per-household arrays (household order; kW, kvar, degC). Keyword options "
+      "override the case's `coordination` object, as for run_step. control=False: never coordinate. Keyword options as for run_step.");
+  s.def_property_readonly("structure_builds",
+                          [](const BoundSession& self) { return self.session.structure_builds(); },
+                          "Model structures built over the session's life.");
+  s.def_property_readonly("n_households", [](const BoundSession& self) {
+    return self.session.current_case().households.size();
+  });
+}
+
+}  // namespace
+
+void bind_step_session(py::module_& m) {
+  bind_enums(m);
+  bind_parts(m);
+  bind_step_result(m);
+  bind_session(m);
+}
