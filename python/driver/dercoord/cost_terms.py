@@ -7,11 +7,14 @@ from __future__ import annotations
 
 from dercoord import _core
 
-C_LOSS_EUR_PER_MWH = 32.0
-C_PV_EUR_PER_MWH = 200.0
+_DEFAULTS = _core.cost_defaults()
+#: The case's defaults (EUR/MWh), read from the core.
+C_LOSS_EUR_PER_MWH = _DEFAULTS["c_loss"]
+C_PV_EUR_PER_MWH = _DEFAULTS["c_pv"]
 
 
-def cost_ev(soc: float, t: int, t_max: int = 96, c0: float = 1440.0) -> float:
+def cost_ev(soc: float, t: int, t_max: int = _DEFAULTS["t_max"],
+            c0: float = _DEFAULTS["c0_ev"]) -> float:
     """EV curtailment cost ``c0 (1 - soc) / (t_max - t + 1)`` (EUR/MWh).
 
     ``soc`` is clipped to [0, 1]; the denominator is kept >= 1 (a step at or after departure
@@ -23,8 +26,9 @@ def cost_ev(soc: float, t: int, t_max: int = 96, c0: float = 1440.0) -> float:
     return _core.cost_ev(soc, t, t_max, c0)
 
 
-def cost_hp(temp_dev_degc: float, band_degc: float = 5.0, c_min: float = 10.0,
-            slope: float = 150.0) -> tuple[float, float]:
+def cost_hp(temp_dev_degc: float, band_degc: float = _DEFAULTS["hp_temp_band_degc"],
+            c_min: float = _DEFAULTS["c_hp_min"],
+            slope: float = _DEFAULTS["c_hp_slope"]) -> tuple[float, float]:
     """HP regulation costs ``(up, dn)`` (EUR/MWh).
 
     ``up = max(c_min, slope dT)``, ``dn = max(c_min, -slope dT)`` with the normalised tank

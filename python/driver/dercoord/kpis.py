@@ -8,13 +8,21 @@ from __future__ import annotations
 import numpy as np
 
 from dercoord.devices import ENERGY_TOL_KWH
-from dercoord.loop import LOADING_TOL_PERCENT, VOLTAGE_TOL_PU, LoopResult, _non_slack
+from dercoord import _core
+from dercoord.loop import LoopResult
+from dercoord.scan import non_slack
+
+#: Violations below the core's re-check tolerances are the solver's tolerance, not a grid
+#: problem (the same rule as the step's after-state).
+_TOLERANCES = _core.coordination_option_defaults()
+VOLTAGE_TOL_PU = _TOLERANCES["recheck_tol_vm_pu"]
+LOADING_TOL_PERCENT = _TOLERANCES["recheck_tol_loading_percent"]
 
 
 def grid_kpis(run: LoopResult) -> dict:
     """Violations and extremes of the implemented grid state over the window."""
     limits = run.scenario.case.handle.limits
-    vm = run.vm_pu[:, _non_slack(run.scenario)]
+    vm = run.vm_pu[:, non_slack(run.scenario.case)]
     loading = run.loading_percent
     under = (vm < limits["v_min_pu"] - VOLTAGE_TOL_PU).any(axis=1)
     over = (vm > limits["v_max_pu"] + VOLTAGE_TOL_PU).any(axis=1)
@@ -85,7 +93,7 @@ def coordination_kpis(run: LoopResult) -> dict:
         out.update({
             "time_per_coordinated_step_s_mean": float(sub["time_step_s"].mean()),
             "time_solve_s_mean": float(sub["time_solve_s"].mean()),
-            "time_case_json_s_mean": float(sub["time_case_json_s"].mean()),
+            "time_outside_solve_s_mean": float((sub["time_step_s"] - sub["time_solve_s"]).mean()),
             "relaxation_gap_max_pu": float(sub["relaxation_gap_max_pu"].max()),
             "relaxation_gap_median_pu": float(sub["relaxation_gap_max_pu"].median()),
             "recheck_rounds_max": int(sub["rounds"].max()),

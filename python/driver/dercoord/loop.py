@@ -1,20 +1,21 @@
-"""The closed loop of the case study (model.md section 7) and the year scan that picks its day.
+"""The closed loop of the case study (model.md section 7).
 
 Each step of a window: forecast (base load, PV) and schedules (EV from its remaining energy, heat
-pump from its profile plus catch-up) -> power flow -> if a limit is violated, coordination
-(``dercoord._core.run_step`` on the step's case) -> implement the set-points -> power flow of
-what was implemented (the reported grid state) -> update EV energy and tank temperatures.
+pump from its profile plus catch-up) -> ``StepSession.step`` (power flow; if a limit is
+violated, coordination and its re-check rounds) -> implement the set-points (the grid state of
+what was implemented is the session's last power flow) -> update EV energy and tank
+temperatures.
 
-Steps without a violation cost one power flow (numpy injections, no JSON). A coordinated step
-builds its case as JSON (about 2 ms on a 120-household grid), so no extra binding is needed.
-Each coordinated step starts its solve from the solver point of the last coordinated step
-(``LoopOptions.warm_start``; the step's ``warm_start`` column says whether it was used).
-Every step is recorded, whatever its status.
+The case is bound once per window (``dercoord._core.StepSession``): a step passes only arrays
+in household order, no JSON, no network rebuild; the coordination model's structure is rebuilt
+only when the device layout changes. A step without a violation costs one power flow, a
+coordinated one R + 1 for R solves (each followed by its re-check). Each coordinated step starts
+its solve from the solver point of the last coordinated step (``LoopOptions.warm_start``; the
+step's ``warm_start`` column says whether it was used). Every step is recorded, whatever its
+status. The year scan and the choice of the window are in ``dercoord.scan``.
 """
 from __future__ import annotations
 
-import json
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -24,109 +25,13 @@ import pandas as pd
 from dercoord import _core
 from dercoord.devices import EvFleet, TankFleet
 from dercoord.errors import Error
-from dercoord.scan import YearScan, _day_table
-from dercoord.scenario import (STEPS_PER_DAY, Scenario, ev_sessions, uncontrolled_ev_kw,
-                               uncontrolled_injections)
+from dercoord.scan import Window, window_of_day, worst_winter_window, year_scan  # noqa: F401
+from dercoord.scenario import Scenario, ev_rng, ev_sessions
 
-#: Violations below these are the solver's tolerance, not a grid problem (as the C++ re-check).
-VOLTAGE_TOL_PU = 1e-6
-LOADING_TOL_PERCENT = 1e-4
 #: Options of a second coordination when the first one's set-points still violate a limit in
 #: the power flow (its re-check rounds ran out): more rounds, wider tightening per round.
 RETRY_COORDINATION_OPTIONS = {"max_recheck_rounds": 8, "tighten_margin_vm_pu": 1e-3,
                               "tighten_margin_loading_percent": 0.5}
-#: Winter months for the choice of the day.
-WINTER_MONTHS = (12, 1, 2)
-
-
-@dataclass
-class Window:
-    """Steps [start_step, start_step + n_steps) of the profile year; EV days start at its start."""
-
-    start_step: int
-    n_steps: int = STEPS_PER_DAY
-
-    @property
-    def rows(self) -> slice:
-        return slice(self.start_step, self.start_step + self.n_steps)
-
-    def start_hour(self, step_h: float) -> float:
-        return (self.start_step * step_h) % 24.0
-
-
-# ----------------------------------------------------------------------------------- year scan
-
-
-def year_scan(scenario: Scenario, start_hour: float = 8.0) -> tuple[YearScan, np.ndarray]:
-    """Uncontrolled power flow over the whole year at 100 % penetration, in one batched call.
-
-    EVs charge uncontrolled in day-windows starting at ``start_hour`` (one session each). Days are
-    ranked over those day-windows (08:00 to 08:00 by default) so that a night is not split.
-    Returns the scan and the EV power used (steps x households).
-    """
-    started = time.perf_counter()
-    step_h = scenario.params.step_h
-    first = int(round(start_hour / step_h))
-    ev_kw = np.zeros_like(scenario.base_p_kw)
-    sessions = ev_sessions(scenario.params, scenario.n_households, scenario.n_steps - first,
-                           start_hour, _ev_rng(scenario))
-    ev_kw[first:] = uncontrolled_ev_kw(sessions, scenario.n_steps - first, step_h)
-    p_kw, q_kvar = uncontrolled_injections(scenario, slice(None), ev_kw)
-    solved = time.perf_counter()
-    batch = scenario.case.handle.power_flow_batch(p_kw, q_kvar)
-    seconds_pf = time.perf_counter() - solved
-    steps = _scan_steps(scenario, batch)
-    shifted = steps.copy()
-    shifted.index = steps.index - pd.Timedelta(hours=start_hour)
-    days = _day_table(shifted)
-    handle = scenario.case.handle
-    scan = YearScan(scenario.grid, handle.n_nodes, handle.n_lines + handle.n_transformers,
-                    steps, days, seconds_pf, time.perf_counter() - started)
-    return scan, ev_kw
-
-
-def _scan_steps(scenario: Scenario, batch) -> pd.DataFrame:
-    limits = scenario.case.handle.limits
-    vm = np.asarray(batch.vm_pu)[:, _non_slack(scenario)]
-    loading = np.asarray(batch.loading_percent)
-    n_violations = ((vm < limits["v_min_pu"]).sum(axis=1) + (vm > limits["v_max_pu"]).sum(axis=1)
-                    + (loading > limits["loading_max_percent"]).sum(axis=1))
-    return pd.DataFrame({
-        "min_vm_pu": vm.min(axis=1), "max_vm_pu": vm.max(axis=1),
-        "max_loading_percent": loading.max(axis=1),
-        "losses_kw": np.asarray(batch.losses_kw), "n_violations": n_violations,
-        "converged": np.array([s == "converged" for s in batch.status]),
-    }, index=scenario.time_index)
-
-
-def worst_winter_window(scan: YearScan, scenario: Scenario, start_hour: float = 8.0,
-                        months: tuple[int, ...] = WINTER_MONTHS) -> Window:
-    """The 96-step window from ``start_hour`` of the winter day with the highest score."""
-    days = scan.days[scan.days.index.month.isin(months)]
-    last_start = scenario.time_index[-1] - pd.Timedelta(hours=24) + pd.Timedelta(
-        hours=scenario.params.step_h)
-    days = days[days.index + pd.Timedelta(hours=start_hour) <= last_start]
-    day = days["score"].idxmax()
-    return window_of_day(scenario, day, start_hour)
-
-
-def window_of_day(scenario: Scenario, day, start_hour: float = 8.0,
-                  n_steps: int = STEPS_PER_DAY) -> Window:
-    """The window of ``n_steps`` starting at ``start_hour`` on ``day`` (date or 'YYYY-MM-DD')."""
-    stamp = pd.Timestamp(day).normalize() + pd.Timedelta(hours=start_hour)
-    start = int(scenario.time_index.get_loc(stamp))
-    if start + n_steps > scenario.n_steps:
-        raise Error(f"window {stamp} + {n_steps} steps runs past the profile year")
-    return Window(start, n_steps)
-
-
-def _ev_rng(scenario: Scenario) -> np.random.Generator:
-    return np.random.default_rng([scenario.params.seed, 1])
-
-
-def _non_slack(scenario: Scenario) -> np.ndarray:
-    handle = scenario.case.handle
-    return np.asarray(handle.node_ids) != scenario.case.data["slack"]["node"]
 
 
 # ----------------------------------------------------------------------------------- the loop
@@ -135,22 +40,11 @@ def _non_slack(scenario: Scenario) -> np.ndarray:
 @dataclass
 class LoopOptions:
     control: bool = True
-    coordination: dict = field(default_factory=dict)   # keyword options of run_step
+    coordination: dict = field(default_factory=dict)   # keyword options of StepSession.step
     progress: bool = True
     #: Start each coordination solve from the previous coordinated step's solver point (same
     #: optimum to the solver's tolerance, a fraction of the iterations; docs/coordination.md).
     warm_start: bool = True
-
-
-class _WarmStart:
-    """The solver point the next coordinated step starts from (None: cold start)."""
-
-    def __init__(self, enabled: bool):
-        self.enabled, self.point = enabled, None
-
-    def keep(self, step: dict) -> None:
-        if self.enabled and step.get("solver_point") is not None:
-            self.point = step["solver_point"]
 
 
 @dataclass
@@ -190,100 +84,122 @@ def run_window(scenario: Scenario, window: Window, options: LoopOptions | None =
     started = time.perf_counter()
     params = scenario.params
     sessions = ev_sessions(params, scenario.n_households, window.n_steps,
-                           window.start_hour(params.step_h), _ev_rng(scenario))
+                           window.start_hour(params.step_h), ev_rng(scenario))
     ev = EvFleet(sessions, params.step_h)
     tanks = TankFleet(scenario.hp_p_max_kw, scenario.tank_volume_l, params.hp_cop, params.step_h)
     recorder = _Recorder(scenario, window)
-    warm = _WarmStart(options.warm_start)
+    session = _core.StepSession(scenario.case.handle, warm_start=options.warm_start)
     label = f"{scenario.grid} {'controlled' if options.control else 'uncontrolled'}"
     for k in tqdm(range(window.n_steps), desc=label, unit="step", disable=not options.progress,
                   leave=False):
-        _one_step(scenario, window, k, ev, tanks, options, recorder, warm)
+        _one_step(scenario, window, k, ev, tanks, options, recorder, session)
     return recorder.result(ev, tanks, options.control, time.perf_counter() - started)
 
 
 def _one_step(scenario: Scenario, window: Window, k: int, ev: EvFleet, tanks: TankFleet,
-              options: LoopOptions, recorder: "_Recorder", warm: _WarmStart) -> None:
+              options: LoopOptions, recorder: "_Recorder", session) -> None:
     step_started = time.perf_counter()
-    row = window.start_step + k
-    plan = _step_plan(scenario, row, k, ev, tanks)
-    pf_schedule = _power_flow(scenario, plan, _schedule_setpoints(scenario, plan))
-    outcome = {"coordinated": False, "status": "not_needed"}
-    setpoints = _schedule_setpoints(scenario, plan)
-    if options.control and (pf_schedule["n_violations"] > 0 or not pf_schedule["converged"]):
-        outcome, setpoints = _coordinate(scenario, plan, options.coordination, setpoints, warm)
-    pf_implemented = _power_flow(scenario, plan, setpoints)
-    if outcome["coordinated"] and pf_implemented["n_violations"] != 0:
-        outcome, setpoints, pf_implemented = _retry_coordination(scenario, plan, options,
-                                                                 outcome, setpoints,
-                                                                 pf_implemented, warm)
+    plan = _step_plan(scenario, window.start_step + k, k, ev, tanks)
+    result, outcome = _step(session, plan, options.coordination, options.control)
+    if result.coordinated and _n_violations(result.after) != 0:
+        result, outcome = _retry_coordination(session, plan, options, result, outcome)
+    setpoints = _setpoints_of_step(result)
     ev.apply(k, setpoints["ev_p_kw"])
     tanks.apply(setpoints["hp_p_kw"], plan["hp_p_profile_kw"])
     outcome["time_step_s"] = time.perf_counter() - step_started
-    recorder.add(k, plan, setpoints, pf_schedule, pf_implemented, outcome)
+    recorder.add(k, plan, setpoints, result, outcome)
 
 
 def _step_plan(scenario: Scenario, row: int, k: int, ev: EvFleet, tanks: TankFleet) -> dict:
-    """Forecasts, schedules and states of every household for step ``k`` of the window."""
+    """Forecasts, schedules and states of every household for step ``k`` of the window, each
+    within its device's rating (a forecast above an inverter's rating is what it can give)."""
     d = ev.day_of_step(k)
     day_start = int(ev.sessions.day_start_step[d])
     day_end = int(ev.sessions.departure_step[d].max())
     profile_kw = scenario.hp_p_profile_kw[row]
+    ratings = scenario.ratings
     return {
         "p_load_kw": scenario.base_p_kw[row], "q_load_kvar": scenario.base_q_kvar[row],
-        "pv_p_fore_kw": scenario.pv_p_fore_kw[row],
-        "ev_p_sched_kw": ev.schedule_kw(k), "ev_soc": ev.soc(k),
+        "pv_p_fore_kw": np.minimum(scenario.pv_p_fore_kw[row], ratings["pv_s_kva"]),
+        "ev_p_sched_kw": np.minimum(ev.schedule_kw(k), ratings["ev_s_kva"]),
+        "ev_soc": np.clip(ev.soc(k), 0.0, 1.0),
         "hp_p_profile_kw": profile_kw,
-        "hp_p_sched_kw": np.minimum(tanks.schedule_kw(profile_kw), scenario.hp_p_max_kw),
+        "hp_p_sched_kw": np.clip(tanks.schedule_kw(profile_kw), 0.0, ratings["hp_p_max_kw"]),
         "hp_temp_dev_degc": tanks.temp_dev_degc.copy(),
         "t": k - day_start + 1, "t_max": day_end - day_start,
     }
 
 
-def _schedule_setpoints(scenario: Scenario, plan: dict) -> dict:
-    tan_hp = math.tan(math.acos(scenario.params.hp_pf))
-    zeros = np.zeros(scenario.n_households)
-    return {"pv_p_kw": plan["pv_p_fore_kw"].copy(), "pv_q_kvar": zeros.copy(),
-            "ev_p_kw": plan["ev_p_sched_kw"].copy(), "ev_q_kvar": zeros.copy(),
-            "hp_p_kw": plan["hp_p_sched_kw"].copy(),
-            "hp_q_kvar": plan["hp_p_sched_kw"] * tan_hp}
-
-
-def _power_flow(scenario: Scenario, plan: dict, setpoints: dict) -> dict:
-    """Power flow of one step at given set-points, and its check against the case's limits."""
-    p_kw = setpoints["pv_p_kw"] - plan["p_load_kw"] - setpoints["ev_p_kw"] - setpoints["hp_p_kw"]
-    q_kvar = (setpoints["pv_q_kvar"] + setpoints["ev_q_kvar"] - setpoints["hp_q_kvar"]
-              - plan["q_load_kvar"])
-    handle = scenario.case.handle
+def _step(session, plan: dict, options: dict, control: bool = True):
+    """One step of the session on the plan: (typed step result, the step table's columns).
+    A step the coordination refuses (e.g. a meshed grid) is recorded with its reason as the
+    status, and the schedules stand; inputs the case refuses raise."""
     started = time.perf_counter()
-    result = handle.power_flow(scenario.node_matrix(p_kw), scenario.node_matrix(q_kvar))
-    seconds = time.perf_counter() - started
-    vm = np.array(result.vm_pu)
-    loading = np.array(result.loading_percent)
-    return {"converged": bool(result.converged), "status": result.status, "vm_pu": vm,
-            "loading_percent": loading, "losses_kw": float(result.losses_kw),
-            "seconds": seconds, **_limit_check(scenario, vm, loading, bool(result.converged))}
+    inputs = {"p_load_kw": plan["p_load_kw"], "q_load_kvar": plan["q_load_kvar"],
+              "pv_p_fore_kw": plan["pv_p_fore_kw"], "ev_p_sched_kw": plan["ev_p_sched_kw"],
+              "ev_soc": plan["ev_soc"], "hp_p_set_kw": plan["hp_p_sched_kw"],
+              "hp_temp_dev_degc": plan["hp_temp_dev_degc"], "t": int(plan["t"]),
+              "t_max": int(plan["t_max"])}
+    try:
+        result = session.step(**inputs, control=control, **options)
+    except (Error, _core.Error, RuntimeError, ValueError) as exc:
+        result = session.step(**inputs, control=False)
+        return result, {"coordinated": False, "status": f"error: {exc}",
+                        "time_coordination_s": time.perf_counter() - started}
+    counts = {"power_flow_solves": result.power_flow_solves,
+              "structure_builds": result.structure_builds}
+    if not result.coordinated:
+        return result, {"coordinated": False, "status": "not_needed", **counts}
+    return result, {
+        "coordinated": True, "status": result.status.name,
+        "ipopt_status": result.ipopt_status, "iterations": result.iterations,
+        "rounds": len(result.rounds), "warm_start": result.warm_start,
+        "relaxation_gap_max_pu": result.relaxation_gap_max_pu,
+        "unmet_limits": len(result.unmet_limits),
+        "objective_eur_per_h": result.objective.total_eur_per_h,
+        "time_solve_s": result.timings_s["solve"],
+        "time_coordination_s": time.perf_counter() - started, **counts,
+        "socp": {"socp_vm_pu": np.asarray(result.socp_vm_pu),
+                 "socp_loading_percent": np.asarray(result.socp_loading_percent)},
+    }
 
 
-def _limit_check(scenario: Scenario, vm_pu: np.ndarray, loading_percent: np.ndarray,
-                 converged: bool) -> dict:
-    limits = scenario.case.handle.limits
-    vm = vm_pu[_non_slack(scenario)]
-    if not converged:
-        return {"n_violations": -1, "min_vm_pu": math.nan, "max_vm_pu": math.nan,
-                "max_loading_percent": math.nan}
-    n = (int((vm < limits["v_min_pu"] - VOLTAGE_TOL_PU).sum())
-         + int((vm > limits["v_max_pu"] + VOLTAGE_TOL_PU).sum())
-         + int((loading_percent > limits["loading_max_percent"] + LOADING_TOL_PERCENT).sum()))
-    return {"n_violations": n, "min_vm_pu": float(vm.min()), "max_vm_pu": float(vm.max()),
-            "max_loading_percent": float(loading_percent.max())}
+def _n_violations(state) -> int:
+    """Violations of a grid state; -1 when its power flow did not converge."""
+    if state.status != _core.PowerFlowStatus.converged:
+        return -1
+    return len(state.violations)
 
 
-# ------------------------------------------------------------------------------ coordination
+def _retry_coordination(session, plan: dict, options: LoopOptions, result, outcome: dict):
+    """Coordinate again with RETRY_COORDINATION_OPTIONS; keep whichever result violates less
+    (the step's ``retried`` column says it happened, ``status`` which one was kept)."""
+    retry_options = {**options.coordination, **RETRY_COORDINATION_OPTIONS}
+    second, second_outcome = _step(session, plan, retry_options)
+    first_n, second_n = _n_violations(result.after), _n_violations(second.after)
+    first_time = outcome.get("time_coordination_s", 0.0)
+    for count in ("power_flow_solves", "structure_builds"):
+        second_outcome[count] = second_outcome.get(count, 0) + outcome.get(count, 0)
+        outcome[count] = second_outcome[count]
+    if second.coordinated and 0 <= second_n < first_n or (first_n < 0 <= second_n):
+        second_outcome["retried"] = True
+        second_outcome["time_coordination_s"] = (first_time
+                                                 + second_outcome.get("time_coordination_s", 0.0))
+        return second, second_outcome
+    outcome["retried"] = True
+    outcome["status"] = f"{outcome['status']} (retry did not help)"
+    return result, outcome
+
+
+def _setpoints_of_step(result) -> dict:
+    return {"pv_p_kw": result.p_pv_kw, "pv_q_kvar": result.q_pv_kvar,
+            "ev_p_kw": result.p_ev_kw, "ev_q_kvar": result.q_ev_kvar,
+            "hp_p_kw": result.p_hp_kw, "hp_q_kvar": result.q_hp_kvar}
 
 
 def step_case_dict(scenario: Scenario, plan: dict) -> dict:
-    """The case of one step: the scenario's case with this step's forecasts, schedules, states."""
+    """The case of one step as a case dict (an export: a file ``dercoord_cli`` can replay):
+    the scenario's case with this step's forecasts, schedules and states."""
     data = dict(scenario.case.data)
     households = []
     for j, household in enumerate(data["households"]):
@@ -299,84 +215,27 @@ def _household_of_step(household: dict, plan: dict, j: int) -> dict:
     out["p_load_kw"] = float(plan["p_load_kw"][j])
     out["q_load_kvar"] = float(plan["q_load_kvar"][j])
     pv, ev, hp = dict(household["pv"]), dict(household["ev"]), dict(household["hp"])
-    pv["p_fore_kw"] = min(float(plan["pv_p_fore_kw"][j]), pv["s_kva"])
-    ev["p_sched_kw"] = min(float(plan["ev_p_sched_kw"][j]), ev["s_kva"])
-    ev["soc"] = min(1.0, max(0.0, float(plan["ev_soc"][j])))
-    hp["p_set_kw"] = min(max(0.0, float(plan["hp_p_sched_kw"][j])), hp["p_max_kw"])
+    pv["p_fore_kw"] = float(plan["pv_p_fore_kw"][j])
+    ev["p_sched_kw"] = float(plan["ev_p_sched_kw"][j])
+    ev["soc"] = float(plan["ev_soc"][j])
+    hp["p_set_kw"] = float(plan["hp_p_sched_kw"][j])
     hp["temp_dev_degc"] = float(plan["hp_temp_dev_degc"][j])
     out.update(pv=pv, ev=ev, hp=hp)
     return out
 
 
-def _retry_coordination(scenario: Scenario, plan: dict, options: LoopOptions, outcome: dict,
-                        setpoints: dict, pf_implemented: dict,
-                        warm: _WarmStart) -> tuple[dict, dict, dict]:
-    """Coordinate again with RETRY_COORDINATION_OPTIONS; keep whichever result violates less
-    (the step's ``retried`` column says it happened, ``status`` which one was kept)."""
-    retry_options = {**options.coordination, **RETRY_COORDINATION_OPTIONS}
-    second, second_setpoints = _coordinate(scenario, plan, retry_options, setpoints, warm)
-    second_pf = _power_flow(scenario, plan, second_setpoints)
-    first_time = outcome.get("time_coordination_s", 0.0)
-    if second["coordinated"] and 0 <= second_pf["n_violations"] < pf_implemented["n_violations"] \
-            or (pf_implemented["n_violations"] < 0 <= second_pf["n_violations"]):
-        second["retried"] = True
-        second["time_coordination_s"] = first_time + second.get("time_coordination_s", 0.0)
-        return second, second_setpoints, second_pf
-    outcome["retried"] = True
-    outcome["status"] = f"{outcome['status']} (retry did not help)"
-    return outcome, setpoints, pf_implemented
-
-
-def _coordinate(scenario: Scenario, plan: dict, options: dict, schedule: dict,
-                warm: _WarmStart) -> tuple[dict, dict]:
-    """run_step on the step's case; on failure the schedules stand and the status says why."""
-    started = time.perf_counter()
-    try:
-        handle = _core.CaseHandle.from_json(json.dumps(step_case_dict(scenario, plan)))
-        seconds_case = time.perf_counter() - started
-        step = _core.run_step(handle, warm_start=warm.point, **options)
-        warm.keep(step)
-    except (Error, _core.Error, RuntimeError, ValueError) as exc:
-        return {"coordinated": False, "status": f"error: {exc}",
-                "time_coordination_s": time.perf_counter() - started}, schedule
-    setpoints = _setpoints_of_step(scenario, step)
-    outcome = {
-        "coordinated": bool(step["coordinated"]), "status": str(step["status"]),
-        "ipopt_status": step.get("ipopt_status"), "iterations": step.get("iterations"),
-        "rounds": len(step.get("rounds", [])),
-        "warm_start": str(step.get("warm_start", "none")),
-        "relaxation_gap_max_pu": step.get("relaxation_gap_max_pu"),
-        "unmet_limits": len(step.get("unmet_limits", [])),
-        "objective_eur_per_h": _objective_total(step.get("objective_eur_per_h")),
-        "time_case_json_s": seconds_case,
-        "time_solve_s": step.get("timings_s", {}).get("solve"),
-        "time_coordination_s": time.perf_counter() - started,
-        "socp": {"socp_vm_pu": np.asarray(step["socp_vm_pu"]),
-                 "socp_loading_percent": np.asarray(step["socp_loading_percent"])},
-    }
-    return outcome, setpoints
-
-
-def _objective_total(objective):
-    if isinstance(objective, dict):
-        return float(objective.get("total", sum(v for v in objective.values()
-                                                if isinstance(v, (int, float)))))
-    return objective
-
-
-def _setpoints_of_step(scenario: Scenario, step: dict) -> dict:
-    by_id = step["households"]
-    names = {"pv_p_kw": "p_pv_kw", "pv_q_kvar": "q_pv_kvar", "ev_p_kw": "p_ev_kw",
-             "ev_q_kvar": "q_ev_kvar", "hp_p_kw": "p_hp_kw", "hp_q_kvar": "q_hp_kvar"}
-    out = {}
-    for mine, theirs in names.items():
-        out[mine] = np.array([float(by_id[int(i)][theirs]) for i in scenario.household_ids])
-    for name in ("pv_p_kw", "ev_p_kw", "hp_p_kw"):
-        out[name] = np.maximum(out[name], 0.0)
-    return out
-
-
 # --------------------------------------------------------------------------------- recording
+
+
+def _state_row(state) -> dict:
+    """The step table's columns of one grid state (NaN extremes when it did not converge)."""
+    converged = state.status == _core.PowerFlowStatus.converged
+    nan = float("nan")
+    return {"status": state.status.name, "n_violations": _n_violations(state),
+            "min_vm_pu": state.vm_min_pu if converged else nan,
+            "max_vm_pu": state.vm_max_pu if converged else nan,
+            "max_loading_percent": state.loading_max_percent if converged else nan,
+            "losses_kw": state.losses_kw if converged else nan}
 
 
 class _Recorder:
@@ -392,22 +251,21 @@ class _Recorder:
         self.rows: list[dict] = []
         self.socp: dict = {}
 
-    def add(self, k: int, plan: dict, setpoints: dict, before: dict, after: dict,
-            outcome: dict) -> None:
+    def add(self, k: int, plan: dict, setpoints: dict, result, outcome: dict) -> None:
         for name in _HOUSEHOLD_FIELDS:
             self.households[name][k] = plan[name] if name in plan else setpoints[name]
-        self.vm_schedule[k], self.vm[k] = before["vm_pu"], after["vm_pu"]
-        self.loading_schedule[k], self.loading[k] = before["loading_percent"], after["loading_percent"]
+        self.vm_schedule[k], self.vm[k] = result.vm_pu_before, result.vm_pu_after
+        self.loading_schedule[k] = result.loading_percent_before
+        self.loading[k] = result.loading_percent_after
         socp = outcome.pop("socp", None)
         if socp is not None:
-            self.socp[k] = {**socp, "vm_pu": after["vm_pu"],
-                            "loading_percent": after["loading_percent"]}
+            self.socp[k] = {**socp, "vm_pu": self.vm[k].copy(),
+                            "loading_percent": self.loading[k].copy()}
         row = {"step": k, "t": plan["t"], **outcome}
-        for prefix, pf in (("schedule", before), ("implemented", after)):
-            for key in ("status", "n_violations", "min_vm_pu", "max_vm_pu",
-                        "max_loading_percent", "losses_kw"):
-                row[f"{prefix}_{key}"] = pf[key]
-        row["time_power_flow_s"] = before["seconds"] + after["seconds"]
+        for prefix, state in (("schedule", result.before), ("implemented", result.after)):
+            row.update({f"{prefix}_{key}": value for key, value in _state_row(state).items()})
+        timings = result.timings_s
+        row["time_power_flow_s"] = timings["power_flow_before"] + timings["recheck"]
         self.rows.append(row)
 
     def result(self, ev: EvFleet, tanks: TankFleet, controlled: bool,

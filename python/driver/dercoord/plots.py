@@ -10,7 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dercoord.loop import LoopResult, _non_slack
+from dercoord.loop import LoopResult
+from dercoord.scan import non_slack
 
 CLOCK_HOUR_LABEL = "hour of the day (24 and above: the next day)"
 
@@ -121,7 +122,7 @@ def _cdf(ax, values: np.ndarray, label: str) -> None:
 
 def voltage_cdf(uncontrolled: LoopResult, controlled: LoopResult):
     plt = _pyplot()
-    keep = _non_slack(controlled.scenario)
+    keep = non_slack(controlled.scenario.case)
     fig, ax = plt.subplots(figsize=(7, 4))
     _cdf(ax, uncontrolled.vm_pu[:, keep], "without coordination")
     _cdf(ax, controlled.vm_pu[:, keep], "with coordination")
@@ -164,7 +165,7 @@ def slot_before_after(run: LoopResult):
     if k is None:
         return None
     plt = _pyplot()
-    keep = _non_slack(run.scenario)
+    keep = non_slack(run.scenario.case)
     hh = run.households
     fig, axes = plt.subplots(3, 1, figsize=(10, 9))
     axes[0].plot(run.vm_pu_schedule[k, keep], "o-", ms=3, label="before (schedules)")
@@ -242,7 +243,7 @@ def socp_vs_power_flow(run: LoopResult):
         return None
     plt = _pyplot()
     slot = run.socp[k]
-    keep = _non_slack(run.scenario)
+    keep = non_slack(run.scenario.case)
     fig, (ax_v, ax_l) = plt.subplots(2, 1, figsize=(10, 7))
     ax_v.plot(slot["socp_vm_pu"][keep], "o", ms=4, label="SOCP")
     ax_v.plot(slot["vm_pu"][keep], "x", ms=4, label="power flow")

@@ -14,10 +14,28 @@ import pandas as pd
 
 from dercoord.case import Case
 from dercoord.importers.pandapower import from_pandapower
+from dercoord.errors import Error
 from dercoord.importers.simbench import absolute_profiles, load_simbench, profile_injections
+from dercoord.scenario import (STEPS_PER_DAY, Scenario, ev_rng, ev_sessions, uncontrolled_ev_kw,
+                               uncontrolled_injections)
 
-#: Quarter-hours per day in the profiles.
-STEPS_PER_DAY = 96
+#: Winter months for the choice of the day.
+WINTER_MONTHS = (12, 1, 2)
+
+
+@dataclass
+class Window:
+    """Steps [start_step, start_step + n_steps) of the profile year; EV days start at its start."""
+
+    start_step: int
+    n_steps: int = STEPS_PER_DAY
+
+    @property
+    def rows(self) -> slice:
+        return slice(self.start_step, self.start_step + self.n_steps)
+
+    def start_hour(self, step_h: float) -> float:
+        return (self.start_step * step_h) % 24.0
 
 
 @dataclass
@@ -57,7 +75,8 @@ def scan_year(grid: str = "1-LV-rural3--2-sw", *, v_min_pu: float = 0.9, v_max_p
     solved = time.perf_counter()
     batch = case.handle.power_flow_batch(p_kw, q_kvar)
     seconds_pf = time.perf_counter() - solved
-    steps = _step_table(batch, case, profiles, v_min_pu, v_max_pu, loading_max_percent)
+    steps = _step_table(batch, non_slack(case), case.handle.limits,
+                        _time_index(profiles, batch.vm_pu.shape[0]))
     return YearScan(grid, case.handle.n_nodes, case.handle.n_lines + case.handle.n_transformers,
                     steps, _day_table(steps), seconds_pf, time.perf_counter() - started)
 
@@ -69,13 +88,19 @@ def _time_index(profiles: dict, n_steps: int) -> pd.DatetimeIndex:
     return pd.date_range("2016-01-01", periods=n_steps, freq="15min")
 
 
-def _step_table(batch, case: Case, profiles: dict, v_min_pu: float, v_max_pu: float,
-                loading_max_percent: float) -> pd.DataFrame:
-    slack = np.flatnonzero(case.handle.node_ids == case.data["slack"]["node"])
-    vm = np.delete(np.asarray(batch.vm_pu), slack, axis=1)
+def non_slack(case: Case) -> np.ndarray:
+    """Mask of the case's nodes that are not the slack (node order of the results)."""
+    return np.asarray(case.handle.node_ids) != case.data["slack"]["node"]
+
+
+def _step_table(batch, non_slack_nodes: np.ndarray, limits: dict,
+                index: pd.DatetimeIndex) -> pd.DataFrame:
+    """Per step of a batched power flow: extremes over non-slack nodes and every violation of
+    the limits (as the step's trigger counts them: no tolerance)."""
+    vm = np.asarray(batch.vm_pu)[:, non_slack_nodes]
     loading = np.asarray(batch.loading_percent)
-    n_violations = ((vm < v_min_pu).sum(axis=1) + (vm > v_max_pu).sum(axis=1)
-                    + (loading > loading_max_percent).sum(axis=1))
+    n_violations = ((vm < limits["v_min_pu"]).sum(axis=1) + (vm > limits["v_max_pu"]).sum(axis=1)
+                    + (loading > limits["loading_max_percent"]).sum(axis=1))
     return pd.DataFrame({
         "min_vm_pu": vm.min(axis=1),
         "max_vm_pu": vm.max(axis=1),
@@ -83,7 +108,7 @@ def _step_table(batch, case: Case, profiles: dict, v_min_pu: float, v_max_pu: fl
         "losses_kw": np.asarray(batch.losses_kw),
         "n_violations": n_violations,
         "converged": np.array([s == "converged" for s in batch.status]),
-    }, index=_time_index(profiles, len(vm)))
+    }, index=index)
 
 
 def _day_table(steps: pd.DataFrame) -> pd.DataFrame:
@@ -97,6 +122,56 @@ def _day_table(steps: pd.DataFrame) -> pd.DataFrame:
     # Score: how many element-steps are violated; ties broken by the worst voltage.
     days["score"] = days["violations"] + (1.0 - days["min_vm_pu"]).clip(lower=0.0)
     return days
+
+
+def year_scan(scenario: Scenario, start_hour: float = 8.0) -> tuple[YearScan, np.ndarray]:
+    """Uncontrolled power flow over the whole year at 100 % penetration, in one batched call.
+
+    EVs charge uncontrolled in day-windows starting at ``start_hour`` (one session each). Days are
+    ranked over those day-windows (08:00 to 08:00 by default) so that a night is not split.
+    Returns the scan and the EV power used (steps x households).
+    """
+    started = time.perf_counter()
+    step_h = scenario.params.step_h
+    first = int(round(start_hour / step_h))
+    ev_kw = np.zeros_like(scenario.base_p_kw)
+    sessions = ev_sessions(scenario.params, scenario.n_households, scenario.n_steps - first,
+                           start_hour, ev_rng(scenario))
+    ev_kw[first:] = uncontrolled_ev_kw(sessions, scenario.n_steps - first, step_h)
+    p_kw, q_kvar = uncontrolled_injections(scenario, slice(None), ev_kw)
+    solved = time.perf_counter()
+    batch = scenario.case.handle.power_flow_batch(p_kw, q_kvar)
+    seconds_pf = time.perf_counter() - solved
+    steps = _step_table(batch, non_slack(scenario.case), scenario.case.handle.limits,
+                        scenario.time_index)
+    shifted = steps.copy()
+    shifted.index = steps.index - pd.Timedelta(hours=start_hour)
+    days = _day_table(shifted)
+    handle = scenario.case.handle
+    scan = YearScan(scenario.grid, handle.n_nodes, handle.n_lines + handle.n_transformers,
+                    steps, days, seconds_pf, time.perf_counter() - started)
+    return scan, ev_kw
+
+
+def worst_winter_window(scan: YearScan, scenario: Scenario, start_hour: float = 8.0,
+                        months: tuple[int, ...] = WINTER_MONTHS) -> Window:
+    """The 96-step window from ``start_hour`` of the winter day with the highest score."""
+    days = scan.days[scan.days.index.month.isin(months)]
+    last_start = scenario.time_index[-1] - pd.Timedelta(hours=24) + pd.Timedelta(
+        hours=scenario.params.step_h)
+    days = days[days.index + pd.Timedelta(hours=start_hour) <= last_start]
+    day = days["score"].idxmax()
+    return window_of_day(scenario, day, start_hour)
+
+
+def window_of_day(scenario: Scenario, day, start_hour: float = 8.0,
+                  n_steps: int = STEPS_PER_DAY) -> Window:
+    """The window of ``n_steps`` starting at ``start_hour`` on ``day`` (date or 'YYYY-MM-DD')."""
+    stamp = pd.Timestamp(day).normalize() + pd.Timedelta(hours=start_hour)
+    start = int(scenario.time_index.get_loc(stamp))
+    if start + n_steps > scenario.n_steps:
+        raise Error(f"window {stamp} + {n_steps} steps runs past the profile year")
+    return Window(start, n_steps)
 
 
 def write_scan(scan: YearScan, out_dir: Path) -> list[Path]:

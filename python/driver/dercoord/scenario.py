@@ -19,6 +19,7 @@ Every parameter is a field of :class:`ScenarioParameters`, the paper's values as
 from __future__ import annotations
 
 import copy
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -98,6 +99,18 @@ class Scenario:
     @property
     def n_steps(self) -> int:
         return len(self.time_index)
+
+    @functools.cached_property
+    def ratings(self) -> dict:
+        """Device ratings per household (H,), as the case holds them: ``pv_s_kva``,
+        ``ev_s_kva`` (kVA), ``hp_p_max_kw`` (kW)."""
+        households = self.case.data["households"]
+
+        def column(device: str, key: str) -> np.ndarray:
+            return np.array([h[device][key] for h in households], float)
+
+        return {"pv_s_kva": column("pv", "s_kva"), "ev_s_kva": column("ev", "s_kva"),
+                "hp_p_max_kw": column("hp", "p_max_kw")}
 
     def node_matrix(self, per_household: np.ndarray) -> np.ndarray:
         """Sum (steps x H) or (H,) household values into (steps x nodes) or (nodes,)."""
@@ -233,6 +246,11 @@ def _add_devices(data: dict, params: ScenarioParameters, hp_p_max_kw: np.ndarray
 
 
 # --------------------------------------------------------------------------------- EV sessions
+
+
+def ev_rng(scenario: Scenario) -> np.random.Generator:
+    """The generator of the EV sessions' draws (the year scan and the closed loop share it)."""
+    return np.random.default_rng([scenario.params.seed, 1])
 
 
 def ev_charge_duration_h(params: ScenarioParameters) -> float:
