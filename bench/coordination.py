@@ -23,6 +23,8 @@ import statistics
 import sys
 import time
 
+import numpy as np
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "tests", "python"))
 
@@ -74,6 +76,37 @@ def runopp_s(code: str, case: dict, repeat: int) -> float | None:
         return None
 
 
+def step_inputs(case: dict) -> dict:
+    """The case's per-household values as StepSession.step's arrays (household order)."""
+    hh = case["households"]
+
+    def column(device: str | None, key: str) -> np.ndarray:
+        return np.array([float((h if device is None else h.get(device, {})).get(key, 0.0))
+                         for h in hh])
+
+    step = case.get("step", {})
+    return {"p_load_kw": column(None, "p_load_kw"), "q_load_kvar": column(None, "q_load_kvar"),
+            "pv_p_fore_kw": column("pv", "p_fore_kw"), "ev_p_sched_kw": column("ev", "p_sched_kw"),
+            "ev_soc": column("ev", "soc"), "hp_p_set_kw": column("hp", "p_set_kw"),
+            "hp_temp_dev_degc": column("hp", "temp_dev_degc"), "t": int(step.get("t", 1)),
+            "t_max": int(step.get("t_max", 96))}
+
+
+def session_step_s(handle, case: dict, repeat: int) -> tuple[float, float]:
+    """Median wall time and solve time of StepSession.step on the same inputs (kept
+    structure, cold solves: what the closed loop pays per coordinated step)."""
+    session = _core.StepSession(handle)
+    inputs = step_inputs(case)
+    session.step(**inputs)  # the first step builds the structure
+    e2e, solve = [], []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        r = session.step(**inputs)
+        e2e.append(time.perf_counter() - t)
+        solve.append(r.timings_s["solve"])
+    return statistics.median(e2e), statistics.median(solve)
+
+
 def bench_grid(code: str, repeat: int, with_runopp: bool) -> dict:
     case = cases.ieee_winter_evening() if code == "ieee-eu-lv" else cases.winter_evening(code)
     handle = _core.CaseHandle.from_json(json.dumps(case))
@@ -84,6 +117,7 @@ def bench_grid(code: str, repeat: int, with_runopp: bool) -> dict:
         e2e_s.append(time.perf_counter() - t)
         solve_s.append(r["timings_s"]["solve"])
         iters = r["iterations"]
+    session_e2e_s, session_solve_s = session_step_s(handle, case, repeat)
     t = time.perf_counter()
     ref = ReferenceSocp(case)
     ref.solve(case, **CLARABEL_DEFAULTS)
@@ -97,6 +131,7 @@ def bench_grid(code: str, repeat: int, with_runopp: bool) -> dict:
         "grid": code, "nodes": handle.n_nodes, "households": handle.n_households,
         "status": r["status"], "rounds": len(r["rounds"]), "iterations": iters,
         "solve_s": statistics.median(solve_s), "e2e_s": statistics.median(e2e_s),
+        "session_e2e_s": session_e2e_s, "session_solve_s": session_solve_s,
         "cvx_first_s": cvx_first, "cvx_dpp_s": statistics.median(cvx_resolve),
         "runopp_s": runopp_s(code, case, repeat) if with_runopp and code != "ieee-eu-lv" else None,
     }
@@ -112,18 +147,27 @@ def main() -> None:
     lines = [f"machine: {describe_machine()}; dercoord {_core.__version__}; Ipopt 3.11 + dercoord LDL' (SuiteSparse; default linear solver); "
              f"repeat {args.repeat}",
              "",
-             "| grid | nodes | hh | Ipopt it | rounds | solve ms | e2e ms | cvx first ms | "
-             "cvx DPP ms | runopp ms | cvx first/e2e | DPP/e2e | 4 s/e2e |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "e2e: run_step (one-off: case handle, structure built per call, result dict); "
+             "session: StepSession.step (structure kept, typed result); 'not solve' is the "
+             "share of the step's wall time outside Ipopt.",
+             "",
+             "| grid | nodes | hh | Ipopt it | rounds | solve ms | e2e ms | not solve | "
+             "session ms | not solve | cvx first ms | cvx DPP ms | runopp ms | cvx first/e2e | "
+             "DPP/e2e | DPP/session | 4 s/e2e |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     print(lines[0])
     for code in args.grids:
         b = bench_grid(code, args.repeat, not args.no_runopp)
         ro = f"{1e3 * b['runopp_s']:.0f}" if b["runopp_s"] else "-"
+        not_solve = 1.0 - b["solve_s"] / b["e2e_s"]
+        session_not_solve = 1.0 - b["session_solve_s"] / b["session_e2e_s"]
         row = (f"| {b['grid']} | {b['nodes']} | {b['households']} | {b['iterations']} | "
                f"{b['rounds']} | {1e3 * b['solve_s']:.1f} | {1e3 * b['e2e_s']:.1f} | "
+               f"{100 * not_solve:.0f} % | {1e3 * b['session_e2e_s']:.1f} | "
+               f"{100 * session_not_solve:.0f} % | "
                f"{1e3 * b['cvx_first_s']:.1f} | {1e3 * b['cvx_dpp_s']:.1f} | {ro} | "
                f"{b['cvx_first_s'] / b['e2e_s']:.2f} | {b['cvx_dpp_s'] / b['e2e_s']:.2f} | "
-               f"{PAPER_OPT_S / b['e2e_s']:.0f} |")
+               f"{b['cvx_dpp_s'] / b['session_e2e_s']:.2f} | {PAPER_OPT_S / b['e2e_s']:.0f} |")
         print(row, flush=True)
         lines.append(row)
     lines.append(f"\nload at the end: {os.getloadavg()[0]:.1f}")

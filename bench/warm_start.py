@@ -12,6 +12,7 @@ Writes the table to bench/results/<host>/<date>-warm-start.md.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import statistics
@@ -28,27 +29,22 @@ PUSHES = [3e-2]
 
 
 def step_pairs(grid: str) -> list[tuple]:
-    """(case handle, previous solver point) of every coordinated step after the first."""
+    """(case handle, previous solver point) of every coordinated step after the first, from
+    the closed-loop day run with cold starts."""
     scenario = build_scenario(grid, ScenarioParameters(seed=0))
     scan, _ = loop.year_scan(scenario)
     window = loop.worst_winter_window(scan, scenario)
-    pairs, previous = [], {"point": None}
-    original = _core.run_step
-
-    def recording(handle, warm_start=None, **options):
-        result = original(handle, **options)
-        if previous["point"] is not None:
-            pairs.append((handle, previous["point"]))
-        if result.get("solver_point") is not None:
-            previous["point"] = result["solver_point"]
-        return result
-
-    loop._core.run_step = recording
-    try:
-        loop.run_window(scenario, window, loop.LoopOptions(control=True, progress=False,
-                                                           warm_start=False))
-    finally:
-        loop._core.run_step = original
+    run = loop.run_window(scenario, window, loop.LoopOptions(control=True, progress=False,
+                                                             warm_start=False))
+    pairs, previous = [], None
+    for _, row in run.steps[run.steps["coordinated"].astype(bool)].iterrows():
+        k = int(row["step"])
+        plan = {name: run.households[name][k] for name in run.households}
+        plan.update(t=int(row["t"]), t_max=int(row["t_max"]))
+        handle = _core.CaseHandle.from_json(json.dumps(loop.step_case_dict(scenario, plan)))
+        if previous is not None:
+            pairs.append((handle, previous))
+        previous = _core.run_step(handle)["solver_point"]
     return pairs
 
 

@@ -46,6 +46,52 @@ void apply_step_inputs(const StepInputs& in, std::vector<Household>& households)
   }
 }
 
+namespace {
+
+void require_shape(const RowMatrixXd& m, Eigen::Index steps, std::size_t households,
+                   const char* name) {
+  if (m.rows() != steps || static_cast<std::size_t>(m.cols()) != households) {
+    throw InputError(std::string("schedule_rows.") + name,
+                     "has shape (" + std::to_string(m.rows()) + ", " + std::to_string(m.cols()) +
+                         "), expected (" + std::to_string(steps) + ", " +
+                         std::to_string(households) + ") (steps x households)");
+  }
+}
+
+}  // namespace
+
+void scheduled_node_injections(const Network& net, const std::vector<Household>& households,
+                               const ScheduleRows& rows, RowMatrixXd& p_kw, RowMatrixXd& q_kvar) {
+  const Eigen::Index steps = rows.p_load_kw.rows();
+  const std::size_t n = households.size();
+  require_shape(rows.p_load_kw, steps, n, "p_load_kw");
+  require_shape(rows.q_load_kvar, steps, n, "q_load_kvar");
+  require_shape(rows.pv_p_fore_kw, steps, n, "pv_p_fore_kw");
+  require_shape(rows.ev_p_sched_kw, steps, n, "ev_p_sched_kw");
+  require_shape(rows.hp_p_set_kw, steps, n, "hp_p_set_kw");
+  std::vector<Index> node_of(n);
+  for (std::size_t k = 0; k < n; ++k)
+    node_of[k] = net.node_position(households[k].node, "households[" + std::to_string(k) + "].node");
+  p_kw = RowMatrixXd::Zero(steps, net.n_nodes());
+  q_kvar = RowMatrixXd::Zero(steps, net.n_nodes());
+  std::vector<Household> at_step = households;
+  for (Eigen::Index t = 0; t < steps; ++t) {
+    for (std::size_t k = 0; k < n; ++k) {
+      const Eigen::Index j = static_cast<Eigen::Index>(k);
+      Household& h = at_step[k];
+      h.p_load_kw = rows.p_load_kw(t, j);
+      h.q_load_kvar = rows.q_load_kvar(t, j);
+      if (h.pv) h.pv->p_fore_kw = rows.pv_p_fore_kw(t, j);
+      if (h.ev) h.ev->p_sched_kw = rows.ev_p_sched_kw(t, j);
+      if (h.hp) h.hp->p_set_kw = rows.hp_p_set_kw(t, j);
+      double p = 0.0, q = 0.0;
+      household_injection(h, scheduled_setpoint(h), p, q);
+      p_kw(t, node_of[k]) += p;
+      q_kvar(t, node_of[k]) += q;
+    }
+  }
+}
+
 StepSession::StepSession(Network net, Case c) : net_(std::move(net)), case_(std::move(c)) {}
 
 StepResult StepSession::step(const StepInputs& in, const StepOptions& opt) {

@@ -70,4 +70,15 @@ class StepSession {
 /// The households of `households` with the values of `in` written in (sizes checked).
 void apply_step_inputs(const StepInputs& in, std::vector<Household>& households);
 
+/// Per-household values of many steps (steps x households, row-major), at the schedules.
+struct ScheduleRows {
+  RowMatrixXd p_load_kw, q_load_kvar, pv_p_fore_kw, ev_p_sched_kw, hp_p_set_kw;
+};
+
+/// Node injections (steps x nodes, kW / kvar, generation positive) of every step with each
+/// device at its schedule (`scheduled_setpoint`, `household_injection`): the input of a
+/// batched power flow over a year. Throws InputError naming a matrix of the wrong shape.
+void scheduled_node_injections(const Network& net, const std::vector<Household>& households,
+                               const ScheduleRows& rows, RowMatrixXd& p_kw, RowMatrixXd& q_kvar);
+
 }  // namespace dercoord

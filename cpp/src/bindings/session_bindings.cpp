@@ -290,6 +290,26 @@ void bind_session(py::module_& m) {
       py::arg("hp_temp_dev_degc"), py::arg("t"), py::arg("t_max"), py::arg("control") = true,
       "One step on per-household arrays (household order; kW, kvar, degC). Keyword options "
       "override the case's `coordination` object, as for run_step. control=False: never coordinate. Keyword options as for run_step.");
+  s.def(
+      "scheduled_injections",
+      [](const BoundSession& self, RowMatrixXd p_load_kw, RowMatrixXd q_load_kvar,
+         RowMatrixXd pv_p_fore_kw, RowMatrixXd ev_p_sched_kw, RowMatrixXd hp_p_set_kw) {
+        const ScheduleRows rows{std::move(p_load_kw), std::move(q_load_kvar),
+                                std::move(pv_p_fore_kw), std::move(ev_p_sched_kw),
+                                std::move(hp_p_set_kw)};
+        RowMatrixXd p_kw, q_kvar;
+        {
+          py::gil_scoped_release release;
+          scheduled_node_injections(self.session.network(), self.session.current_case().households,
+                                    rows, p_kw, q_kvar);
+        }
+        return std::make_pair(std::move(p_kw), std::move(q_kvar));
+      },
+      py::arg("p_load_kw"), py::arg("q_load_kvar"), py::arg("pv_p_fore_kw"),
+      py::arg("ev_p_sched_kw"), py::arg("hp_p_set_kw"),
+      "(p_kw, q_kvar), steps x nodes (generation positive), of steps x households values with "
+      "every device at its schedule (the heat pump at its power factor): the input of "
+      "CaseHandle.power_flow_batch.");
   s.def_property_readonly("structure_builds",
                           [](const BoundSession& self) { return self.session.structure_builds(); },
                           "Model structures built over the session's life.");

@@ -261,7 +261,7 @@ class _Recorder:
         if socp is not None:
             self.socp[k] = {**socp, "vm_pu": self.vm[k].copy(),
                             "loading_percent": self.loading[k].copy()}
-        row = {"step": k, "t": plan["t"], **outcome}
+        row = {"step": k, "t": plan["t"], "t_max": plan["t_max"], **outcome}
         for prefix, state in (("schedule", result.before), ("implemented", result.after)):
             row.update({f"{prefix}_{key}": value for key, value in _state_row(state).items()})
         timings = result.timings_s

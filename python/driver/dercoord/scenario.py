@@ -323,9 +323,11 @@ def uncontrolled_ev_kw(sessions: EvSessions, n_steps: int, step_h: float) -> np.
 def uncontrolled_injections(scenario: Scenario, rows: slice, ev_p_kw: np.ndarray
                             ) -> tuple[np.ndarray, np.ndarray]:
     """Node injections (steps x nodes, generation positive) with every device at its schedule:
-    PV at its forecast (q = 0), EV at ``ev_p_kw`` (q = 0), heat pump at its profile and pf."""
-    tan_hp = math.tan(math.acos(scenario.params.hp_pf))
-    hp_kw = scenario.hp_p_profile_kw[rows]
-    p_kw = scenario.pv_p_fore_kw[rows] - scenario.base_p_kw[rows] - ev_p_kw - hp_kw
-    q_kvar = -scenario.base_q_kvar[rows] - hp_kw * tan_hp
-    return scenario.node_matrix(p_kw), scenario.node_matrix(q_kvar)
+    PV at its forecast, EV at ``ev_p_kw``, heat pump at its profile and power factor (the
+    core's sign convention and power-factor arithmetic)."""
+    from dercoord import _core
+
+    session = _core.StepSession(scenario.case.handle)
+    return session.scheduled_injections(
+        scenario.base_p_kw[rows], scenario.base_q_kvar[rows], scenario.pv_p_fore_kw[rows],
+        ev_p_kw, scenario.hp_p_profile_kw[rows])
