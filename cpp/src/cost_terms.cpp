@@ -11,6 +11,10 @@ double ev_curtailment_cost_eur_per_mwh(double soc, int t, int t_max, double c0_e
   return c0_eur_per_mwh * (1.0 - soc_clipped) / static_cast<double>(steps_left);
 }
 
+int ev_departure_step(const EvCharger& ev, const StepInfo& step) noexcept {
+  return ev.departure_step > 0 ? ev.departure_step : step.t_max;
+}
+
 double normalised_tank_deviation(double temp_dev_degc, double band_degc) {
   return std::clamp(temp_dev_degc / band_degc, -1.0, 1.0);
 }
@@ -31,7 +35,8 @@ std::vector<HouseholdCosts> household_costs(const std::vector<Household>& househ
     const Household& h = households[k];
     HouseholdCosts& c = out[k];
     if (h.ev) {
-      c.ev_eur_per_mwh = ev_curtailment_cost_eur_per_mwh(h.ev->soc, step.t, step.t_max, costs.c0_ev);
+      c.ev_eur_per_mwh = ev_curtailment_cost_eur_per_mwh(h.ev->soc, step.t,
+                                                         ev_departure_step(*h.ev, step), costs.c0_ev);
     }
     if (h.pv) c.pv_eur_per_mwh = costs.c_pv;
     if (h.hp) {

@@ -1,5 +1,6 @@
 #include "dercoord/step_session.hpp"
 
+#include <cmath>
 #include <string>
 #include <utility>
 
@@ -10,7 +11,8 @@ namespace dercoord {
 
 namespace {
 
-void require_size(const VectorXd& v, std::size_t n, const char* name) {
+template <class Vector>
+void require_size(const Vector& v, std::size_t n, const char* name) {
   if (static_cast<std::size_t>(v.size()) != n) {
     throw InputError(std::string("step_inputs.") + name,
                      "has " + std::to_string(v.size()) + " entries, expected one per household (" +
@@ -29,6 +31,8 @@ void apply_step_inputs(const StepInputs& in, std::vector<Household>& households)
   require_size(in.ev_soc, n, "ev_soc");
   require_size(in.hp_p_set_kw, n, "hp_p_set_kw");
   require_size(in.hp_temp_dev_degc, n, "hp_temp_dev_degc");
+  const bool departures = in.ev_departure_step.size() > 0;
+  if (departures) require_size(in.ev_departure_step, n, "ev_departure_step");
   for (std::size_t k = 0; k < n; ++k) {
     const Eigen::Index i = static_cast<Eigen::Index>(k);
     Household& h = households[k];
@@ -38,6 +42,7 @@ void apply_step_inputs(const StepInputs& in, std::vector<Household>& households)
     if (h.ev) {
       h.ev->p_sched_kw = in.ev_p_sched_kw[i];
       h.ev->soc = in.ev_soc[i];
+      if (departures) h.ev->departure_step = in.ev_departure_step[i];
     }
     if (h.hp) {
       h.hp->p_set_kw = in.hp_p_set_kw[i];
@@ -125,6 +130,30 @@ StepResult StepSession::step(const StepOptions& opt) {
   }
   if (!r.coordination.solver_point.empty()) last_point_ = r.coordination.solver_point;
   return r;
+}
+
+ImplementedState StepSession::implemented(const VectorXd& p_load_kw, const VectorXd& q_load_kvar,
+                                          const std::vector<HouseholdSetpoint>& setpoints,
+                                          const Limits& limits,
+                                          const CoordinationOptions& opt) const {
+  const std::size_t n = case_.households.size();
+  require_size(p_load_kw, n, "p_load_kw");
+  require_size(q_load_kvar, n, "q_load_kvar");
+  std::vector<Household> actual = case_.households;
+  for (std::size_t k = 0; k < n; ++k) {
+    const Eigen::Index i = static_cast<Eigen::Index>(k);
+    if (!std::isfinite(p_load_kw[i]) || !std::isfinite(q_load_kvar[i])) {
+      throw InputError("households[" + std::to_string(k) + "].p_load_kw", "must be finite");
+    }
+    actual[k].p_load_kw = p_load_kw[i];
+    actual[k].q_load_kvar = q_load_kvar[i];
+  }
+  VectorXd p_kw, q_kvar;
+  node_injections(net_, actual, setpoints, p_kw, q_kvar);
+  ImplementedState out;
+  out.power_flow = solve_power_flow_auto(net_, p_kw, q_kvar, case_.power_flow);
+  out.state = grid_state(net_, out.power_flow, limits, opt);
+  return out;
 }
 
 const SocpStructure& StepSession::structure_for_step(int& builds) {

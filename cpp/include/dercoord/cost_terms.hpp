@@ -2,9 +2,11 @@
 /// Cost terms of the coordination objective (paper Table "Cost terms", model.md section 4).
 ///
 /// All costs are in EUR/MWh. They weigh the deviation of each device from its schedule:
-/// - c_ev  = c0 (1 - SoC) / (T_max - t + 1): an EV close to departure with an empty battery is
-///   expensive to curtail. SoC is clipped to [0, 1]; the denominator is kept >= 1 so that a
-///   step at or after departure (t >= T_max) gets the full remaining weight c0 (1 - SoC).
+/// - c_ev_j = c0 (1 - SoC_j) / (T_dep_j - t + 1): an EV close to its own departure T_dep_j
+///   with an empty battery is expensive to curtail. T_dep_j is the EV's `departure_step`, or
+///   the case's T_max where it has none (the paper's single departure). SoC is clipped to
+///   [0, 1]; the denominator is kept >= 1 so that a step at or after departure (t >= T_dep)
+///   gets the full remaining weight c0 (1 - SoC).
 /// - c_hp_up = max(c_min, slope dT), c_hp_dn = max(c_min, -slope dT), with the normalised tank
 ///   deviation dT = temp_dev / band clipped to [-1, 1]. The paper states dT in [-1, 1]; clipping
 ///   keeps a tank that has already left its band at the paper's largest weight instead of
@@ -18,8 +20,11 @@
 
 namespace dercoord {
 
-/// c_ev (EUR/MWh) of one EV at state of charge `soc` in step `t` of `t_max`.
+/// c_ev (EUR/MWh) of one EV at state of charge `soc` in step `t`, departing at `t_max`.
 double ev_curtailment_cost_eur_per_mwh(double soc, int t, int t_max, double c0_eur_per_mwh);
+
+/// The departure step the EV cost term uses for `ev`: its own, else the period's end.
+int ev_departure_step(const EvCharger& ev, const StepInfo& step) noexcept;
 
 /// Normalised tank deviation dT = temp_dev / band, clipped to [-1, 1].
 double normalised_tank_deviation(double temp_dev_degc, double band_degc);

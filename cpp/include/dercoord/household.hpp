@@ -24,6 +24,9 @@ struct EvCharger {
   double pf_min = 0.9;          ///< minimum power factor cos(phi_max), in (0, 1]
   double soc = 0.0;             ///< state of charge (energy delivered / needed), in [0, 1]
   double q_sched_kvar = 0.0;    ///< reactive set-point the uncontrolled power flow uses (kvar)
+  /// This EV's departure T_dep in the step frame of StepInfo (first step it is gone, 1..);
+  /// 0: not given, the case's `step.t_max` stands for it (every EV leaves at the period's end).
+  int departure_step = 0;
 };
 
 struct HeatPump {

@@ -29,7 +29,15 @@ struct StepInputs {
   VectorXd ev_soc;            ///< EV state of charge (delivered / needed)
   VectorXd hp_p_set_kw;       ///< HP scheduled power, 0 <= p <= p_max
   VectorXd hp_temp_dev_degc;  ///< tank deviation from its reference
+  /// Each EV's departure step (EvCharger::departure_step; 0: the period's end). Empty: every
+  /// EV keeps the case's.
+  VectorXi ev_departure_step;
   StepInfo step;              ///< t, t_max of the EV cost term
+};
+
+struct ImplementedState {
+  PowerFlowResult power_flow;
+  GridState state;
 };
 
 class StepSession {
@@ -47,6 +55,14 @@ class StepSession {
   StepResult step(const StepInputs& in, const StepOptions& opt = {});
   /// One step on the households' values as they stand (the case's own, or the last inputs).
   StepResult step(const StepOptions& opt = {});
+
+  /// The grid state of what was implemented: the households' actual base loads with the given
+  /// set-points (where a forecast was wrong, this differs from the step's `after`), checked
+  /// against `limits` with the re-check tolerances of `opt`. One power flow; the session is
+  /// unchanged.
+  ImplementedState implemented(const VectorXd& p_load_kw, const VectorXd& q_load_kvar,
+                               const std::vector<HouseholdSetpoint>& setpoints,
+                               const Limits& limits, const CoordinationOptions& opt = {}) const;
 
   const Network& network() const noexcept { return net_; }
   /// The static case with the last step's inputs written into its households.

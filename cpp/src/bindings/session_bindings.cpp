@@ -1,6 +1,7 @@
 // Python bindings of StepSession and of the typed step result: enums for statuses, numpy
 // arrays in household / node / branch order for every vector, read-only. The step runs with
 // the GIL released; the result is converted once, after it.
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -247,13 +248,31 @@ void bind_step_result(py::module_& m) {
   def_grid_arrays(c);
 }
 
+/// The grid state of what was implemented, with its node and branch arrays.
+struct PyImplemented {
+  PowerFlowResult pf;
+  PyGridState state;
+};
+
 /// The session with the case's `coordination` object, which keyword options override.
 struct BoundSession {
   StepSession session;
   nlohmann::json coordination_raw;
 };
 
+void bind_implemented(py::module_& m) {
+  py::class_<PyImplemented> c(m, "ImplementedState", "The power flow of what was implemented.");
+  c.def_readonly("state", &PyImplemented::state);
+  c.def_property_readonly("vm_pu", [](py::object self) {
+    return view(self.cast<const PyImplemented&>().pf.vm_pu, self);
+  });
+  c.def_property_readonly("loading_percent", [](py::object self) {
+    return view(self.cast<const PyImplemented&>().pf.loading_percent, self);
+  });
+}
+
 void bind_session(py::module_& m) {
+  bind_implemented(m);
   py::class_<BoundSession> s(m, "StepSession",
                             "A case bound once and stepped with new inputs: the network, "
                             "ratings, limits and costs are kept; the model structure is "
@@ -272,9 +291,11 @@ void bind_session(py::module_& m) {
          Eigen::Ref<const VectorXd> q_load_kvar, Eigen::Ref<const VectorXd> pv_p_fore_kw,
          Eigen::Ref<const VectorXd> ev_p_sched_kw, Eigen::Ref<const VectorXd> ev_soc,
          Eigen::Ref<const VectorXd> hp_p_set_kw, Eigen::Ref<const VectorXd> hp_temp_dev_degc,
-         int t, int t_max, bool control, py::kwargs kwargs) {
+         int t, int t_max, std::optional<VectorXi> ev_departure_step, bool control,
+         py::kwargs kwargs) {
         StepInputs in{p_load_kw,   q_load_kvar, pv_p_fore_kw,     ev_p_sched_kw,
-                      ev_soc,      hp_p_set_kw, hp_temp_dev_degc, StepInfo{t, t_max}};
+                      ev_soc,      hp_p_set_kw, hp_temp_dev_degc,
+                      ev_departure_step.value_or(VectorXi()), StepInfo{t, t_max}};
         StepOptions opt;
         opt.control = control;
         opt.coordination = read_coordination_options(options_json(self.coordination_raw, kwargs));
@@ -287,9 +308,46 @@ void bind_session(py::module_& m) {
       },
       py::arg("p_load_kw"), py::arg("q_load_kvar"), py::arg("pv_p_fore_kw"),
       py::arg("ev_p_sched_kw"), py::arg("ev_soc"), py::arg("hp_p_set_kw"),
-      py::arg("hp_temp_dev_degc"), py::arg("t"), py::arg("t_max"), py::arg("control") = true,
-      "One step on per-household arrays (household order; kW, kvar, degC). Keyword options "
+      py::arg("hp_temp_dev_degc"), py::arg("t"), py::arg("t_max"),
+      py::arg("ev_departure_step") = py::none(), py::arg("control") = true,
+      "One step on per-household arrays (household order; kW, kvar, degC). ev_departure_step: "
+      "each EV's departure in the frame of t (first step it is gone; 0 or None: t_max), for "
+      "the EV cost term c0 (1 - SoC) / (T_dep - t + 1). Keyword options "
       "override the case's `coordination` object, as for run_step. control=False: never coordinate. Keyword options as for run_step.");
+  s.def(
+      "implemented_power_flow",
+      [](const BoundSession& self, Eigen::Ref<const VectorXd> p_load_kw,
+         Eigen::Ref<const VectorXd> q_load_kvar, const PyStepResult& step,
+         std::optional<Eigen::Ref<const VectorXd>> p_pv_kw, py::object limits) {
+        Limits lim = self.session.current_case().limits;
+        if (!limits.is_none()) {
+          const py::dict d = limits.cast<py::dict>();
+          lim.v_min_pu = d["v_min_pu"].cast<double>();
+          lim.v_max_pu = d["v_max_pu"].cast<double>();
+          lim.loading_max_percent = d["loading_max_percent"].cast<double>();
+          validate_limits(lim, "limits");
+        }
+        std::vector<HouseholdSetpoint> sp = step.r.setpoints;
+        if (p_pv_kw) {
+          if (static_cast<std::size_t>(p_pv_kw->size()) != sp.size())
+            throw InputError("p_pv_kw", "expected one value per household (" +
+                                            std::to_string(sp.size()) + ")");
+          for (std::size_t k = 0; k < sp.size(); ++k) sp[k].p_pv_kw = (*p_pv_kw)[static_cast<Eigen::Index>(k)];
+        }
+        ImplementedState st;
+        {
+          py::gil_scoped_release release;
+          st = self.session.implemented(p_load_kw, q_load_kvar, sp, lim);
+        }
+        PyImplemented out{std::move(st.power_flow), grid_state_of(self.session.network(), st.state)};
+        return out;
+      },
+      py::arg("p_load_kw"), py::arg("q_load_kvar"), py::arg("step"), py::arg("p_pv_kw") = py::none(),
+      py::arg("limits") = py::none(),
+      "The grid as implemented: the actual base loads (kW / kvar per household) with the "
+      "step's set-points; p_pv_kw replaces the PV set-points by what the PV actually gave "
+      "(min of the set-point and the actual sun). Checked against `limits` (dict; default: "
+      "the session's) with the re-check tolerances.");
   s.def(
       "scheduled_injections",
       [](const BoundSession& self, RowMatrixXd p_load_kw, RowMatrixXd q_load_kvar,

@@ -25,7 +25,7 @@ ENERGY_TOL_KWH = 1e-6
 
 @dataclass
 class EvFleet:
-    """EV sessions of a window and the grid energy delivered in each (days x households)."""
+    """EV sessions of a window and the grid energy delivered in each (rows x households)."""
 
     sessions: EvSessions
     step_h: float
@@ -34,25 +34,44 @@ class EvFleet:
     def __post_init__(self):
         if self.delivered_kwh is None:
             self.delivered_kwh = np.zeros_like(self.sessions.need_kwh, dtype=float)
+        self._households = np.arange(self.sessions.need_kwh.shape[1])
 
-    def day_of_step(self, k: int) -> int:
-        """The session (day-window) step ``k`` of the window belongs to."""
-        return int(np.searchsorted(self.sessions.day_start_step, k, side="right") - 1)
+    def rows_at(self, k: int) -> np.ndarray:
+        """(H,) each household's session row at step ``k``: the first one not yet departed
+        (the one plugged in, or the next to come; the last row once all have left)."""
+        departed = (self.sessions.departure_step <= k).sum(axis=0)
+        return np.minimum(departed, self.sessions.need_kwh.shape[0] - 1)
+
+    def _at(self, values: np.ndarray, k: int) -> np.ndarray:
+        return values[self.rows_at(k), self._households]
 
     def plugged_in(self, k: int) -> np.ndarray:
-        d = self.day_of_step(k)
-        return (self.sessions.arrival_step[d] <= k) & (k < self.sessions.departure_step[d])
+        s = self.sessions
+        return (self._at(s.exists, k) & (self._at(s.arrival_step, k) <= k)
+                & (k < self._at(s.departure_step, k)))
+
+    def departure_step_at(self, k: int) -> np.ndarray:
+        """(H,) departure of the session plugged in at step ``k`` (0 where none is)."""
+        return np.where(self.plugged_in(k), self._at(self.sessions.departure_step, k), 0)
 
     def remaining_kwh(self, k: int) -> np.ndarray:
-        d = self.day_of_step(k)
-        return np.maximum(0.0, self.sessions.need_kwh[d] - self.delivered_kwh[d])
+        return np.maximum(0.0, self._at(self.sessions.need_kwh, k)
+                          - self._at(self.delivered_kwh, k))
 
     def soc(self, k: int) -> np.ndarray:
-        """Energy delivered / needed in the session of step ``k`` (1 when nothing is needed)."""
-        d = self.day_of_step(k)
-        need = self.sessions.need_kwh[d]
+        """State of charge in the session of step ``k``: from the battery where the session
+        gives one (``soc_at_arrival``, ``battery_kwh``), else the share of its need delivered
+        (1 when nothing is needed)."""
+        s = self.sessions
+        need, delivered = self._at(s.need_kwh, k), self._at(self.delivered_kwh, k)
         safe_need = np.where(need > 0, need, 1.0)
-        return np.where(need > 0, np.minimum(1.0, self.delivered_kwh[d] / safe_need), 1.0)
+        share = np.where(need > 0, np.minimum(1.0, delivered / safe_need), 1.0)
+        if s.soc_at_arrival is None or s.battery_kwh is None:
+            return share
+        battery = self._at(s.battery_kwh, k)
+        from_battery = self._at(s.soc_at_arrival, k) + s.efficiency * delivered / np.where(
+            battery > 0, battery, 1.0)
+        return np.where(battery > 0, np.clip(from_battery, 0.0, 1.0), share)
 
     def schedule_kw(self, k: int) -> np.ndarray:
         """Charging power wanted in step ``k``: the rest of the need, at most the rating."""
@@ -63,16 +82,23 @@ class EvFleet:
 
     def apply(self, k: int, p_ev_kw: np.ndarray) -> None:
         """Book the grid energy of step ``k`` (``p_ev_kw`` as implemented)."""
-        d = self.day_of_step(k)
-        self.delivered_kwh[d] += np.asarray(p_ev_kw, dtype=float) * self.step_h
+        rows = self.rows_at(k)
+        self.delivered_kwh[rows, self._households] += np.asarray(p_ev_kw, dtype=float) * self.step_h
 
     def battery_kwh(self) -> np.ndarray:
         """Energy stored in the batteries per session (grid energy x efficiency)."""
         return self.delivered_kwh * self.sessions.efficiency
 
     def full_at_departure(self) -> np.ndarray:
-        """(days x H) whether each session delivered its need (within ENERGY_TOL_KWH)."""
-        return self.delivered_kwh >= self.sessions.need_kwh - ENERGY_TOL_KWH
+        """(sessions,) whether each session delivered its need (within ENERGY_TOL_KWH)."""
+        full = self.delivered_kwh >= self.sessions.need_kwh - ENERGY_TOL_KWH
+        return full[self.sessions.exists]
+
+    def delivered_share(self) -> np.ndarray:
+        """(sessions,) energy delivered / needed (1 where nothing was needed)."""
+        need = self.sessions.need_kwh[self.sessions.exists]
+        delivered = self.delivered_kwh[self.sessions.exists]
+        return np.where(need > 0, delivered / np.where(need > 0, need, 1.0), 1.0)
 
 
 @dataclass

@@ -99,7 +99,7 @@ def run_window(scenario: Scenario, window: Window, options: LoopOptions | None =
 def _one_step(scenario: Scenario, window: Window, k: int, ev: EvFleet, tanks: TankFleet,
               options: LoopOptions, recorder: "_Recorder", session) -> None:
     step_started = time.perf_counter()
-    plan = _step_plan(scenario, window.start_step + k, k, ev, tanks)
+    plan = _step_plan(scenario, window.start_step + k, k, ev, tanks, window.n_steps)
     result, outcome = _step(session, plan, options.coordination, options.control)
     if result.coordinated and _n_violations(result.after) != 0:
         result, outcome = _retry_coordination(session, plan, options, result, outcome)
@@ -110,12 +110,12 @@ def _one_step(scenario: Scenario, window: Window, k: int, ev: EvFleet, tanks: Ta
     recorder.add(k, plan, setpoints, result, outcome)
 
 
-def _step_plan(scenario: Scenario, row: int, k: int, ev: EvFleet, tanks: TankFleet) -> dict:
+def _step_plan(scenario: Scenario, row: int, k: int, ev: EvFleet, tanks: TankFleet,
+               n_steps: int) -> dict:
     """Forecasts, schedules and states of every household for step ``k`` of the window, each
-    within its device's rating (a forecast above an inverter's rating is what it can give)."""
-    d = ev.day_of_step(k)
-    day_start = int(ev.sessions.day_start_step[d])
-    day_end = int(ev.sessions.departure_step[d].max())
+    within its device's rating (a forecast above an inverter's rating is what it can give).
+    Steps are counted in the window (t = k + 1, of ``n_steps``); each EV carries its own
+    departure for the cost term c0 (1 - SoC) / (T_dep - t + 1)."""
     profile_kw = scenario.hp_p_profile_kw[row]
     ratings = scenario.ratings
     return {
@@ -123,10 +123,11 @@ def _step_plan(scenario: Scenario, row: int, k: int, ev: EvFleet, tanks: TankFle
         "pv_p_fore_kw": np.minimum(scenario.pv_p_fore_kw[row], ratings["pv_s_kva"]),
         "ev_p_sched_kw": np.minimum(ev.schedule_kw(k), ratings["ev_s_kva"]),
         "ev_soc": np.clip(ev.soc(k), 0.0, 1.0),
+        "ev_departure_step": ev.departure_step_at(k),
         "hp_p_profile_kw": profile_kw,
         "hp_p_sched_kw": np.clip(tanks.schedule_kw(profile_kw), 0.0, ratings["hp_p_max_kw"]),
         "hp_temp_dev_degc": tanks.temp_dev_degc.copy(),
-        "t": k - day_start + 1, "t_max": day_end - day_start,
+        "t": k + 1, "t_max": max(n_steps, k + 1),
     }
 
 
@@ -139,7 +140,8 @@ def _step(session, plan: dict, options: dict, control: bool = True):
               "pv_p_fore_kw": plan["pv_p_fore_kw"], "ev_p_sched_kw": plan["ev_p_sched_kw"],
               "ev_soc": plan["ev_soc"], "hp_p_set_kw": plan["hp_p_sched_kw"],
               "hp_temp_dev_degc": plan["hp_temp_dev_degc"], "t": int(plan["t"]),
-              "t_max": int(plan["t_max"])}
+              "t_max": int(plan["t_max"]),
+              "ev_departure_step": np.asarray(plan["ev_departure_step"], np.int32)}
     try:
         result = session.step(**inputs, control=control, **options)
     except (Error, _core.Error, RuntimeError, ValueError) as exc:
@@ -218,6 +220,8 @@ def _household_of_step(household: dict, plan: dict, j: int) -> dict:
     pv["p_fore_kw"] = float(plan["pv_p_fore_kw"][j])
     ev["p_sched_kw"] = float(plan["ev_p_sched_kw"][j])
     ev["soc"] = float(plan["ev_soc"][j])
+    if "ev_departure_step" in plan and int(plan["ev_departure_step"][j]) > 0:
+        ev["departure_step"] = int(plan["ev_departure_step"][j])
     hp["p_set_kw"] = float(plan["hp_p_sched_kw"][j])
     hp["temp_dev_degc"] = float(plan["hp_temp_dev_degc"][j])
     out.update(pv=pv, ev=ev, hp=hp)

@@ -91,6 +91,15 @@ class Scenario:
     tank_volume_l: np.ndarray      # (H,)
     pv_profile_name: list
     hp_profile_name: list
+    #: What actually happens, where it differs from the series above (which are then the
+    #: forecasts the coordination decides on): name -> (steps, H), names as the fields above.
+    #: None: the forecasts are perfect.
+    actual: dict | None = None
+    forecast_model: object = None  # the dercoord.forecast.ForecastModel that made them
+
+    def actual_of(self, name: str) -> np.ndarray:
+        """The actual series ``name`` (steps x H): the forecast itself where it is perfect."""
+        return getattr(self, name) if self.actual is None else self.actual[name]
 
     @property
     def n_households(self) -> int:
@@ -122,18 +131,38 @@ class Scenario:
 
 @dataclass
 class EvSessions:
-    """One charging session per household per day of a window (steps relative to the window)."""
+    """Charging sessions of a window, as rows x households (steps relative to the window).
 
-    arrival_step: np.ndarray       # (days, H) first step the EV is plugged in
-    departure_step: np.ndarray     # (days, H) first step it is gone (the day's end)
-    day_start_step: np.ndarray     # (days,)
-    need_kwh: np.ndarray           # (days, H) grid-side energy to deliver
-    s_kva: float
+    Each row holds at most one session per household, rows in time order per household, so a
+    household's sessions never overlap. The scenario's Monte Carlo draws one row per day (every
+    EV leaves at the day-window's end); a session table (``dercoord.sessions``) gives any number
+    of sessions per EV and day, each with its own departure. ``exists`` marks real sessions
+    (False: padding of a household with fewer sessions than rows).
+    """
+
+    arrival_step: np.ndarray       # (rows, H) first step the EV is plugged in
+    departure_step: np.ndarray     # (rows, H) first step it is gone
+    day_start_step: np.ndarray     # (rows,) first step of each row's day (Monte Carlo rows)
+    need_kwh: np.ndarray           # (rows, H) grid-side energy to deliver
+    s_kva: float | np.ndarray      # charger rating (kVA), scalar or (H,)
     efficiency: float
+    exists: np.ndarray | None = None   # (rows, H) bool; None: every entry is a session
+    #: State of charge at arrival and battery size (kWh) per session: where both are given,
+    #: SoC = soc_at_arrival + efficiency x delivered / battery; else SoC = delivered / need.
+    soc_at_arrival: np.ndarray | None = None
+    battery_kwh: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.exists is None:
+            self.exists = np.ones(np.shape(self.need_kwh), dtype=bool)
 
     @property
     def n_days(self) -> int:
         return len(self.day_start_step)
+
+    @property
+    def n_sessions(self) -> int:
+        return int(self.exists.sum())
 
 
 def is_device_load(profile_name) -> bool:
