@@ -4,15 +4,14 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <utility>
 
-#include "dercoord/cost_terms.hpp"
+#include "dercoord/distflow_model.hpp"
 #include "dercoord/ipopt_socp.hpp"
 
 namespace dercoord {
 
 namespace {
-
-constexpr double kW_per_pu = 1000.0;  // system base 1 MVA
 
 using Clock = std::chrono::steady_clock;
 double seconds_since(Clock::time_point t0) {
@@ -30,37 +29,92 @@ IpoptSettings ipopt_settings(const CoordinationOptions& opt) {
   return s;
 }
 
-Id branch_element_id(const Network& net, const BranchPu& br) {
-  return br.kind == BranchKind::Line ? net.data().lines[br.source].id
-                                     : net.data().transformers[br.source].id;
+bool is_unmet(const std::vector<UnmetLimit>& unmet, const Violation& v) {
+  return std::any_of(unmet.begin(), unmet.end(), [&](const UnmetLimit& u) {
+    return u.kind == v.kind && u.element == v.element;
+  });
 }
 
-Index branch_element_position(const Network& net, const BranchPu& br) {
-  return br.kind == BranchKind::Line ? br.source : net.n_lines() + br.source;
+PowerFlowResult power_flow_at(const Network& net, const Case& c,
+                              const std::vector<HouseholdSetpoint>& sp) {
+  VectorXd p_kw, q_kvar;
+  node_injections(net, c.households, sp, p_kw, q_kvar);
+  return solve_power_flow_auto(net, p_kw, q_kvar, c.power_flow);
 }
 
-double value_or_zero(const std::vector<double>& x, Index k) { return k >= 0 ? x[k] : 0.0; }
+/// The answer until a solve succeeds: keep the schedules.
+CoordinationResult schedules_kept(const Case& c) {
+  CoordinationResult r;
+  r.setpoints.reserve(c.households.size());
+  for (const Household& h : c.households) r.setpoints.push_back(scheduled_setpoint(h));
+  r.curtailments.assign(c.households.size(), HouseholdCurtailment{});
+  return r;
+}
 
-/// Set-points (kW, kvar) of every household from a solution vector.
-std::vector<HouseholdSetpoint> setpoints_from(const SocpStructure& s,
-                                              const std::vector<Household>& households,
-                                              const std::vector<double>& x) {
-  std::vector<HouseholdSetpoint> out(s.households.size());
-  for (std::size_t k = 0; k < s.households.size(); ++k) {
-    const HouseholdVariables& hv = s.households[k];
-    HouseholdSetpoint& sp = out[k];
-    sp.p_ev_kw = kW_per_pu * value_or_zero(x, hv.p_ev);
-    sp.q_ev_kvar = kW_per_pu * value_or_zero(x, hv.q_ev);
-    sp.p_pv_kw = kW_per_pu * value_or_zero(x, hv.p_pv);
-    sp.q_pv_kvar = kW_per_pu * value_or_zero(x, hv.q_pv);
-    if (households[k].hp) {  // p_hp = p_set + up - dn, inside [0, p_max] by the bounds
-      sp.p_hp_kw = std::max(0.0, households[k].hp->p_set_kw +
-                                     kW_per_pu * (x[hv.p_hp_up] - x[hv.p_hp_dn]));
-    }
-    sp.q_hp_kvar = sp.p_hp_kw * hv.tan_hp;
+/// The solve of one round, reported in `rep` and counted in `r`.
+SocpSolution solve_round(const CoordinationModel& model, const QcqpStepData& d,
+                         const IpoptSettings& settings, const PrimalDualPoint* start,
+                         RoundReport& rep, CoordinationResult& r) {
+  const auto t = Clock::now();
+  SocpSolution sol = solve_socp(model.qcqp(), d, settings, start);
+  rep.solve_s = seconds_since(t);
+  r.timings.solve_s += rep.solve_s;
+  rep.status = sol.status;
+  rep.iterations = sol.iterations;
+  rep.linear_solver = sol.linear_solver;
+  rep.warm_started = sol.warm_started;
+  rep.message = sol.message;
+  rep.objective_eur_per_h = sol.objective_eur_per_h;
+  r.iterations += sol.iterations;
+  return sol;
+}
+
+/// The AC power flow at the round's set-points and its violations beyond the tolerances.
+PowerFlowResult recheck(const Network& net, const Case& c, const CoordinationOptions& opt,
+                        const std::vector<HouseholdSetpoint>& sp, RoundReport& rep,
+                        CoordinationResult& r) {
+  const auto t = Clock::now();
+  PowerFlowResult pf = power_flow_at(net, c, sp);
+  ++r.power_flow_solves;
+  rep.pf_status = pf.status;
+  if (pf.converged()) {
+    rep.violations = significant_violations(net, pf, c.limits, opt);
+    power_flow_extremes(net, pf, rep.pf_vm_min_pu, rep.pf_vm_max_pu, rep.pf_loading_max_percent);
+  }
+  rep.recheck_s = seconds_since(t);
+  r.timings.recheck_s += rep.recheck_s;
+  return pf;
+}
+
+/// A usable round is the best so far: it becomes the result.
+void take_round(const CoordinationModel& model, const Case& c, const QcqpStepData& d,
+                const SocpSolution& sol, const RelaxationGap& gap, const RoundReport& rep,
+                std::vector<HouseholdSetpoint> sp, PowerFlowResult pf, CoordinationResult& r) {
+  r.status = sol.status;
+  r.ipopt_status = sol.ipopt_status;
+  r.curtailments = curtailments_from(c.households, sp);
+  r.setpoints = std::move(sp);
+  r.objective = model.objective(d, sol.point.x);
+  r.relaxation_gap_max_pu = gap.max_pu;
+  r.gap_branch_id = gap.branch_id;
+  r.gap_branch = gap.branch;
+  r.unmet_limits = rep.unmet;
+  model.state(sol.point.x, r.socp_vm_pu, r.socp_loading_percent);
+  r.remaining_violations = rep.violations;
+  r.power_flow = std::move(pf);
+  r.solver_point = sol.point;
+}
+
+/// Violations the model did not see: the ones it could not meet itself are reported only.
+std::vector<Violation> violations_to_chase(const RoundReport& rep) {
+  std::vector<Violation> out;
+  for (const Violation& v : rep.violations) {
+    if (!is_unmet(rep.unmet, v)) out.push_back(v);
   }
   return out;
 }
+
+}  // namespace
 
 std::vector<HouseholdCurtailment> curtailments_from(const std::vector<Household>& households,
                                                     const std::vector<HouseholdSetpoint>& sp) {
@@ -77,163 +131,6 @@ std::vector<HouseholdCurtailment> curtailments_from(const std::vector<Household>
   }
   return out;
 }
-
-ObjectiveParts objective_parts(const SocpStructure& s, const SocpStepData& d, const Network& net,
-                               const Case& c, const std::vector<HouseholdCosts>& costs,
-                               const std::vector<double>& x) {
-  ObjectiveParts o;
-  for (Index b = 0; b < net.n_branches(); ++b) {
-    o.loss_eur_per_h += c.costs.c_loss * s.r_pu[b] * x[s.var_l[b]];
-  }
-  for (std::size_t k = 0; k < c.households.size(); ++k) {
-    const Household& h = c.households[k];
-    const HouseholdVariables& hv = s.households[k];
-    if (hv.p_ev >= 0) o.ev_eur_per_h += costs[k].ev_eur_per_mwh * (h.ev->p_sched_kw / kW_per_pu - x[hv.p_ev]);
-    if (hv.p_pv >= 0) o.pv_eur_per_h += costs[k].pv_eur_per_mwh * (h.pv->p_fore_kw / kW_per_pu - x[hv.p_pv]);
-    if (h.hp) {
-      o.hp_up_eur_per_h += costs[k].hp_up_eur_per_mwh * x[hv.p_hp_up];
-      o.hp_dn_eur_per_h += costs[k].hp_dn_eur_per_mwh * x[hv.p_hp_dn];
-    }
-  }
-  for (const auto* slacks : {&s.var_s_lo, &s.var_s_hi, &s.var_s_l}) {
-    for (Index k : *slacks) {
-      if (k >= 0) o.slack_penalty_eur_per_h += d.objective_coef[k] * x[k];
-    }
-  }
-  // The paper's objective (c_loss on every branch), whatever loss weights the round used.
-  o.total_eur_per_h = o.loss_eur_per_h + o.ev_eur_per_h + o.pv_eur_per_h + o.hp_up_eur_per_h +
-                      o.hp_dn_eur_per_h + o.slack_penalty_eur_per_h;
-  return o;
-}
-
-/// a l v_from - P^2 - Q^2 of every branch (pu): zero where the relaxation is exact.
-std::vector<double> relaxation_gaps(const SocpStructure& s, const Network& net,
-                                    const std::vector<double>& x) {
-  std::vector<double> gaps(net.n_branches());
-  for (Index b = 0; b < net.n_branches(); ++b) {
-    const double P = x[s.var_P[b]], Q = x[s.var_Q[b]];
-    const double lv = s.v_from_factor[b] * x[s.var_l[b]] * x[s.var_v[net.branches()[b].from]];
-    gaps[b] = lv - P * P - Q * Q;
-  }
-  return gaps;
-}
-
-/// Largest gap (pu) and its branch.
-void relaxation_gap(const std::vector<double>& gaps, double& gap_max, Index& branch) {
-  gap_max = 0.0;
-  branch = -1;
-  for (Index b = 0; b < static_cast<Index>(gaps.size()); ++b) {
-    if (branch < 0 || gaps[b] > gap_max) {
-      gap_max = gaps[b];
-      branch = b;
-    }
-  }
-}
-
-/// If some branch is inexact and the loss weights are still the paper's, raise them on every
-/// branch (raising them only where the gap shows moves the fictitious losses to the other
-/// branches, typically the transformer, whose large x/r makes them most effective there).
-/// Returns whether it raised them.
-/// A branch counts as inexact when its (row-scaled) gap exceeds tol_relative AND the cone row
-/// is inactive by the primal-dual indicator: its slack (the scaled gap) is larger than its
-/// multiplier. An interior point stops with slack x multiplier ~ mu > 0 on every cone, so
-/// an exact (active) cone is left with a small gap ~ mu / lambda; only a cone whose multiplier
-/// goes to zero has a real gap. (Measured at tol 1e-8 on the SimBench snapshots: exact cones
-/// leave scaled gaps 1e-5..1e-4 with multipliers 1e-3..1e-1; at tol 1e-11 the same gaps are
-/// below 1e-6.)
-bool raise_loss_weights_if_inexact(const SocpStructure& s, const std::vector<double>& gaps,
-                                   const std::vector<double>& lambda, double tol_relative,
-                                   double raised_cost, std::vector<double>& loss_cost,
-                                   int& n_inexact) {
-  n_inexact = 0;
-  for (std::size_t b = 0; b < gaps.size(); ++b) {
-    const double scaled_gap = gaps[b] / s.l_rating_sq_pu[b];
-    const double multiplier = std::abs(lambda[s.row_cone[b]]);
-    if (scaled_gap > tol_relative && scaled_gap > multiplier) ++n_inexact;
-  }
-  const bool already = std::all_of(loss_cost.begin(), loss_cost.end(),
-                                   [&](double c) { return c >= raised_cost; });
-  if (n_inexact == 0 || already) return false;
-  for (double& c : loss_cost) c = std::max(c, raised_cost);
-  return true;
-}
-
-void socp_state(const SocpStructure& s, const Network& net, const std::vector<double>& x,
-                VectorXd& vm_pu, VectorXd& loading_percent) {
-  vm_pu.resize(net.n_nodes());
-  for (Index i = 0; i < net.n_nodes(); ++i) {
-    vm_pu[net.order()[i]] = std::sqrt(std::max(0.0, x[s.var_v[i]]));
-  }
-  loading_percent.resize(net.n_branches());
-  for (Index b = 0; b < net.n_branches(); ++b) {
-    loading_percent[branch_element_position(net, net.branches()[b])] =
-        100.0 * std::sqrt(std::max(0.0, socp_loading_fraction_sq(s, b, x.data())));
-  }
-}
-
-/// Soft limits whose slack is active in the solution, with the SOCP's value and the enforced
-/// limit.
-std::vector<UnmetLimit> unmet_limits(const SocpStructure& s, const Network& net,
-                                     const EffectiveLimits& lim, const std::vector<double>& x,
-                                     double slack_tol) {
-  std::vector<UnmetLimit> out;
-  for (Index i = 1; i < net.n_nodes(); ++i) {
-    const Index pos = net.order()[i];
-    const double vm = std::sqrt(std::max(0.0, x[s.var_v[i]]));
-    if (x[s.var_s_lo[i]] > slack_tol) {
-      out.push_back({ViolationKind::UnderVoltage, pos, net.data().nodes[pos].id, vm, lim.vm_min_pu[i]});
-    }
-    if (x[s.var_s_hi[i]] > slack_tol) {
-      out.push_back({ViolationKind::OverVoltage, pos, net.data().nodes[pos].id, vm, lim.vm_max_pu[i]});
-    }
-  }
-  for (Index b = 0; b < net.n_branches(); ++b) {
-    if (x[s.var_s_l[b]] <= slack_tol) continue;
-    const BranchPu& br = net.branches()[b];
-    const double loading = 100.0 * std::sqrt(std::max(0.0, socp_loading_fraction_sq(s, b, x.data())));
-    out.push_back({ViolationKind::Overloading, branch_element_position(net, br),
-                   branch_element_id(net, br), loading, lim.loading_max_percent[b]});
-  }
-  return out;
-}
-
-bool is_unmet(const std::vector<UnmetLimit>& unmet, const Violation& v) {
-  return std::any_of(unmet.begin(), unmet.end(), [&](const UnmetLimit& u) {
-    return u.kind == v.kind && u.element == v.element;
-  });
-}
-
-/// Tighten the bound of one violated element by the error the power flow observed.
-void tighten(const Network& net, const Violation& v, const CoordinationOptions& opt,
-             EffectiveLimits& lim) {
-  switch (v.kind) {
-    case ViolationKind::UnderVoltage: {
-      const Index i = net.internal_of_node()[v.element];
-      lim.vm_min_pu[i] += (v.limit - v.value) + opt.tighten_margin_vm_pu;
-      break;
-    }
-    case ViolationKind::OverVoltage: {
-      const Index i = net.internal_of_node()[v.element];
-      lim.vm_max_pu[i] -= (v.value - v.limit) + opt.tighten_margin_vm_pu;
-      break;
-    }
-    case ViolationKind::Overloading: {
-      const Index b = net.branch_of_element()[v.element];
-      lim.loading_max_percent[b] =
-          lim.loading_max_percent[b] * v.limit / v.value - opt.tighten_margin_loading_percent;
-      break;
-    }
-  }
-}
-
-PowerFlowResult power_flow_at(const Network& net, const Case& c,
-                              const std::vector<HouseholdSetpoint>& sp) {
-  VectorXd p_kw, q_kvar;
-  node_injections(net, c.households, sp, p_kw, q_kvar);
-  return solve_power_flow_auto(net, p_kw, q_kvar, c.power_flow);
-}
-
-}  // namespace
 
 std::vector<Violation> significant_violations(const Network& net, const PowerFlowResult& pf,
                                               const Limits& limits,
@@ -261,6 +158,61 @@ void power_flow_extremes(const Network& net, const PowerFlowResult& pf, double& 
   loading_max_percent = pf.loading_percent.size() > 0 ? pf.loading_percent.maxCoeff() : 0.0;
 }
 
+CoordinationResult coordinate_rounds(CoordinationModel& model, const Network& net, const Case& c,
+                                     const CoordinationOptions& opt,
+                                     const PrimalDualPoint* warm_start) {
+  const auto t_start = Clock::now();
+  CoordinationResult r = schedules_kept(c);
+  const IpoptSettings settings = ipopt_settings(opt);
+  // Round 0 starts from the given point (in this step's layout), each later round where the
+  // one before stopped (its bounds moved only a little).
+  PrimalDualPoint previous_round;
+
+  for (int round = 0; round <= opt.max_recheck_rounds; ++round) {
+    RoundReport rep;
+    rep.round = round;
+    const auto t = Clock::now();
+    const QcqpStepData d = model.step_data();
+    r.timings.model_build_s += seconds_since(t);
+
+    if (round == 0 && warm_start != nullptr) {
+      std::string problem;
+      previous_round = point_in_layout(*warm_start, model.qcqp(), d, problem);
+      if (!problem.empty()) r.warm_start_note = "warm start not used: " + problem;
+    }
+    const PrimalDualPoint* start = previous_round.empty() ? nullptr : &previous_round;
+    SocpSolution sol = solve_round(model, d, settings, start, rep, r);
+    if (!solve_usable(sol.status)) {
+      // Keep the last usable round (or the schedules); the status says what happened.
+      if (round == 0) {
+        r.status = sol.status;
+        r.ipopt_status = sol.ipopt_status;
+      }
+      r.rounds.push_back(std::move(rep));
+      break;
+    }
+    const RelaxationGap gap = model.relaxation_gap(sol.point.x);
+    rep.relaxation_gap_max_pu = gap.max_pu;
+    rep.unmet = model.unmet(sol.point.x);
+    std::vector<HouseholdSetpoint> sp = model.setpoints(sol.point.x);
+    PowerFlowResult pf = recheck(net, c, opt, sp, rep, r);
+    const bool pf_ok = pf.converged();
+    take_round(model, c, d, sol, gap, rep, std::move(sp), std::move(pf), r);
+    const std::vector<Violation> to_chase = violations_to_chase(rep);
+    if (!pf_ok || to_chase.empty()) {
+      r.rounds.push_back(std::move(rep));
+      break;
+    }
+    rep.loss_weight_raised =
+        model.raise_loss_weights(sol.point.x, sol.point.lambda, rep.inexact_branches);
+    if (!rep.loss_weight_raised) model.tighten(to_chase);
+    previous_round = std::move(sol.point);
+    r.rounds.push_back(std::move(rep));
+  }
+  r.timings.total_s = seconds_since(t_start);
+  return r;
+}
+
 CoordinationResult coordinate(const Network& net, const Case& c, const CoordinationOptions& opt,
                               const PrimalDualPoint* warm_start) {
   const auto t0 = Clock::now();
@@ -269,6 +221,7 @@ CoordinationResult coordinate(const Network& net, const Case& c, const Coordinat
   CoordinationResult r = coordinate(net, c, structure, opt, warm_start);
   r.timings.model_build_s += build_s;
   r.timings.total_s += build_s;
+  r.structure_builds = 1;
   return r;
 }
 
@@ -279,109 +232,16 @@ CoordinationResult coordinate(const Network& net, const Case& c, const SocpStruc
   const auto t_start = Clock::now();
   // Which devices have variables depends on the step (no headroom, no variable): a structure
   // from another step is used only if it fits.
+  const bool fits = socp_structure_fits(given, c.households);
   SocpStructure rebuilt;
-  if (!socp_structure_fits(given, c.households)) rebuilt = build_socp_structure(net, c.households);
-  const SocpStructure& s = rebuilt.n_vars > 0 ? rebuilt : given;
+  if (!fits) rebuilt = build_socp_structure(net, c.households);
+  const SocpStructure& s = fits ? given : rebuilt;
   const double rebuild_s = seconds_since(t_start);
-  CoordinationResult r;
+  DistFlowModel model(net, c, s, opt);
+  CoordinationResult r = coordinate_rounds(model, net, c, opt, warm_start);
   r.timings.model_build_s += rebuild_s;
-  // Until a solve succeeds, the answer is "keep the schedules".
-  r.setpoints.reserve(c.households.size());
-  for (const Household& h : c.households) r.setpoints.push_back(scheduled_setpoint(h));
-  r.curtailments.assign(c.households.size(), HouseholdCurtailment{});
-
-  const std::vector<HouseholdCosts> costs = household_costs(c.households, c.costs, c.step);
-  EffectiveLimits lim = effective_limits_from(net, c.limits);
-  std::vector<double> loss_cost(net.n_branches(), c.costs.c_loss);
-  const double raised_loss_cost =
-      opt.gap_loss_cost_factor * largest_cost_eur_per_mwh(costs, c.costs);
-  const IpoptSettings settings = ipopt_settings(opt);
-  // Round 0 starts from the given point (in this step's layout), each later round where the
-  // one before stopped (its bounds moved only a little).
-  PrimalDualPoint previous_round;
-
-  for (int round = 0; round <= opt.max_recheck_rounds; ++round) {
-    RoundReport rep;
-    rep.round = round;
-    auto t = Clock::now();
-    const SocpStepData d =
-        build_socp_step_data(s, net, c, costs, lim, opt.slack_penalty, loss_cost);
-    r.timings.model_build_s += seconds_since(t);
-
-    t = Clock::now();
-    if (round == 0 && warm_start != nullptr) {
-      std::string problem;
-      previous_round = point_in_layout(*warm_start, s, d, problem);
-      if (!problem.empty()) r.warm_start_note = "warm start not used: " + problem;
-    }
-    const PrimalDualPoint* start = previous_round.empty() ? nullptr : &previous_round;
-    SocpSolution sol = solve_socp(s, d, settings, start);
-    rep.solve_s = seconds_since(t);
-    r.timings.solve_s += rep.solve_s;
-    rep.status = sol.status;
-    rep.iterations = sol.iterations;
-    rep.linear_solver = sol.linear_solver;
-    rep.warm_started = sol.warm_started;
-    rep.message = sol.message;
-    rep.objective_eur_per_h = sol.objective_eur_per_h;
-    r.iterations += sol.iterations;
-    if (!solve_usable(sol.status)) {
-      // Keep the last usable round (or the schedules); the status says what happened.
-      if (round == 0) {
-        r.status = sol.status;
-        r.ipopt_status = sol.ipopt_status;
-      }
-      r.rounds.push_back(std::move(rep));
-      break;
-    }
-    const std::vector<double> gaps = relaxation_gaps(s, net, sol.point.x);
-    relaxation_gap(gaps, rep.relaxation_gap_max_pu, r.gap_branch);
-    rep.unmet = unmet_limits(s, net, lim, sol.point.x, opt.unmet_slack_tol);
-
-    t = Clock::now();
-    std::vector<HouseholdSetpoint> sp = setpoints_from(s, c.households, sol.point.x);
-    PowerFlowResult pf = power_flow_at(net, c, sp);
-    rep.pf_status = pf.status;
-    if (pf.converged()) {
-      rep.violations = significant_violations(net, pf, c.limits, opt);
-      power_flow_extremes(net, pf, rep.pf_vm_min_pu, rep.pf_vm_max_pu, rep.pf_loading_max_percent);
-    }
-    rep.recheck_s = seconds_since(t);
-    r.timings.recheck_s += rep.recheck_s;
-
-    // This round is the best so far: it becomes the result.
-    r.status = sol.status;
-    r.ipopt_status = sol.ipopt_status;
-    r.curtailments = curtailments_from(c.households, sp);
-    r.setpoints = std::move(sp);
-    r.objective = objective_parts(s, d, net, c, costs, sol.point.x);
-    r.relaxation_gap_max_pu = rep.relaxation_gap_max_pu;
-    r.gap_branch_id = r.gap_branch >= 0 ? branch_element_id(net, net.branches()[r.gap_branch]) : 0;
-    r.gap_branch = r.gap_branch >= 0 ? branch_element_position(net, net.branches()[r.gap_branch]) : -1;
-    r.unmet_limits = rep.unmet;
-    socp_state(s, net, sol.point.x, r.socp_vm_pu, r.socp_loading_percent);
-    r.remaining_violations = rep.violations;
-    r.power_flow = std::move(pf);
-    const bool pf_ok = r.power_flow.converged();
-    std::vector<Violation> to_chase;
-    for (const Violation& v : rep.violations) {
-      if (!is_unmet(rep.unmet, v)) to_chase.push_back(v);
-    }
-    r.solver_point = sol.point;
-    if (!pf_ok || to_chase.empty()) {
-      r.rounds.push_back(std::move(rep));
-      break;
-    }
-    rep.loss_weight_raised = raise_loss_weights_if_inexact(
-        s, gaps, sol.point.lambda, opt.gap_tol_relative, raised_loss_cost, loss_cost,
-        rep.inexact_branches);
-    if (!rep.loss_weight_raised) {
-      for (const Violation& v : to_chase) tighten(net, v, opt, lim);
-    }
-    previous_round = std::move(sol.point);
-    r.rounds.push_back(std::move(rep));
-  }
   r.timings.total_s = seconds_since(t_start);
+  r.structure_builds = fits ? 0 : 1;
   return r;
 }
 

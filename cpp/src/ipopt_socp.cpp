@@ -17,7 +17,25 @@ namespace dercoord {
 using Ipopt::Index;
 using Ipopt::Number;
 
-SocpTnlp::SocpTnlp(const SocpStructure& structure, const SocpStepData& data, SocpSolution& out,
+std::string to_string(SolveStatus s) {
+  switch (s) {
+    case SolveStatus::NotRun: return "not_run";
+    case SolveStatus::Solved: return "solved";
+    case SolveStatus::SolvedAcceptable: return "solved_acceptable";
+    case SolveStatus::MaxIterations: return "max_iterations";
+    case SolveStatus::RestorationFailed: return "restoration_failed";
+    case SolveStatus::InfeasibleDetected: return "infeasible_detected";
+    case SolveStatus::NumericalError: return "numerical_error";
+    case SolveStatus::OtherFailure: return "other_failure";
+  }
+  return "unknown";
+}
+
+bool solve_usable(SolveStatus s) noexcept {
+  return s == SolveStatus::Solved || s == SolveStatus::SolvedAcceptable;
+}
+
+SocpTnlp::SocpTnlp(const QcqpStructure& structure, const QcqpStepData& data, SocpSolution& out,
                    const PrimalDualPoint* warm)
     : s_(structure), d_(data), out_(out), warm_(warm) {}
 
@@ -165,7 +183,7 @@ void set_options(Ipopt::IpoptApplication& app, const IpoptSettings& settings,
   } else {
     o.SetStringValue("warm_start_init_point", "no");
   }
-  // The model scales its rows itself (socp_model.hpp); the objective is scaled by the largest
+  // The model scales its rows itself (distflow_model.hpp); the objective is scaled by the largest
   // device cost here instead of by Ipopt's gradient rule, which would shrink the device costs
   // by the soft-limit penalty and blunt tol.
   o.SetStringValue("nlp_scaling_method", "none");
@@ -200,7 +218,7 @@ std::mutex& mumps_mutex() {
 
 /// One Ipopt solve with the given linear solver. The application (and with it the linear
 /// solver's state) lives only inside this function.
-SocpSolution run_ipopt(const SocpStructure& structure, const SocpStepData& data,
+SocpSolution run_ipopt(const QcqpStructure& structure, const QcqpStepData& data,
                        const IpoptSettings& settings, const std::string& linear_solver,
                        const PrimalDualPoint* warm) {
   SocpSolution out;
@@ -239,7 +257,7 @@ SocpSolution run_ipopt(const SocpStructure& structure, const SocpStepData& data,
 /// instances alive at once corrupt each other (seen as "PB allocation in DMUMPS_LOAD_INIT",
 /// "Instance Error 1 in DMUMPS_F77", heap aborts). The instance lives until the application is
 /// destroyed, which run_ipopt does before returning, so the lock covers its whole lifetime.
-SocpSolution run_ipopt_locked(const SocpStructure& structure, const SocpStepData& data,
+SocpSolution run_ipopt_locked(const QcqpStructure& structure, const QcqpStepData& data,
                               const IpoptSettings& settings, const std::string& linear_solver,
                               const PrimalDualPoint* warm) {
   const std::lock_guard<std::mutex> lock(mumps_mutex());
@@ -264,7 +282,7 @@ bool ldl_failure_worth_a_retry(SolveStatus s) noexcept {
 }
 
 /// One solve with the chosen linear solver; LDL' failures repeated with MUMPS.
-SocpSolution solve_with_fallback(const SocpStructure& structure, const SocpStepData& data,
+SocpSolution solve_with_fallback(const QcqpStructure& structure, const QcqpStepData& data,
                                  const IpoptSettings& settings, const PrimalDualPoint* warm) {
   if (settings.linear_solver != kLinearSolverLdl) {
     return run_ipopt_locked(structure, data, settings, settings.linear_solver, warm);
@@ -322,20 +340,20 @@ std::unordered_map<std::uint64_t, std::size_t> positions_of(const std::vector<st
   return out;
 }
 
-bool same_layout(const SocpStructure& s, const PrimalDualPoint& p) {
+bool same_layout(const QcqpStructure& s, const PrimalDualPoint& p) {
   return p.layout == s.layout_hash && p.grid == s.grid_hash && p.var_keys == s.var_keys &&
          p.row_keys == s.row_keys;
 }
 
 }  // namespace
 
-std::string warm_start_problem(const SocpStructure& s, const PrimalDualPoint& p) {
+std::string warm_start_problem(const QcqpStructure& s, const PrimalDualPoint& p) {
   if (!same_layout(s, p)) return "it belongs to another model layout";
   return point_malformed(p);
 }
 
-PrimalDualPoint point_in_layout(const PrimalDualPoint& p, const SocpStructure& s,
-                                const SocpStepData& d, std::string& problem) {
+PrimalDualPoint point_in_layout(const PrimalDualPoint& p, const QcqpStructure& s,
+                                const QcqpStepData& d, std::string& problem) {
   problem = point_malformed(p);
   if (!problem.empty()) return {};
   if (p.grid != s.grid_hash) {
@@ -373,7 +391,7 @@ PrimalDualPoint point_in_layout(const PrimalDualPoint& p, const SocpStructure& s
   return out;
 }
 
-SocpSolution solve_socp(const SocpStructure& structure, const SocpStepData& data,
+SocpSolution solve_socp(const QcqpStructure& structure, const QcqpStepData& data,
                         const IpoptSettings& settings, const PrimalDualPoint* warm) {
   if (warm == nullptr || !warm_start_problem(structure, *warm).empty()) {
     return solve_with_fallback(structure, data, settings, nullptr);

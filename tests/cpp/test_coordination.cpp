@@ -187,5 +187,43 @@ TEST(Coordination, PvOverVoltageOnABranchedGridIsRemovedAfterTheRecheck) {
   EXPECT_LT(std::abs(r.coordination.relaxation_gap_max_pu), 1e-6);
 }
 
+TEST(Coordination, CountsItsPowerFlowsAndStructureBuilds) {
+  const Case c = pv_over_voltage_case();
+  const Network net = Network::build(c.network);
+  const CoordinationOptions opt;
+  const CoordinationResult built = coordinate(net, c, opt);
+  ASSERT_TRUE(solve_usable(built.status));
+  ASSERT_GE(built.rounds.size(), 2u);  // re-check rounds ran
+  EXPECT_EQ(built.power_flow_solves, static_cast<int>(built.rounds.size()));
+  EXPECT_EQ(built.structure_builds, 1);
+
+  const SocpStructure fitting = build_socp_structure(net, c.households);
+  const CoordinationResult reused = coordinate(net, c, fitting, opt);
+  EXPECT_EQ(reused.structure_builds, 0);
+  EXPECT_EQ(reused.power_flow_solves, built.power_flow_solves);
+  EXPECT_EQ(reused.iterations, built.iterations);
+  EXPECT_EQ(reused.objective.total_eur_per_h, built.objective.total_eur_per_h);
+
+  // Built for households without devices: it does not fit, so the call builds its own.
+  const SocpStructure other = build_socp_structure(net, {});
+  ASSERT_FALSE(socp_structure_fits(other, c.households));
+  const CoordinationResult rebuilt = coordinate(net, c, other, opt);
+  EXPECT_EQ(rebuilt.structure_builds, 1);
+  EXPECT_EQ(rebuilt.power_flow_solves, built.power_flow_solves);
+  EXPECT_EQ(rebuilt.objective.total_eur_per_h, built.objective.total_eur_per_h);
+}
+
+TEST(Coordination, AFailedFirstSolveRunsNoPowerFlow) {
+  const Case c = pv_over_voltage_case();
+  const Network net = Network::build(c.network);
+  CoordinationOptions opt;
+  opt.max_iter = 1;
+  const CoordinationResult r = coordinate(net, c, opt);
+  ASSERT_EQ(r.status, SolveStatus::MaxIterations);
+  EXPECT_EQ(r.rounds.size(), 1u);
+  EXPECT_EQ(r.power_flow_solves, 0);
+  EXPECT_EQ(r.structure_builds, 1);
+}
+
 }  // namespace
 }  // namespace dercoord

@@ -8,8 +8,8 @@
 /// 3. apply the set-points in `solve_power_flow`, check the case's limits (violations smaller
 ///    than `recheck_tol_*` count as met: they are solver tolerance, not grid problems);
 /// 4. a violation the SOCP already could not meet (its soft-limit slack is active) is
-///    reported, not chased. Any other one comes from the relaxation or the neglected shunts:
-///    tighten that element's bound by the observed error plus a margin,
+///    reported, not chased. Any other one comes from the relaxation (a cone that is not tight)
+///    or the solver's tolerances: tighten that element's bound by the observed error plus a margin,
 ///      vm_min <- vm_min + (v_min - vm_pf) + margin, vm_max <- vm_max - (vm_pf - v_max) - margin,
 ///      loading_max <- loading_max * limit / loading_pf - margin   (i.e. l_max * (.)^2),
 ///    and solve again, at most `max_recheck_rounds` times;
@@ -28,75 +28,23 @@
 /// usually the previous step's `solver_point`); every later round starts from the round before.
 /// A point that does not fit is not used (`warm_start_note` says why) and costs nothing else.
 ///
+/// The loop is written once against `CoordinationModel` (coordination_model.hpp says why an
+/// interface): `coordinate_rounds` runs it for any formulation; the `coordinate` overloads run
+/// it for DistFlow (`DistFlowModel`).
+///
 /// Units of the result: set-points kW / kvar; objective parts EUR/h (cost rate of the step's
 /// deviations: EUR/MWh x MW; multiply by the step length in hours for EUR per step).
 #include <string>
 #include <vector>
 
 #include "dercoord/case.hpp"
+#include "dercoord/coordination_model.hpp"
 #include "dercoord/ipopt_socp.hpp"
 #include "dercoord/limits.hpp"
 #include "dercoord/power_flow.hpp"
 #include "dercoord/socp_model.hpp"
 
 namespace dercoord {
-
-struct CoordinationOptions {
-  double tol = 1e-10;               ///< Ipopt tol (scaled objective, see socp_model.cpp)
-  int max_iter = 500;               ///< Ipopt iteration cap per solve
-  double max_cpu_time_s = 60.0;     ///< Ipopt CPU-time cap per solve
-  int max_recheck_rounds = 3;       ///< re-solves after the first one
-  double slack_penalty = 1e5;       ///< soft-limit penalty, multiple of the largest device cost
-  double recheck_tol_vm_pu = 1e-6;  ///< power-flow voltage violations below this are met
-  double recheck_tol_loading_percent = 1e-4;  ///< same for loading
-  double tighten_margin_vm_pu = 1e-5;         ///< extra voltage tightening per round
-  double tighten_margin_loading_percent = 1e-3;  ///< extra loading tightening per round
-  double unmet_slack_tol = 1e-7;    ///< a soft-limit slack above this means "limit not met"
-  /// A branch whose relaxation gap (a l v - P^2 - Q^2) exceeds this fraction of its squared
-  /// rating, and whose cone row is inactive by the primal-dual indicator (scaled gap larger
-  /// than the row's multiplier: an interior point leaves gap ~ mu / multiplier on exact,
-  /// active cones), is "not exact" (docs/coordination.md).
-  double gap_tol_relative = 1e-5;
-  /// Re-check rounds weigh the losses of inexact branches with this multiple of the largest
-  /// device cost (see the header block).
-  double gap_loss_cost_factor = 2.0;
-  int print_level = 0;              ///< Ipopt print_level
-  /// "ldl" (default: SuiteSparse LDL' behind Ipopt's MA27 hook, no lock; a failed solve is
-  /// retried with MUMPS) or "mumps" (Debian's MUMPS; solves serialised by a process-wide lock).
-  std::string linear_solver = "ldl";
-  /// Warm starts only: how far Ipopt moves the given point and multipliers inside their bounds
-  /// (its warm_start_*bound_push; docs/coordination.md, "Warm start").
-  double warm_start_bound_push = 3e-2;
-};
-
-/// Deviation of one household from its schedules (kW, all >= 0).
-struct HouseholdCurtailment {
-  double p_ev_dn_kw = 0.0;  ///< EV charging curtailed
-  double p_pv_dn_kw = 0.0;  ///< PV curtailed
-  double p_hp_up_kw = 0.0;  ///< HP consuming more than scheduled
-  double p_hp_dn_kw = 0.0;  ///< HP consuming less than scheduled
-};
-
-/// The objective (1) split into its terms, EUR/h.
-struct ObjectiveParts {
-  double loss_eur_per_h = 0.0;
-  double ev_eur_per_h = 0.0;
-  double pv_eur_per_h = 0.0;
-  double hp_up_eur_per_h = 0.0;
-  double hp_dn_eur_per_h = 0.0;
-  double slack_penalty_eur_per_h = 0.0;  ///< soft limits; 0 when every limit is met
-  double total_eur_per_h = 0.0;
-};
-
-/// A limit the SOCP could not meet (its slack is active), with the SOCP's value.
-struct UnmetLimit {
-  ViolationKind kind = ViolationKind::UnderVoltage;
-  Index element = 0;     ///< node position / branch position (lines then transformers)
-  Id id = 0;             ///< the element's user id
-  double value = 0.0;    ///< SOCP vm_pu or loading_percent
-  double limit = 0.0;    ///< the limit enforced in that solve, same unit
-  double excess() const noexcept { return value > limit ? value - limit : limit - value; }
-};
 
 struct RoundReport {
   int round = 0;
@@ -148,6 +96,11 @@ struct CoordinationResult {
   PrimalDualPoint solver_point;
   /// Why a given warm start was not used (empty if it was, or if none was given).
   std::string warm_start_note;
+  /// Power flows this call ran: one per round whose solve was usable (its re-check).
+  int power_flow_solves = 0;
+  /// 1 when this call built a `SocpStructure` (none given, or the given one did not fit the
+  /// households' devices), else 0.
+  int structure_builds = 0;
 };
 
 /// Solve + re-check rounds for one step. Throws InputError only for bad input (e.g. a
@@ -160,6 +113,13 @@ CoordinationResult coordinate(const Network& net, const Case& c, const Coordinat
 CoordinationResult coordinate(const Network& net, const Case& c, const SocpStructure& structure,
                               const CoordinationOptions& opt,
                               const PrimalDualPoint* warm_start = nullptr);
+
+/// The rounds of `coordinate` for any formulation: `model` starts from the case's limits and
+/// is changed by the rounds (tightened limits, raised weights). Does not fill
+/// `structure_builds` nor time a structure build: the caller built the model.
+CoordinationResult coordinate_rounds(CoordinationModel& model, const Network& net, const Case& c,
+                                     const CoordinationOptions& opt,
+                                     const PrimalDualPoint* warm_start = nullptr);
 
 /// Violations of `pf` beyond the re-check tolerances of `opt`.
 std::vector<Violation> significant_violations(const Network& net, const PowerFlowResult& pf,

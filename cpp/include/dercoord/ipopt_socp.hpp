@@ -1,12 +1,14 @@
 #pragma once
 /// The Ipopt adapter of the coordination model: `SocpTnlp` only translates between Ipopt's
-/// TNLP callbacks (hs071 shape, C-style indices, lower-triangle Hessian) and `socp_model`,
-/// which owns the structure and all values. `solve_socp` creates one IpoptApplication per
-/// call (no global state), sets the options, and turns every outcome, including exceptions
-/// thrown inside Ipopt, into a `SolveStatus`. The KKT systems are solved by dercoord's own
-/// sparse LDL' (`sparse_ldl.hpp`, thread-safe, no lock) or by MUMPS (one process-wide lock);
-/// an LDL' solve that fails numerically is repeated once with MUMPS and
-/// `SocpSolution::linear_solver` says so (an iteration or time limit is not retried).
+/// TNLP callbacks (hs071 shape, C-style indices, lower-triangle Hessian) and the term store
+/// (`qcqp_terms.hpp`), which owns the structure and all values. It sees no formulation: any
+/// model stored as a `QcqpStructure` (DistFlow's `SocpStructure` is one) solves through it.
+/// `solve_socp` creates one IpoptApplication per call (no global state), sets the options,
+/// and turns every outcome, including exceptions thrown inside Ipopt, into a `SolveStatus`
+/// (declared here: it is the adapter's answer, not a formulation's). The KKT systems are
+/// solved by dercoord's own sparse LDL' (`sparse_ldl.hpp`, thread-safe, no lock) or by MUMPS
+/// (one process-wide lock); an LDL' solve that fails numerically is repeated once with MUMPS
+/// and `SocpSolution::linear_solver` says so (an iteration or time limit is not retried).
 ///
 /// Warm start: a solve may start from the primal-dual point another solve of the same
 /// structure ended at (the previous 15-minute step, or the previous re-check round). An
@@ -20,9 +22,25 @@
 #include <vector>
 
 #include "IpTNLP.hpp"
-#include "dercoord/socp_model.hpp"
+#include "dercoord/qcqp_terms.hpp"
 
 namespace dercoord {
+
+/// How a solve ended (Ipopt's ApplicationReturnStatus, condensed). Append new values at the
+/// end only: integer casts are stored in results.
+enum class SolveStatus : std::uint8_t {
+  NotRun = 0,             ///< no solve was needed or attempted
+  Solved = 1,             ///< converged to tol
+  SolvedAcceptable = 2,   ///< converged to Ipopt's acceptable tolerances
+  MaxIterations = 3,      ///< iteration or time limit hit
+  RestorationFailed = 4,  ///< Ipopt's feasibility restoration failed
+  InfeasibleDetected = 5, ///< locally infeasible (should not happen: the limits are soft)
+  NumericalError = 6,     ///< too few degrees of freedom, NaN/Inf in evaluation, search failure
+  OtherFailure = 7,       ///< anything else Ipopt reports (invalid option, out of memory...)
+};
+std::string to_string(SolveStatus s);
+/// Whether the set-points of a solve with this status may be used.
+bool solve_usable(SolveStatus s) noexcept;
 
 struct IpoptSettings {
   double tol = 1e-8;          ///< Ipopt `tol` (on the scaled problem)
@@ -44,25 +62,25 @@ struct IpoptSettings {
 /// Ipopt's primal-dual point at the end of a solve, in the model's layout (unscaled
 /// multipliers: z_lo, z_hi >= 0 of the variable bounds, lambda of the rows).
 struct PrimalDualPoint {
-  std::uint64_t layout = 0;  ///< SocpStructure::layout_hash of the solve it came from
-  std::uint64_t grid = 0;    ///< SocpStructure::grid_hash of that solve
+  std::uint64_t layout = 0;  ///< QcqpStructure::layout_hash of the solve it came from
+  std::uint64_t grid = 0;    ///< QcqpStructure::grid_hash of that solve
   std::vector<double> x, z_lo, z_hi, lambda;
-  /// SocpStructure::var_keys / row_keys of that layout (what each entry stands for).
+  /// QcqpStructure::var_keys / row_keys of that layout (what each entry stands for).
   std::vector<std::uint64_t> var_keys, row_keys;
   bool empty() const noexcept { return x.empty(); }
 };
 
 /// Why `point` cannot start a solve of `s` as it is (empty if it can): another layout, wrong
 /// sizes, a non-finite or negative-multiplier entry (named with its index).
-std::string warm_start_problem(const SocpStructure& s, const PrimalDualPoint& point);
+std::string warm_start_problem(const QcqpStructure& s, const PrimalDualPoint& point);
 
 /// `point` in the layout of `s`: as it is if the layout is the same; otherwise element by
 /// element (var_keys / row_keys), with the model's own start (`d.x_start`, unit bound
 /// multipliers, zero row multipliers) for elements the point does not have (an EV that began
 /// charging). Sets `problem` and returns an empty point if the point is malformed or belongs
 /// to another grid.
-PrimalDualPoint point_in_layout(const PrimalDualPoint& point, const SocpStructure& s,
-                                const SocpStepData& d, std::string& problem);
+PrimalDualPoint point_in_layout(const PrimalDualPoint& point, const QcqpStructure& s,
+                                const QcqpStepData& d, std::string& problem);
 
 /// What a solve returns. x / multipliers are in the model's layout; empty if Ipopt stopped
 /// before finalize_solution.
@@ -86,7 +104,7 @@ class SocpTnlp : public Ipopt::TNLP {
  public:
   /// `warm`: the starting point (x, multipliers) or nullptr for the model's own start (x
   /// only); it must fit the structure (warm_start_problem) and outlive the solve.
-  SocpTnlp(const SocpStructure& structure, const SocpStepData& data, SocpSolution& out,
+  SocpTnlp(const QcqpStructure& structure, const QcqpStepData& data, SocpSolution& out,
            const PrimalDualPoint* warm = nullptr);
   SocpTnlp(const SocpTnlp&) = delete;
   SocpTnlp& operator=(const SocpTnlp&) = delete;
@@ -121,8 +139,8 @@ class SocpTnlp : public Ipopt::TNLP {
                          Ipopt::IpoptCalculatedQuantities* ip_cq) override;
 
  private:
-  const SocpStructure& s_;
-  const SocpStepData& d_;
+  const QcqpStructure& s_;
+  const QcqpStepData& d_;
   SocpSolution& out_;
   const PrimalDualPoint* warm_;
 };
@@ -134,7 +152,7 @@ SolveStatus solve_status_from_ipopt(int application_return_status) noexcept;
 /// Any `linear_solver` other than "ldl" is passed to Ipopt as is and runs under the MUMPS lock.
 /// `warm` (may be null): start there if warm_start_problem finds nothing; a warm solve that
 /// does not end Solved is repeated from the cold start (`message` says why).
-SocpSolution solve_socp(const SocpStructure& structure, const SocpStepData& data,
+SocpSolution solve_socp(const QcqpStructure& structure, const QcqpStepData& data,
                         const IpoptSettings& settings, const PrimalDualPoint* warm = nullptr);
 
 }  // namespace dercoord

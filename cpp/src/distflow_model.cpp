@@ -1,150 +1,16 @@
-#include "dercoord/socp_model.hpp"
+#include "dercoord/distflow_model.hpp"
 
 #include <algorithm>
 #include <cmath>
-#include <utility>
 
 #include "dercoord/errors.hpp"
+#include "dercoord/model_keys.hpp"
 
 namespace dercoord {
-
-std::string to_string(SolveStatus s) {
-  switch (s) {
-    case SolveStatus::NotRun: return "not_run";
-    case SolveStatus::Solved: return "solved";
-    case SolveStatus::SolvedAcceptable: return "solved_acceptable";
-    case SolveStatus::MaxIterations: return "max_iterations";
-    case SolveStatus::RestorationFailed: return "restoration_failed";
-    case SolveStatus::InfeasibleDetected: return "infeasible_detected";
-    case SolveStatus::NumericalError: return "numerical_error";
-    case SolveStatus::OtherFailure: return "other_failure";
-  }
-  return "unknown";
-}
-
-bool solve_usable(SolveStatus s) noexcept {
-  return s == SolveStatus::Solved || s == SolveStatus::SolvedAcceptable;
-}
 
 namespace {
 
 constexpr double kW_per_pu = 1000.0;  // system base 1 MVA
-
-/// Appends variables, rows and terms; turns the terms into Jacobian/Hessian patterns at the end.
-class StructureBuilder {
- public:
-  explicit StructureBuilder(SocpStructure& s) : s_(s) {}
-  Index variable() { return s_.n_vars++; }
-  Index row() { return s_.n_cons++; }
-  void linear(Index row, Index col, double coef) { s_.linear_terms.push_back({row, col, coef}); }
-  void product(Index row, Index i, Index j, double coef) {
-    s_.product_terms.push_back({row, i, j, coef});
-  }
-  void finish_patterns();
-
- private:
-  SocpStructure& s_;
-};
-
-/// FNV-1a over 64-bit values.
-class Fingerprint {
- public:
-  void mix(std::int64_t v) {
-    for (int k = 0; k < 8; ++k) {
-      h_ ^= static_cast<std::uint64_t>(v >> (8 * k)) & 0xffU;
-      h_ *= 1099511628211ULL;
-    }
-  }
-  std::uint64_t value() const noexcept { return h_; }
-
- private:
-  std::uint64_t h_ = 1469598103934665603ULL;
-};
-
-/// The layout: sizes, every household's variable indices, both sparsity patterns.
-std::uint64_t layout_hash_of(const SocpStructure& s) {
-  Fingerprint f;
-  auto mix = [&f](std::int64_t v) { f.mix(v); };
-  mix(s.n_vars);
-  mix(s.n_cons);
-  for (const HouseholdVariables& hv : s.households) {
-    for (Index k : {hv.p_ev, hv.q_ev, hv.p_pv, hv.q_pv, hv.p_hp_up, hv.p_hp_dn}) mix(k);
-  }
-  for (const auto* pattern : {&s.jac_row, &s.jac_col, &s.hess_row, &s.hess_col}) {
-    for (Index k : *pattern) mix(k);
-  }
-  return f.value();
-}
-
-/// The grid: node ids in internal order, each branch's ends, kind and element id.
-std::uint64_t grid_hash_of(const Network& net) {
-  Fingerprint f;
-  f.mix(net.n_nodes());
-  for (Index i = 0; i < net.n_nodes(); ++i) f.mix(net.data().nodes[net.order()[i]].id);
-  for (const BranchPu& br : net.branches()) {
-    f.mix(br.from);
-    f.mix(br.to);
-    f.mix(static_cast<std::int64_t>(br.kind));
-    f.mix(br.kind == BranchKind::Line ? net.data().lines[br.source].id
-                                      : net.data().transformers[br.source].id);
-  }
-  return f.value();
-}
-
-/// Unique (row, col) pairs in row-major order: `pairs` sorted and deduplicated, and for every
-/// input pair its entry index (a sort instead of a map: this runs once per coordinated step).
-std::vector<Index> unique_entries(std::vector<std::pair<Index, Index>> pairs,
-                                  std::vector<Index>& rows, std::vector<Index>& cols) {
-  std::vector<Index> order(pairs.size());
-  for (std::size_t k = 0; k < order.size(); ++k) order[k] = static_cast<Index>(k);
-  std::sort(order.begin(), order.end(), [&](Index x, Index y) { return pairs[x] < pairs[y]; });
-  std::vector<Index> entry(pairs.size());
-  for (std::size_t k = 0; k < order.size(); ++k) {
-    const auto& pr = pairs[order[k]];
-    if (rows.empty() || rows.back() != pr.first || cols.back() != pr.second) {
-      rows.push_back(pr.first);
-      cols.push_back(pr.second);
-    }
-    entry[order[k]] = static_cast<Index>(rows.size()) - 1;
-  }
-  return entry;
-}
-
-void StructureBuilder::finish_patterns() {
-  // Jacobian: one pair per linear term, two per product term, in that order.
-  std::vector<std::pair<Index, Index>> jac_pairs;
-  jac_pairs.reserve(s_.linear_terms.size() + 2 * s_.product_terms.size());
-  for (const LinearTerm& t : s_.linear_terms) jac_pairs.emplace_back(t.row, t.col);
-  for (const ProductTerm& t : s_.product_terms) {
-    jac_pairs.emplace_back(t.row, t.i);
-    jac_pairs.emplace_back(t.row, t.j);
-  }
-  const std::vector<Index> jac = unique_entries(std::move(jac_pairs), s_.jac_row, s_.jac_col);
-  s_.jac_const.assign(s_.jac_row.size(), 0.0);
-  std::size_t k = 0;
-  for (const LinearTerm& t : s_.linear_terms) s_.jac_const[jac[k++]] += t.coef;
-  for (const ProductTerm& t : s_.product_terms) {
-    const Index ei = jac[k++], ej = jac[k++];
-    if (t.i == t.j) {  // d(c x^2)/dx = 2 c x
-      s_.jac_products.push_back({ei, t.i, 2.0 * t.coef});
-    } else {  // d(c x y)/dx = c y, d/dy = c x
-      s_.jac_products.push_back({ei, t.j, t.coef});
-      s_.jac_products.push_back({ej, t.i, t.coef});
-    }
-  }
-  // Hessian of the Lagrangian, lower triangle: one pair per product term.
-  std::vector<std::pair<Index, Index>> hess_pairs;
-  hess_pairs.reserve(s_.product_terms.size());
-  for (const ProductTerm& t : s_.product_terms) {
-    hess_pairs.emplace_back(std::max(t.i, t.j), std::min(t.i, t.j));
-  }
-  const std::vector<Index> hess = unique_entries(std::move(hess_pairs), s_.hess_row, s_.hess_col);
-  for (std::size_t t = 0; t < s_.product_terms.size(); ++t) {
-    const ProductTerm& pt = s_.product_terms[t];
-    s_.hess_terms.push_back({hess[t], pt.row, pt.i == pt.j ? 2.0 * pt.coef : pt.coef});
-  }
-  s_.layout_hash = layout_hash_of(s_);
-}
 
 /// Squared rating of a branch in pu of the current through its series impedance (the model's
 /// l). That current is the from-node current in pu for a line; behind a transformer's ideal
@@ -187,7 +53,7 @@ TerminalCurrent to_terminal_current(const SocpStructure& s, const BranchPu& br, 
   return t;
 }
 
-void add_terminal_current_terms(StructureBuilder& sb, const SocpStructure& s, Index b,
+void add_terminal_current_terms(QcqpBuilder& sb, const SocpStructure& s, Index b,
                                 const TerminalCurrent& t) {
   sb.linear(t.row, s.var_l[b], t.c_l);
   if (t.c_P != 0.0) sb.linear(t.row, s.var_P[b], t.c_P);
@@ -195,7 +61,7 @@ void add_terminal_current_terms(StructureBuilder& sb, const SocpStructure& s, In
   if (t.c_v != 0.0) sb.linear(t.row, t.v, t.c_v);
 }
 
-void add_inverter_rows(StructureBuilder& sb, Index p, Index q, double s_kva, double pf_min,
+void add_inverter_rows(QcqpBuilder& sb, Index p, Index q, double s_kva, double pf_min,
                        Index& row_disc, Index& row_hi, Index& row_lo) {
   const double s_pu = s_kva / kW_per_pu;
   const double tan_max = std::sqrt(1.0 - pf_min * pf_min) / pf_min;
@@ -210,7 +76,7 @@ void add_inverter_rows(StructureBuilder& sb, Index p, Index q, double s_kva, dou
   sb.linear(row_lo, p, -tan_max / s_pu);
 }
 
-void add_household_variables(StructureBuilder& sb, const Household& h, HouseholdVariables& hv) {
+void add_household_variables(QcqpBuilder& sb, const Household& h, HouseholdVariables& hv) {
   if (ev_in_model(h)) {
     hv.p_ev = sb.variable();
     hv.q_ev = sb.variable();
@@ -227,7 +93,7 @@ void add_household_variables(StructureBuilder& sb, const Household& h, Household
   }
 }
 
-void add_household_rows(StructureBuilder& sb, const Household& h, HouseholdVariables& hv) {
+void add_household_rows(QcqpBuilder& sb, const Household& h, HouseholdVariables& hv) {
   if (hv.p_ev >= 0) {
     add_inverter_rows(sb, hv.p_ev, hv.q_ev, h.ev->s_kva, h.ev->pf_min, hv.row_ev_disc,
                       hv.row_ev_wedge_hi, hv.row_ev_wedge_lo);
@@ -242,14 +108,14 @@ void add_household_rows(StructureBuilder& sb, const Household& h, HouseholdVaria
 /// linear in v, so the branch-flow model carries line charging and a transformer's
 /// magnetising branch exactly (Farivar-Low with shunts); without them the optimum leaves a
 /// transformer ~0.3 % above its rating in the AC power flow.
-void add_shunt_terms(StructureBuilder& sb, Complex y, double a, Index v, Index row_p,
+void add_shunt_terms(QcqpBuilder& sb, Complex y, double a, Index v, Index row_p,
                      Index row_q) {
   if (y.real() != 0.0) sb.linear(row_p, v, a * y.real());
   if (y.imag() != 0.0) sb.linear(row_q, v, -a * y.imag());
 }
 
 /// Device terms of the balance rows: the household's injection with the sign of (12)/(13).
-void add_household_balance_terms(StructureBuilder& sb, const HouseholdVariables& hv, Index row_p,
+void add_household_balance_terms(QcqpBuilder& sb, const HouseholdVariables& hv, Index row_p,
                                  Index row_q) {
   if (hv.p_ev >= 0) {
     sb.linear(row_p, hv.p_ev, 1.0);
@@ -264,58 +130,6 @@ void add_household_balance_terms(StructureBuilder& sb, const HouseholdVariables&
     sb.linear(row_q, hv.p_hp_up, hv.tan_hp);
     sb.linear(row_p, hv.p_hp_dn, -1.0);
     sb.linear(row_q, hv.p_hp_dn, -hv.tan_hp);
-  }
-}
-
-}  // namespace
-
-std::uint64_t socp_element_key(SocpElement kind, std::int64_t owner) noexcept {
-  constexpr std::uint64_t kOwnerMask = (std::uint64_t{1} << 56) - 1;
-  return (static_cast<std::uint64_t>(kind) << 56) | (static_cast<std::uint64_t>(owner) & kOwnerMask);
-}
-
-namespace {
-
-/// var_keys / row_keys from the index vectors of a built structure.
-void assign_element_keys(SocpStructure& s, const std::vector<Household>& households) {
-  s.var_keys.assign(s.n_vars, 0);
-  s.row_keys.assign(s.n_cons, 0);
-  auto key = [](std::vector<std::uint64_t>& keys, Index k, SocpElement kind, std::int64_t owner) {
-    if (k >= 0) keys[k] = socp_element_key(kind, owner);
-  };
-  for (std::size_t h = 0; h < households.size(); ++h) {
-    const HouseholdVariables& hv = s.households[h];
-    const std::int64_t id = households[h].id;
-    key(s.var_keys, hv.p_ev, SocpElement::Pev, id);
-    key(s.var_keys, hv.q_ev, SocpElement::Qev, id);
-    key(s.var_keys, hv.p_pv, SocpElement::Ppv, id);
-    key(s.var_keys, hv.q_pv, SocpElement::Qpv, id);
-    key(s.var_keys, hv.p_hp_up, SocpElement::HpUp, id);
-    key(s.var_keys, hv.p_hp_dn, SocpElement::HpDn, id);
-    key(s.row_keys, hv.row_ev_disc, SocpElement::EvDisc, id);
-    key(s.row_keys, hv.row_ev_wedge_hi, SocpElement::EvWedgeHi, id);
-    key(s.row_keys, hv.row_ev_wedge_lo, SocpElement::EvWedgeLo, id);
-    key(s.row_keys, hv.row_pv_disc, SocpElement::PvDisc, id);
-    key(s.row_keys, hv.row_pv_wedge_hi, SocpElement::PvWedgeHi, id);
-    key(s.row_keys, hv.row_pv_wedge_lo, SocpElement::PvWedgeLo, id);
-  }
-  for (Index b = 0; b < static_cast<Index>(s.var_P.size()); ++b) {
-    key(s.var_keys, s.var_P[b], SocpElement::P, b);
-    key(s.var_keys, s.var_Q[b], SocpElement::Q, b);
-    key(s.var_keys, s.var_l[b], SocpElement::L, b);
-    key(s.var_keys, s.var_s_l[b], SocpElement::SlackLoading, b);
-    key(s.row_keys, s.row_voltage_drop[b], SocpElement::VoltageDrop, b);
-    key(s.row_keys, s.row_cone[b], SocpElement::Cone, b);
-    key(s.row_keys, s.loading_from[b].row, SocpElement::LoadingFrom, b);
-    key(s.row_keys, s.loading_to[b].row, SocpElement::LoadingTo, b);
-  }
-  for (Index i = 0; i < static_cast<Index>(s.var_v.size()); ++i) {
-    key(s.var_keys, s.var_v[i], SocpElement::V, i);
-    key(s.var_keys, s.var_s_lo[i], SocpElement::SlackVlo, i);
-    key(s.var_keys, s.var_s_hi[i], SocpElement::SlackVhi, i);
-    key(s.row_keys, s.row_balance_p[i], SocpElement::BalanceP, i);
-    key(s.row_keys, s.row_balance_q[i], SocpElement::BalanceQ, i);
-    key(s.row_keys, s.row_v_band[i], SocpElement::VBand, i);
   }
 }
 
@@ -355,14 +169,14 @@ std::vector<Index> internal_nodes_of_households(const Network& net,
 
 }  // namespace
 
-SocpStructure build_socp_structure(const Network& net, const std::vector<Household>& households) {
-  net.require_radial("the coordination model (its branch-flow SOCP is exact only on radial networks)");
-  SocpStructure s;
-  StructureBuilder sb(s);
+namespace {
+
+/// Variables in layout order: households, then P, Q, l per branch, v per node, the voltage
+/// slacks per non-slack node, the loading slack per branch.
+void add_variables(QcqpBuilder& sb, SocpStructure& s, const Network& net,
+                   const std::vector<Household>& households) {
   const Index n_nodes = net.n_nodes();
   const Index n_br = net.n_branches();
-  const auto& branches = net.branches();
-
   s.households.resize(households.size());
   const std::vector<Index> hh_node = internal_nodes_of_households(net, households);
   for (std::size_t k = 0; k < households.size(); ++k) {
@@ -387,16 +201,14 @@ SocpStructure build_socp_structure(const Network& net, const std::vector<Househo
   }
   s.var_s_l.resize(n_br);
   for (Index b = 0; b < n_br; ++b) s.var_s_l[b] = sb.variable();
+}
 
-  // (12)/(13) node balances. Branch b feeds internal node b + 1.
+/// (12)/(13) node balances. Branch b feeds internal node b + 1.
+void add_balance_rows(QcqpBuilder& sb, SocpStructure& s, const Network& net) {
+  const Index n_nodes = net.n_nodes();
+  const auto& branches = net.branches();
   s.row_balance_p.assign(n_nodes, -1);
   s.row_balance_q.assign(n_nodes, -1);
-  s.r_pu.resize(n_br);
-  s.x_pu.resize(n_br);
-  for (Index b = 0; b < n_br; ++b) {
-    s.r_pu[b] = branches[b].z_pf_pu.real();
-    s.x_pu[b] = branches[b].z_pf_pu.imag();
-  }
   for (Index j = 1; j < n_nodes; ++j) {
     const Index rp = s.row_balance_p[j] = sb.row();
     const Index rq = s.row_balance_q[j] = sb.row();
@@ -417,42 +229,48 @@ SocpStructure build_socp_structure(const Network& net, const std::vector<Househo
     if (hv.node == 0) continue;  // the slack absorbs whatever is connected to it
     add_household_balance_terms(sb, hv, s.row_balance_p[hv.node], s.row_balance_q[hv.node]);
   }
+}
 
-  // (14) voltage drop, (15) cone, (17) loading, per branch.
+/// (14) voltage drop, (15) cone, (17) loading at both terminals, of branch b.
+void add_branch_rows(QcqpBuilder& sb, SocpStructure& s, const BranchPu& br, Index b) {
+  const double a = 1.0 / std::norm(br.ratio);
+  const double l_rating = rating_sq_pu(br);
+  s.v_from_factor[b] = a;
+  s.l_rating_sq_pu[b] = l_rating;
+  const Index rv = s.row_voltage_drop[b] = sb.row();
+  sb.linear(rv, s.var_v[br.to], 1.0);
+  sb.linear(rv, s.var_v[br.from], -a);
+  sb.linear(rv, s.var_P[b], 2.0 * s.r_pu[b]);
+  sb.linear(rv, s.var_Q[b], 2.0 * s.x_pu[b]);
+  sb.linear(rv, s.var_l[b], -(s.r_pu[b] * s.r_pu[b] + s.x_pu[b] * s.x_pu[b]));
+  const Index rc = s.row_cone[b] = sb.row();
+  sb.product(rc, s.var_P[b], s.var_P[b], 1.0 / l_rating);
+  sb.product(rc, s.var_Q[b], s.var_Q[b], 1.0 / l_rating);
+  sb.product(rc, s.var_l[b], s.var_v[br.from], -a / l_rating);
+  s.loading_from[b] = from_terminal_current(s, br, b);
+  s.loading_to[b] = to_terminal_current(s, br, b);
+  for (TerminalCurrent* t : {&s.loading_from[b], &s.loading_to[b]}) {
+    t->row = sb.row();
+    add_terminal_current_terms(sb, s, b, *t);
+    sb.linear(t->row, s.var_s_l[b], -1.0);
+  }
+}
+
+void add_all_branch_rows(QcqpBuilder& sb, SocpStructure& s, const Network& net) {
+  const Index n_br = net.n_branches();
   s.row_voltage_drop.resize(n_br);
   s.row_cone.resize(n_br);
   s.loading_from.resize(n_br);
   s.loading_to.resize(n_br);
   s.l_rating_sq_pu.resize(n_br);
   s.v_from_factor.resize(n_br);
-  for (Index b = 0; b < n_br; ++b) {
-    const BranchPu& br = branches[b];
-    const double a = 1.0 / std::norm(br.ratio);
-    const double l_rating = rating_sq_pu(br);
-    s.v_from_factor[b] = a;
-    s.l_rating_sq_pu[b] = l_rating;
-    const Index rv = s.row_voltage_drop[b] = sb.row();
-    sb.linear(rv, s.var_v[br.to], 1.0);
-    sb.linear(rv, s.var_v[br.from], -a);
-    sb.linear(rv, s.var_P[b], 2.0 * s.r_pu[b]);
-    sb.linear(rv, s.var_Q[b], 2.0 * s.x_pu[b]);
-    sb.linear(rv, s.var_l[b], -(s.r_pu[b] * s.r_pu[b] + s.x_pu[b] * s.x_pu[b]));
-    const Index rc = s.row_cone[b] = sb.row();
-    sb.product(rc, s.var_P[b], s.var_P[b], 1.0 / l_rating);
-    sb.product(rc, s.var_Q[b], s.var_Q[b], 1.0 / l_rating);
-    sb.product(rc, s.var_l[b], s.var_v[br.from], -a / l_rating);
-    s.loading_from[b] = from_terminal_current(s, br, b);
-    s.loading_to[b] = to_terminal_current(s, br, b);
-    for (TerminalCurrent* t : {&s.loading_from[b], &s.loading_to[b]}) {
-      t->row = sb.row();
-      add_terminal_current_terms(sb, s, b, *t);
-      sb.linear(t->row, s.var_s_l[b], -1.0);
-    }
-  }
+  for (Index b = 0; b < n_br; ++b) add_branch_rows(sb, s, net.branches()[b], b);
+}
 
-  // (16) soft voltage limits, both in one range row: v_min^2 <= v + s_lo - s_hi <= v_max^2.
-  // Same optimum as the two rows v + s_lo >= v_min^2, v - s_hi <= v_max^2: with a positive
-  // penalty at most one slack is non-zero, and each then takes exactly the violation.
+/// (16) soft voltage limits, both in one range row: v_min^2 <= v + s_lo - s_hi <= v_max^2.
+/// Same optimum as the two rows v + s_lo >= v_min^2, v - s_hi <= v_max^2: with a positive
+/// penalty at most one slack is non-zero, and each then takes exactly the violation.
+void add_voltage_band_rows(QcqpBuilder& sb, SocpStructure& s, Index n_nodes) {
   s.row_v_band.assign(n_nodes, -1);
   for (Index i = 1; i < n_nodes; ++i) {
     const Index r = s.row_v_band[i] = sb.row();
@@ -460,11 +278,31 @@ SocpStructure build_socp_structure(const Network& net, const std::vector<Househo
     sb.linear(r, s.var_s_lo[i], 1.0);
     sb.linear(r, s.var_s_hi[i], -1.0);
   }
+}
 
+}  // namespace
+
+SocpStructure build_socp_structure(const Network& net, const std::vector<Household>& households) {
+  net.require_radial("the coordination model (its branch-flow SOCP is exact only on radial networks)");
+  SocpStructure s;
+  QcqpBuilder sb(s);
+  add_variables(sb, s, net, households);
+  s.r_pu.resize(net.n_branches());
+  s.x_pu.resize(net.n_branches());
+  for (Index b = 0; b < net.n_branches(); ++b) {
+    s.r_pu[b] = net.branches()[b].z_pf_pu.real();
+    s.x_pu[b] = net.branches()[b].z_pf_pu.imag();
+  }
+  // Row order: balances, branch rows, voltage bands, device rows. The layout hash follows from
+  // it: a stored solver point fits as it is only while the order stays.
+  add_balance_rows(sb, s, net);
+  add_all_branch_rows(sb, s, net);
+  add_voltage_band_rows(sb, s, net.n_nodes());
   for (std::size_t k = 0; k < households.size(); ++k) {
     add_household_rows(sb, households[k], s.households[k]);
   }
   sb.finish_patterns();
+  s.layout_hash = layout_hash_of(s);
   assign_element_keys(s, households);
   s.grid_hash = grid_hash_of(net);
   return s;
@@ -568,6 +406,82 @@ SocpStepData build_socp_step_data(const SocpStructure& s, const Network& net, co
                               std::vector<double>(net.n_branches(), c.costs.c_loss));
 }
 
+namespace {
+
+/// Scheduled injections (generation positive) and fixed loads per internal node, pu.
+struct NodePowers {
+  std::vector<double> p_node, q_node, p_load, q_load;
+};
+
+/// Household bounds and costs into `d`; the households' scheduled injections and loads.
+NodePowers fill_households(SocpStepData& d, const SocpStructure& s, const Network& net,
+                           const Case& c, const std::vector<HouseholdCosts>& costs) {
+  NodePowers n;
+  for (auto* v : {&n.p_node, &n.q_node, &n.p_load, &n.q_load}) v->assign(net.n_nodes(), 0.0);
+  for (std::size_t k = 0; k < c.households.size(); ++k) {
+    const Household& h = c.households[k];
+    const HouseholdVariables& hv = s.households[k];
+    fill_household_step_data(d, h, hv, costs[k]);
+    double p_kw = 0.0, q_kvar = 0.0;
+    household_injection(h, scheduled_setpoint(h), p_kw, q_kvar);
+    n.p_node[hv.node] += p_kw / kW_per_pu;
+    n.q_node[hv.node] += q_kvar / kW_per_pu;
+    n.p_load[hv.node] += h.p_load_kw / kW_per_pu;
+    n.q_load[hv.node] += h.q_load_kvar / kW_per_pu;
+    if (h.hp) {  // the scheduled HP power is a fixed load; up / dn are the variables
+      n.p_load[hv.node] += h.hp->p_set_kw / kW_per_pu;
+      n.q_load[hv.node] += hv.tan_hp * h.hp->p_set_kw / kW_per_pu;
+    }
+  }
+  return n;
+}
+
+/// Bounds and weights of the flows, losses and loading rows of every branch.
+void fill_branches(SocpStepData& d, const SocpStructure& s, Index n_br,
+                   const EffectiveLimits& limits, double penalty,
+                   const std::vector<double>& loss_cost_eur_per_mwh) {
+  for (Index b = 0; b < n_br; ++b) {
+    set_bounds(d.x_lo, d.x_hi, s.var_l[b], 0.0, kSocpInfinity);
+    set_bounds(d.x_lo, d.x_hi, s.var_s_l[b], 0.0, kSocpInfinity);
+    d.objective_coef[s.var_l[b]] = loss_cost_eur_per_mwh[b] * s.r_pu[b];
+    d.objective_coef[s.var_s_l[b]] = penalty;
+    set_bounds(d.g_lo, d.g_hi, s.row_cone[b], -kSocpInfinity, 0.0);
+    const double frac = limits.loading_max_percent[b] / 100.0;
+    set_bounds(d.g_lo, d.g_hi, s.loading_from[b].row, -kSocpInfinity, frac * frac);
+    set_bounds(d.g_lo, d.g_hi, s.loading_to[b].row, -kSocpInfinity, frac * frac);
+  }
+}
+
+/// Voltage bounds (the slack's fixed), the soft band rows and their slacks' penalty.
+void fill_nodes(SocpStepData& d, const SocpStructure& s, Index n_nodes,
+                const EffectiveLimits& limits, double penalty, double v_slack) {
+  set_bounds(d.x_lo, d.x_hi, s.var_v[0], v_slack, v_slack);
+  for (Index i = 1; i < n_nodes; ++i) {
+    set_bounds(d.x_lo, d.x_hi, s.var_v[i], 0.0, kSocpInfinity);
+    set_bounds(d.x_lo, d.x_hi, s.var_s_lo[i], 0.0, kSocpInfinity);
+    set_bounds(d.x_lo, d.x_hi, s.var_s_hi[i], 0.0, kSocpInfinity);
+    d.objective_coef[s.var_s_lo[i]] = penalty;
+    d.objective_coef[s.var_s_hi[i]] = penalty;
+    const double vmin = limits.vm_min_pu[i], vmax = limits.vm_max_pu[i];
+    set_bounds(d.g_lo, d.g_hi, s.row_v_band[i], vmin * vmin, vmax * vmax);
+  }
+}
+
+/// Inverter discs: (p^2 + q^2) / S^2 <= 1; wedges <= 0 unless set_inverter_bounds dropped them.
+void fill_inverter_rows(SocpStepData& d, const SocpStructure& s) {
+  for (const HouseholdVariables& hv : s.households) {
+    for (Index r : {hv.row_ev_disc, hv.row_pv_disc}) {
+      if (r >= 0) set_bounds(d.g_lo, d.g_hi, r, -kSocpInfinity, 1.0);
+    }
+    for (Index r : {hv.row_ev_wedge_hi, hv.row_ev_wedge_lo, hv.row_pv_wedge_hi,
+                    hv.row_pv_wedge_lo}) {
+      if (r >= 0 && d.g_hi[r] < kSocpInfinity) set_bounds(d.g_lo, d.g_hi, r, -kSocpInfinity, 0.0);
+    }
+  }
+}
+
+}  // namespace
+
 SocpStepData build_socp_step_data(const SocpStructure& s, const Network& net, const Case& c,
                                   const std::vector<HouseholdCosts>& costs,
                                   const EffectiveLimits& limits, double slack_penalty,
@@ -580,94 +494,23 @@ SocpStepData build_socp_step_data(const SocpStructure& s, const Network& net, co
   d.objective_coef.assign(s.n_vars, 0.0);
   d.x_start.assign(s.n_vars, 0.0);
 
-  // Scheduled injections per internal node (generation positive), for loads and the start.
-  std::vector<double> p_node(net.n_nodes(), 0.0), q_node(net.n_nodes(), 0.0);
-  std::vector<double> p_load(net.n_nodes(), 0.0), q_load(net.n_nodes(), 0.0);
-  for (std::size_t k = 0; k < c.households.size(); ++k) {
-    const Household& h = c.households[k];
-    const HouseholdVariables& hv = s.households[k];
-    fill_household_step_data(d, h, hv, costs[k]);
-    double p_kw = 0.0, q_kvar = 0.0;
-    household_injection(h, scheduled_setpoint(h), p_kw, q_kvar);
-    p_node[hv.node] += p_kw / kW_per_pu;
-    q_node[hv.node] += q_kvar / kW_per_pu;
-    p_load[hv.node] += h.p_load_kw / kW_per_pu;
-    q_load[hv.node] += h.q_load_kvar / kW_per_pu;
-    if (h.hp) {  // the scheduled HP power is a fixed load; up / dn are the variables
-      p_load[hv.node] += h.hp->p_set_kw / kW_per_pu;
-      q_load[hv.node] += hv.tan_hp * h.hp->p_set_kw / kW_per_pu;
-    }
-  }
+  const NodePowers n = fill_households(d, s, net, c, costs);
   for (Index j = 1; j < net.n_nodes(); ++j) {
-    set_bounds(d.g_lo, d.g_hi, s.row_balance_p[j], -p_load[j], -p_load[j]);
-    set_bounds(d.g_lo, d.g_hi, s.row_balance_q[j], -q_load[j], -q_load[j]);
+    set_bounds(d.g_lo, d.g_hi, s.row_balance_p[j], -n.p_load[j], -n.p_load[j]);
+    set_bounds(d.g_lo, d.g_hi, s.row_balance_q[j], -n.q_load[j], -n.q_load[j]);
   }
-
   const double c_max = largest_cost_eur_per_mwh(costs, c.costs);
   const double penalty = slack_penalty * c_max;
-  for (Index b = 0; b < net.n_branches(); ++b) {
-    set_bounds(d.x_lo, d.x_hi, s.var_l[b], 0.0, kSocpInfinity);
-    set_bounds(d.x_lo, d.x_hi, s.var_s_l[b], 0.0, kSocpInfinity);
-    d.objective_coef[s.var_l[b]] = loss_cost_eur_per_mwh[b] * s.r_pu[b];
-    d.objective_coef[s.var_s_l[b]] = penalty;
-    set_bounds(d.g_lo, d.g_hi, s.row_cone[b], -kSocpInfinity, 0.0);
-    const double frac = limits.loading_max_percent[b] / 100.0;
-    set_bounds(d.g_lo, d.g_hi, s.loading_from[b].row, -kSocpInfinity, frac * frac);
-    set_bounds(d.g_lo, d.g_hi, s.loading_to[b].row, -kSocpInfinity, frac * frac);
-  }
+  fill_branches(d, s, net.n_branches(), limits, penalty, loss_cost_eur_per_mwh);
   const double v_slack = c.network.slack.vm_pu * c.network.slack.vm_pu;
-  set_bounds(d.x_lo, d.x_hi, s.var_v[0], v_slack, v_slack);
-  for (Index i = 1; i < net.n_nodes(); ++i) {
-    set_bounds(d.x_lo, d.x_hi, s.var_v[i], 0.0, kSocpInfinity);
-    set_bounds(d.x_lo, d.x_hi, s.var_s_lo[i], 0.0, kSocpInfinity);
-    set_bounds(d.x_lo, d.x_hi, s.var_s_hi[i], 0.0, kSocpInfinity);
-    d.objective_coef[s.var_s_lo[i]] = penalty;
-    d.objective_coef[s.var_s_hi[i]] = penalty;
-    const double vmin = limits.vm_min_pu[i], vmax = limits.vm_max_pu[i];
-    set_bounds(d.g_lo, d.g_hi, s.row_v_band[i], vmin * vmin, vmax * vmax);
-  }
-  // Inverter discs: (p^2 + q^2) / S^2 <= 1; wedges <= 0 unless dropped above.
-  for (const HouseholdVariables& hv : s.households) {
-    for (Index r : {hv.row_ev_disc, hv.row_pv_disc}) {
-      if (r >= 0) set_bounds(d.g_lo, d.g_hi, r, -kSocpInfinity, 1.0);
-    }
-    for (Index r : {hv.row_ev_wedge_hi, hv.row_ev_wedge_lo, hv.row_pv_wedge_hi,
-                    hv.row_pv_wedge_lo}) {
-      if (r >= 0 && d.g_hi[r] < kSocpInfinity) set_bounds(d.g_lo, d.g_hi, r, -kSocpInfinity, 0.0);
-    }
-  }
-  fill_flow_start(d, s, net, p_node, q_node, v_slack);
+  fill_nodes(d, s, net.n_nodes(), limits, penalty, v_slack);
+  fill_inverter_rows(d, s);
+  fill_flow_start(d, s, net, n.p_node, n.q_node, v_slack);
   // Ipopt sees the objective divided by the largest device cost: device gradients are then of
   // order one (so tol applies to relative cost accuracy) and the slack penalty of order
   // slack_penalty.
   d.objective_scale = 1.0 / c_max;
   return d;
-}
-
-double socp_objective(const SocpStepData& d, const double* x) {
-  double f = d.objective_constant;
-  for (std::size_t k = 0; k < d.objective_coef.size(); ++k) f += d.objective_coef[k] * x[k];
-  return f;
-}
-
-void socp_objective_gradient(const SocpStructure& s, const SocpStepData& d, double* grad) {
-  std::copy(d.objective_coef.begin(), d.objective_coef.begin() + s.n_vars, grad);
-}
-
-void socp_constraints(const SocpStructure& s, const double* x, double* g) {
-  std::fill(g, g + s.n_cons, 0.0);
-  for (const LinearTerm& t : s.linear_terms) g[t.row] += t.coef * x[t.col];
-  for (const ProductTerm& t : s.product_terms) g[t.row] += t.coef * x[t.i] * x[t.j];
-}
-
-void socp_jacobian_values(const SocpStructure& s, const double* x, double* values) {
-  std::copy(s.jac_const.begin(), s.jac_const.end(), values);
-  for (const auto& p : s.jac_products) values[p.entry] += p.coef * x[p.var];
-}
-
-void socp_hessian_values(const SocpStructure& s, const double* lambda, double* values) {
-  std::fill(values, values + s.nnz_hessian(), 0.0);
-  for (const auto& t : s.hess_terms) values[t.entry] += t.coef * lambda[t.constraint];
 }
 
 double socp_loading_fraction_sq(const SocpStructure& s, Index b, const double* x) {

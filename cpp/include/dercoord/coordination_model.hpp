@@ -1,0 +1,128 @@
+#pragma once
+/// What the round loop of `coordinate` (coordination.hpp) asks of a formulation, and the
+/// readouts every formulation returns in the same form.
+///
+/// The loop (solve -> set-points -> AC power flow -> violations -> tighten or re-weight ->
+/// solve again) is written once against `CoordinationModel`; DistFlow (`DistFlowModel`,
+/// distflow_model.hpp) implements it, and a three-phase LinDist3Flow implements the same
+/// interface without a second loop. An abstract class rather than a template parameter: the
+/// loop runs one to four rounds per step, each around an Ipopt solve of milliseconds, so a
+/// virtual call costs nothing measurable; in exchange the loop is compiled once, in
+/// coordination.cpp, without knowing any formulation's header or keeping a list of explicit
+/// instantiations. (Templates stay where the arithmetic is hot: the power flow's phase tags.)
+///
+/// A model object lives for one `coordinate` call and owns what the rounds change in it (the
+/// limits it enforces, its loss weights); the solver's structure and the case stay the
+/// caller's and must outlive it.
+#include <string>
+#include <vector>
+
+#include "dercoord/household.hpp"
+#include "dercoord/limits.hpp"
+#include "dercoord/qcqp_terms.hpp"
+#include "dercoord/types.hpp"
+
+namespace dercoord {
+
+struct CoordinationOptions {
+  double tol = 1e-10;               ///< Ipopt tol (scaled objective, see distflow_model.cpp)
+  int max_iter = 500;               ///< Ipopt iteration cap per solve
+  double max_cpu_time_s = 60.0;     ///< Ipopt CPU-time cap per solve
+  int max_recheck_rounds = 3;       ///< re-solves after the first one
+  double slack_penalty = 1e5;       ///< soft-limit penalty, multiple of the largest device cost
+  double recheck_tol_vm_pu = 1e-6;  ///< power-flow voltage violations below this are met
+  double recheck_tol_loading_percent = 1e-4;  ///< same for loading
+  double tighten_margin_vm_pu = 1e-5;         ///< extra voltage tightening per round
+  double tighten_margin_loading_percent = 1e-3;  ///< extra loading tightening per round
+  double unmet_slack_tol = 1e-7;    ///< a soft-limit slack above this means "limit not met"
+  /// DistFlow only (a relaxation's options): a branch whose relaxation gap (a l v - P^2 - Q^2)
+  /// exceeds this fraction of its squared rating, and whose cone row is inactive by the
+  /// primal-dual indicator (scaled gap larger than the row's multiplier: an interior point
+  /// leaves gap ~ mu / multiplier on exact, active cones), is "not exact"
+  /// (docs/coordination.md).
+  double gap_tol_relative = 1e-5;
+  /// DistFlow only: re-check rounds weigh the losses of inexact branches with this multiple of
+  /// the largest device cost (see coordination.hpp).
+  double gap_loss_cost_factor = 2.0;
+  int print_level = 0;              ///< Ipopt print_level
+  /// "ldl" (default: SuiteSparse LDL' behind Ipopt's MA27 hook, no lock; a failed solve is
+  /// retried with MUMPS) or "mumps" (Debian's MUMPS; solves serialised by a process-wide lock).
+  std::string linear_solver = "ldl";
+  /// Warm starts only: how far Ipopt moves the given point and multipliers inside their bounds
+  /// (its warm_start_*bound_push; docs/coordination.md, "Warm start").
+  double warm_start_bound_push = 3e-2;
+};
+
+/// Deviation of one household from its schedules (kW, all >= 0).
+struct HouseholdCurtailment {
+  double p_ev_dn_kw = 0.0;  ///< EV charging curtailed
+  double p_pv_dn_kw = 0.0;  ///< PV curtailed
+  double p_hp_up_kw = 0.0;  ///< HP consuming more than scheduled
+  double p_hp_dn_kw = 0.0;  ///< HP consuming less than scheduled
+};
+
+/// The objective (1) split into its terms, EUR/h.
+struct ObjectiveParts {
+  double loss_eur_per_h = 0.0;
+  double ev_eur_per_h = 0.0;
+  double pv_eur_per_h = 0.0;
+  double hp_up_eur_per_h = 0.0;
+  double hp_dn_eur_per_h = 0.0;
+  double slack_penalty_eur_per_h = 0.0;  ///< soft limits; 0 when every limit is met
+  double total_eur_per_h = 0.0;
+};
+
+/// A limit the SOCP could not meet (its slack is active), with the SOCP's value.
+struct UnmetLimit {
+  ViolationKind kind = ViolationKind::UnderVoltage;
+  Index element = 0;     ///< node position / branch position (lines then transformers)
+  Id id = 0;             ///< the element's user id
+  double value = 0.0;    ///< SOCP vm_pu or loading_percent
+  double limit = 0.0;    ///< the limit enforced in that solve, same unit
+  double excess() const noexcept { return value > limit ? value - limit : limit - value; }
+};
+
+/// The largest relaxation gap of a solution and where it is (a model without a relaxation
+/// reports 0 at no branch).
+struct RelaxationGap {
+  double max_pu = 0.0;
+  Index branch = -1;  ///< branch position (lines then transformers), -1 if none
+  Id branch_id = 0;   ///< its user id
+};
+
+/// Schedules minus set-points, per household: the same for every formulation.
+std::vector<HouseholdCurtailment> curtailments_from(const std::vector<Household>& households,
+                                                    const std::vector<HouseholdSetpoint>& sp);
+
+/// One formulation as the round loop sees it. Solution vectors are in the layout of `qcqp()`.
+class CoordinationModel {
+ public:
+  CoordinationModel() = default;
+  CoordinationModel(const CoordinationModel&) = delete;
+  CoordinationModel& operator=(const CoordinationModel&) = delete;
+  virtual ~CoordinationModel() = default;
+
+  /// The structure the solver sees (sizes, terms, patterns, warm-start keys).
+  virtual const QcqpStructure& qcqp() const = 0;
+  /// Bounds, objective and start of the next solve, under the limits and weights as they are.
+  virtual QcqpStepData step_data() const = 0;
+  /// Set-points (kW, kvar) of every household, in the case's order.
+  virtual std::vector<HouseholdSetpoint> setpoints(const std::vector<double>& x) const = 0;
+  /// The objective's parts at x with the case's own costs, whatever weights the round used.
+  virtual ObjectiveParts objective(const QcqpStepData& d, const std::vector<double>& x) const = 0;
+  virtual RelaxationGap relaxation_gap(const std::vector<double>& x) const = 0;
+  /// Limits the model itself could not meet at x (its soft-limit slacks are active).
+  virtual std::vector<UnmetLimit> unmet(const std::vector<double>& x) const = 0;
+  /// The model's own voltages (per node, case order) and loadings (per branch position).
+  virtual void state(const std::vector<double>& x, VectorXd& vm_pu,
+                     VectorXd& loading_percent) const = 0;
+  /// Called when the power flow found violations the model did not see: whether the model
+  /// changed its weights instead (then `tighten` is not called this round); `n_inexact`
+  /// counts the elements that made it do so.
+  virtual bool raise_loss_weights(const std::vector<double>& x, const std::vector<double>& lambda,
+                                  int& n_inexact) = 0;
+  /// Tighten the enforced limits by the errors the power flow observed.
+  virtual void tighten(const std::vector<Violation>& violations) = 0;
+};
+
+}  // namespace dercoord

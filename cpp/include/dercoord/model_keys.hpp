@@ -1,0 +1,61 @@
+#pragma once
+/// Warm-start identity of a model: which grid and which layout a solver point belongs to, and
+/// what each of its variables and rows stands for.
+///
+/// A solver point (ipopt_socp.hpp, `PrimalDualPoint`) carries the two hashes and the keys of
+/// the structure it came from. Same layout: it is used as it is. Same grid, other layout (an
+/// EV began charging, so its variables appeared): it is carried over element by element
+/// through the keys. Other grid: never used. Kept apart from the formulation so that a second
+/// one (LinDist3Flow) keys its elements the same way; a key is (kind, owner) and a phase would
+/// go into the owner bits.
+#include <cstdint>
+#include <vector>
+
+#include "dercoord/household.hpp"
+#include "dercoord/network.hpp"
+
+namespace dercoord {
+
+struct SocpStructure;
+
+/// FNV-1a over 64-bit values, byte by byte (the hashes are stored in solver points: the
+/// mixing must not change).
+class Fingerprint {
+ public:
+  void mix(std::int64_t v) {
+    for (int k = 0; k < 8; ++k) {
+      h_ ^= static_cast<std::uint64_t>(v >> (8 * k)) & 0xffU;
+      h_ *= 1099511628211ULL;
+    }
+  }
+  std::uint64_t value() const noexcept { return h_; }
+
+ private:
+  std::uint64_t h_ = 1469598103934665603ULL;
+};
+
+/// Kinds of model elements, for socp_element_key. Values are stored in solver points:
+/// append only.
+enum class SocpElement : std::uint8_t {
+  Pev = 1, Qev, Ppv, Qpv, HpUp, HpDn,            // household variables (owner: household id)
+  P, Q, L, SlackLoading,                         // branch variables (owner: branch position)
+  V, SlackVlo, SlackVhi,                         // node variables (owner: internal node)
+  BalanceP, BalanceQ, VBand,                     // node rows
+  VoltageDrop, Cone, LoadingFrom, LoadingTo,     // branch rows
+  EvDisc, EvWedgeHi, EvWedgeLo, PvDisc, PvWedgeHi, PvWedgeLo,  // household rows
+};
+/// (kind, owner) as one integer: kind in the top byte, the owner's low 56 bits below.
+std::uint64_t socp_element_key(SocpElement kind, std::int64_t owner) noexcept;
+
+/// The layout of a DistFlow structure: sizes, every household's variable indices, both
+/// sparsity patterns.
+std::uint64_t layout_hash_of(const SocpStructure& s);
+
+/// The grid: node ids in internal order, each branch's ends, kind and element id.
+std::uint64_t grid_hash_of(const Network& net);
+
+/// var_keys / row_keys of a built structure, from its index vectors (households in the order
+/// the structure was built for).
+void assign_element_keys(SocpStructure& s, const std::vector<Household>& households);
+
+}  // namespace dercoord
