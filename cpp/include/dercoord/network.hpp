@@ -12,8 +12,9 @@
 ///   pfe_kw and i0% in the middle of a T (leakage split 50/50), converted exactly to a pi
 ///   (star-delta), behind an ideal transformer on the HV side with complex ratio
 ///   t = tap_ratio * exp(j shift): LV angle = HV angle - shift (Dyn5: -150 deg).
-/// The coordination model uses only the series impedances (`BranchPu::r_pu`, `x_pu`); the power
-/// flow uses the full pi (shunts included).
+/// The power flow and the coordination model both use the full pi: its series impedance
+/// (`BranchPu::z_pf_pu`) and its shunts (`y_from_pu`, `y_to_pu`), which the SOCP carries in its
+/// node balances and terminal currents (distflow_model.hpp).
 ///
 /// Internally nodes are renumbered in breadth-first order from the slack (`order()`), so each
 /// sweep is a single pass over contiguous arrays; this is computed once in `build`.
@@ -88,8 +89,11 @@ struct BranchPu {
   Index to = 0;            ///< internal node index on the far side (child)
   BranchKind kind = BranchKind::Line;
   Index source = 0;        ///< position in NetworkData::lines or ::transformers
-  double r_pu = 0.0;       ///< series resistance (system base), used by the SOCP
-  double x_pu = 0.0;       ///< series reactance (system base), used by the SOCP
+  /// Series resistance / reactance as given (system base): for a transformer the short-circuit
+  /// impedance from vk%, vkr% before the T is converted to the pi, for a line equal to z_pf_pu.
+  /// Neither the power flow nor the SOCP reads them (both use z_pf_pu); kept for inspection.
+  double r_pu = 0.0;
+  double x_pu = 0.0;
   Complex z_pf_pu;         ///< series impedance of the power-flow pi model
   Complex y_from_pu;       ///< pi shunt at the from end (after the ideal transformer)
   Complex y_to_pu;         ///< pi shunt at the to end
