@@ -2,7 +2,8 @@
 
 - :mod:`dercoord.importers.pandapower`: ``from_pandapower(net) -> dict``; refuses, with
   :class:`dercoord.errors.InputError` naming the table and index, whatever the case format
-  cannot represent.
+  cannot represent (a loop or an island with a :class:`dercoord.errors.TopologyError` that is
+  also an ``InputError``).
 - :mod:`dercoord.importers.simbench`: SimBench grids and their yearly profiles
   (``load_simbench``, ``apply_profiles``, ``profile_injections``).
 
