@@ -338,23 +338,25 @@ void set_inverter_bounds(SocpStepData& d, Index p, Index q, Index row_hi, Index 
   }
 }
 
+/// An EV charger or PV whose schedule / forecast is p_max_pu: its bounds, the cost of what it
+/// is curtailed by, cost (p_max - p), and the start at its schedule.
+void fill_inverter_step_data(SocpStepData& d, Index p, Index q, Index row_hi, Index row_lo,
+                             double p_max_pu, double s_kva, double cost_eur_per_mwh) {
+  set_inverter_bounds(d, p, q, row_hi, row_lo, p_max_pu, s_kva / kW_per_pu);
+  d.objective_coef[p] = -cost_eur_per_mwh;
+  d.objective_constant += cost_eur_per_mwh * p_max_pu;
+  d.x_start[p] = p_max_pu;
+}
+
 void fill_household_step_data(SocpStepData& d, const Household& h, const HouseholdVariables& hv,
                               const HouseholdCosts& c) {
   if (hv.p_ev >= 0) {
-    const double p_sched = h.ev->p_sched_kw / kW_per_pu;
-    set_inverter_bounds(d, hv.p_ev, hv.q_ev, hv.row_ev_wedge_hi, hv.row_ev_wedge_lo, p_sched,
-                        h.ev->s_kva / kW_per_pu);
-    d.objective_coef[hv.p_ev] = -c.ev_eur_per_mwh;  // c_ev (p_sched - p_ev)
-    d.objective_constant += c.ev_eur_per_mwh * p_sched;
-    d.x_start[hv.p_ev] = p_sched;
+    fill_inverter_step_data(d, hv.p_ev, hv.q_ev, hv.row_ev_wedge_hi, hv.row_ev_wedge_lo,
+                            h.ev->p_sched_kw / kW_per_pu, h.ev->s_kva, c.ev_eur_per_mwh);
   }
   if (hv.p_pv >= 0) {
-    const double p_fore = h.pv->p_fore_kw / kW_per_pu;
-    set_inverter_bounds(d, hv.p_pv, hv.q_pv, hv.row_pv_wedge_hi, hv.row_pv_wedge_lo, p_fore,
-                        h.pv->s_kva / kW_per_pu);
-    d.objective_coef[hv.p_pv] = -c.pv_eur_per_mwh;  // c_pv (p_fore - p_pv)
-    d.objective_constant += c.pv_eur_per_mwh * p_fore;
-    d.x_start[hv.p_pv] = p_fore;
+    fill_inverter_step_data(d, hv.p_pv, hv.q_pv, hv.row_pv_wedge_hi, hv.row_pv_wedge_lo,
+                            h.pv->p_fore_kw / kW_per_pu, h.pv->s_kva, c.pv_eur_per_mwh);
   }
   if (h.hp) {
     const double p_max = h.hp->p_max_kw / kW_per_pu;
