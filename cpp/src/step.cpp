@@ -40,13 +40,6 @@ std::string warm_start_outcome(const CoordinationResult& cr) {
   return "not used: " + why;
 }
 
-/// Re-check power flows `coordinate` ran: one after every usable solve.
-int recheck_power_flows(const CoordinationResult& cr) {
-  int n = 0;
-  for (const RoundReport& rep : cr.rounds) n += solve_usable(rep.status) ? 1 : 0;
-  return n;
-}
-
 }  // namespace
 
 namespace detail {
@@ -87,9 +80,9 @@ StepResult run_step_on(const Network& net, const Case& c, const StepOptions& opt
     r.coordination.timings.total_s += build_s;
   } else {
     r.coordination = coordinate(net, c, opt.coordination, warm);
-    r.structure_builds = 1;
   }
-  r.power_flow_solves += recheck_power_flows(r.coordination);
+  r.structure_builds += r.coordination.structure_builds;
+  r.power_flow_solves += r.coordination.power_flow_solves;
   if (warm_given) r.warm_start = warm_start_outcome(r.coordination);
   r.setpoints = r.coordination.setpoints;
   r.curtailments = r.coordination.curtailments;
