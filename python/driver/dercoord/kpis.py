@@ -39,6 +39,10 @@ def grid_kpis(run: LoopResult) -> dict:
         "max_loading_percent": float(loading.max()),
         "losses_kwh": float(run.steps["implemented_losses_kw"].sum() * step_h),
         "not_converged_steps": int((run.steps["implemented_status"] != "converged").sum()),
+        # Steps that violate as implemented although the decision's own (forecast) after-state
+        # did not: the forecast was wrong.
+        "violating_steps_from_forecast_error": int(
+            ((under | over | overloaded) & (run.steps["decided_n_violations"] == 0).to_numpy()).sum()),
     }
 
 

@@ -26,7 +26,9 @@ from dercoord import _core
 from dercoord.devices import EvFleet, TankFleet
 from dercoord.errors import Error
 from dercoord.scan import Window, window_of_day, worst_winter_window, year_scan  # noqa: F401
-from dercoord.scenario import Scenario, ev_rng, ev_sessions
+from dercoord.case import Case
+from dercoord.scenario import Scenario
+from dercoord.sessions import window_sessions
 
 #: Options of a second coordination when the first one's set-points still violate a limit in
 #: the power flow (its re-check rounds ran out): more rounds, wider tightening per round.
@@ -45,6 +47,11 @@ class LoopOptions:
     #: Start each coordination solve from the previous coordinated step's solver point (same
     #: optimum to the solver's tolerance, a fraction of the iterations; docs/coordination.md).
     warm_start: bool = True
+    #: Safety margin: the coordination aims at limits this much inside the case's (voltage pu
+    #: on each side, loading percentage points), against forecast error. The KPIs are always
+    #: checked against the case's own limits.
+    margin_vm_pu: float = 0.0
+    margin_loading_percent: float = 0.0
 
 
 @dataclass
@@ -71,8 +78,13 @@ class LoopResult:
 
 
 _HOUSEHOLD_FIELDS = ("p_load_kw", "q_load_kvar", "pv_p_fore_kw", "pv_p_kw", "pv_q_kvar",
-                     "ev_p_sched_kw", "ev_p_kw", "ev_q_kvar", "ev_soc", "hp_p_profile_kw",
-                     "hp_p_sched_kw", "hp_p_kw", "hp_q_kvar", "hp_temp_dev_degc")
+                     "ev_p_sched_kw", "ev_p_kw", "ev_q_kvar", "ev_soc", "ev_departure_step",
+                     "hp_p_profile_kw", "hp_p_sched_kw", "hp_p_kw", "hp_q_kvar",
+                     "hp_temp_dev_degc")
+#: What actually happened, recorded under the second name (equal to the forecasts where they
+#: are perfect): base load, the PV's available power, the heat pump's demand profile.
+_ACTUAL_FIELDS = {"p_load_kw": "p_load_actual_kw", "q_load_kvar": "q_load_actual_kvar",
+                  "pv_p_kw": "pv_p_available_kw", "hp_p_profile_kw": "hp_p_profile_actual_kw"}
 
 
 def run_window(scenario: Scenario, window: Window, options: LoopOptions | None = None
@@ -83,12 +95,11 @@ def run_window(scenario: Scenario, window: Window, options: LoopOptions | None =
     options = options or LoopOptions()
     started = time.perf_counter()
     params = scenario.params
-    sessions = ev_sessions(params, scenario.n_households, window.n_steps,
-                           window.start_hour(params.step_h), ev_rng(scenario))
-    ev = EvFleet(sessions, params.step_h)
+    ev = EvFleet(window_sessions(scenario, window.start_step, window.n_steps), params.step_h)
     tanks = TankFleet(scenario.hp_p_max_kw, scenario.tank_volume_l, params.hp_cop, params.step_h)
     recorder = _Recorder(scenario, window)
-    session = _core.StepSession(scenario.case.handle, warm_start=options.warm_start)
+    session = _core.StepSession(_decision_case(scenario, options).handle,
+                                warm_start=options.warm_start)
     label = f"{scenario.grid} {'controlled' if options.control else 'uncontrolled'}"
     for k in tqdm(range(window.n_steps), desc=label, unit="step", disable=not options.progress,
                   leave=False):
@@ -96,18 +107,56 @@ def run_window(scenario: Scenario, window: Window, options: LoopOptions | None =
     return recorder.result(ev, tanks, options.control, time.perf_counter() - started)
 
 
+def _decision_case(scenario: Scenario, options: LoopOptions) -> Case:
+    """The case the coordination decides on: the scenario's, with the safety margins."""
+    if options.margin_vm_pu == 0.0 and options.margin_loading_percent == 0.0:
+        return scenario.case
+    limits = scenario.case.handle.limits
+    data = dict(scenario.case.data)
+    data["limits"] = {"v_min_pu": limits["v_min_pu"] + options.margin_vm_pu,
+                      "v_max_pu": limits["v_max_pu"] - options.margin_vm_pu,
+                      "loading_max_percent": limits["loading_max_percent"]
+                      - options.margin_loading_percent}
+    return Case.from_dict(data)
+
+
 def _one_step(scenario: Scenario, window: Window, k: int, ev: EvFleet, tanks: TankFleet,
               options: LoopOptions, recorder: "_Recorder", session) -> None:
     step_started = time.perf_counter()
-    plan = _step_plan(scenario, window.start_step + k, k, ev, tanks, window.n_steps)
+    row = window.start_step + k
+    plan = _step_plan(scenario, row, k, ev, tanks, window.n_steps)
     result, outcome = _step(session, plan, options.coordination, options.control)
     if result.coordinated and _n_violations(result.after) != 0:
         result, outcome = _retry_coordination(session, plan, options, result, outcome)
     setpoints = _setpoints_of_step(result)
+    actual = _implemented(scenario, row, session, result, setpoints, plan)
     ev.apply(k, setpoints["ev_p_kw"])
-    tanks.apply(setpoints["hp_p_kw"], plan["hp_p_profile_kw"])
+    tanks.apply(setpoints["hp_p_kw"], actual["hp_p_profile_kw"])
     outcome["time_step_s"] = time.perf_counter() - step_started
-    recorder.add(k, plan, setpoints, result, outcome)
+    recorder.add(k, plan, setpoints, result, outcome, actual)
+
+
+def _implemented(scenario: Scenario, row: int, session, result, setpoints: dict,
+                 plan: dict) -> dict:
+    """What happened in the step: the actual base loads, PV and heat demand, and the power
+    flow of the set-points under them (the step's own after-state where the forecasts are
+    perfect). The PV gives the actual sun, capped by its set-point only where it was curtailed;
+    ``setpoints["pv_p_kw"]`` becomes what it gave."""
+    if scenario.actual is None:
+        return {"p_load_kw": plan["p_load_kw"], "q_load_kvar": plan["q_load_kvar"],
+                "pv_p_kw": plan["pv_p_fore_kw"], "hp_p_profile_kw": plan["hp_p_profile_kw"],
+                "state": result.after, "vm_pu": result.vm_pu_after,
+                "loading_percent": result.loading_percent_after}
+    sun_kw = np.minimum(scenario.actual["pv_p_fore_kw"][row], scenario.ratings["pv_s_kva"])
+    curtailed = result.p_pv_dn_kw > 0.0
+    setpoints["pv_p_kw"] = np.where(curtailed, np.minimum(setpoints["pv_p_kw"], sun_kw), sun_kw)
+    p_load = scenario.actual["base_p_kw"][row]
+    q_load = scenario.actual["base_q_kvar"][row]
+    state = session.implemented_power_flow(p_load, q_load, result, p_pv_kw=setpoints["pv_p_kw"],
+                                           limits=scenario.case.handle.limits)
+    return {"p_load_kw": p_load, "q_load_kvar": q_load, "pv_p_kw": sun_kw,
+            "hp_p_profile_kw": scenario.actual["hp_p_profile_kw"][row], "state": state.state,
+            "vm_pu": state.vm_pu, "loading_percent": state.loading_percent}
 
 
 def _step_plan(scenario: Scenario, row: int, k: int, ev: EvFleet, tanks: TankFleet,
@@ -248,26 +297,33 @@ class _Recorder:
         n, h = window.n_steps, scenario.n_households
         handle = scenario.case.handle
         n_nodes, n_branches = handle.n_nodes, handle.n_lines + handle.n_transformers
-        self.households = {name: np.zeros((n, h)) for name in _HOUSEHOLD_FIELDS}
+        self.households = {name: np.zeros((n, h)) for name in
+                           _HOUSEHOLD_FIELDS + tuple(_ACTUAL_FIELDS.values())}
         self.vm_schedule, self.vm = np.zeros((n, n_nodes)), np.zeros((n, n_nodes))
         self.loading_schedule = np.zeros((n, n_branches))
         self.loading = np.zeros((n, n_branches))
         self.rows: list[dict] = []
         self.socp: dict = {}
 
-    def add(self, k: int, plan: dict, setpoints: dict, result, outcome: dict) -> None:
+    def add(self, k: int, plan: dict, setpoints: dict, result, outcome: dict,
+            actual: dict) -> None:
         for name in _HOUSEHOLD_FIELDS:
             self.households[name][k] = plan[name] if name in plan else setpoints[name]
-        self.vm_schedule[k], self.vm[k] = result.vm_pu_before, result.vm_pu_after
+        for name, recorded in _ACTUAL_FIELDS.items():
+            self.households[recorded][k] = actual[name]
+        self.vm_schedule[k], self.vm[k] = result.vm_pu_before, actual["vm_pu"]
         self.loading_schedule[k] = result.loading_percent_before
-        self.loading[k] = result.loading_percent_after
+        self.loading[k] = actual["loading_percent"]
         socp = outcome.pop("socp", None)
         if socp is not None:
             self.socp[k] = {**socp, "vm_pu": self.vm[k].copy(),
                             "loading_percent": self.loading[k].copy()}
         row = {"step": k, "t": plan["t"], "t_max": plan["t_max"], **outcome}
-        for prefix, state in (("schedule", result.before), ("implemented", result.after)):
+        for prefix, state in (("schedule", result.before), ("implemented", actual["state"])):
             row.update({f"{prefix}_{key}": value for key, value in _state_row(state).items()})
+        # What the decision expected of its set-points (the forecast's after-state): a step
+        # violating only in the implemented state violates because the forecast was wrong.
+        row["decided_n_violations"] = _n_violations(result.after)
         timings = result.timings_s
         row["time_power_flow_s"] = timings["power_flow_before"] + timings["recheck"]
         self.rows.append(row)

@@ -16,8 +16,8 @@ from dercoord.case import Case
 from dercoord.importers.pandapower import from_pandapower
 from dercoord.errors import Error
 from dercoord.importers.simbench import absolute_profiles, load_simbench, profile_injections
-from dercoord.scenario import (STEPS_PER_DAY, Scenario, ev_rng, ev_sessions, uncontrolled_ev_kw,
-                               uncontrolled_injections)
+from dercoord.scenario import STEPS_PER_DAY, Scenario, uncontrolled_ev_kw, uncontrolled_injections
+from dercoord.sessions import window_sessions
 
 #: Winter months for the choice of the day.
 WINTER_MONTHS = (12, 1, 2)
@@ -125,7 +125,8 @@ def _day_table(steps: pd.DataFrame) -> pd.DataFrame:
 
 
 def year_scan(scenario: Scenario, start_hour: float = 8.0) -> tuple[YearScan, np.ndarray]:
-    """Uncontrolled power flow over the whole year at 100 % penetration, in one batched call.
+    """Uncontrolled power flow over the whole year at 100 % penetration, in one batched call,
+    on what actually happens (the scenario's actual series where its forecasts are not perfect).
 
     EVs charge uncontrolled in day-windows starting at ``start_hour`` (one session each). Days are
     ranked over those day-windows (08:00 to 08:00 by default) so that a night is not split.
@@ -135,8 +136,7 @@ def year_scan(scenario: Scenario, start_hour: float = 8.0) -> tuple[YearScan, np
     step_h = scenario.params.step_h
     first = int(round(start_hour / step_h))
     ev_kw = np.zeros_like(scenario.base_p_kw)
-    sessions = ev_sessions(scenario.params, scenario.n_households, scenario.n_steps - first,
-                           start_hour, ev_rng(scenario))
+    sessions = window_sessions(scenario, first, scenario.n_steps - first)
     ev_kw[first:] = uncontrolled_ev_kw(sessions, scenario.n_steps - first, step_h)
     p_kw, q_kvar = uncontrolled_injections(scenario, slice(None), ev_kw)
     solved = time.perf_counter()

@@ -96,6 +96,8 @@ class Scenario:
     #: None: the forecasts are perfect.
     actual: dict | None = None
     forecast_model: object = None  # the dercoord.forecast.ForecastModel that made them
+    #: The user's EV sessions (dercoord.sessions); None: the Monte Carlo of ev_sessions().
+    ev_session_table: object = None
 
     def actual_of(self, name: str) -> np.ndarray:
         """The actual series ``name`` (steps x H): the forecast itself where it is perfect."""
@@ -352,11 +354,12 @@ def uncontrolled_ev_kw(sessions: EvSessions, n_steps: int, step_h: float) -> np.
 def uncontrolled_injections(scenario: Scenario, rows: slice, ev_p_kw: np.ndarray
                             ) -> tuple[np.ndarray, np.ndarray]:
     """Node injections (steps x nodes, generation positive) with every device at its schedule:
-    PV at its forecast, EV at ``ev_p_kw``, heat pump at its profile and power factor (the
-    core's sign convention and power-factor arithmetic)."""
+    PV at its (actual) available power, EV at ``ev_p_kw``, heat pump at its (actual) profile
+    and power factor (the core's sign convention and power-factor arithmetic)."""
     from dercoord import _core
 
     session = _core.StepSession(scenario.case.handle)
-    return session.scheduled_injections(
-        scenario.base_p_kw[rows], scenario.base_q_kvar[rows], scenario.pv_p_fore_kw[rows],
-        ev_p_kw, scenario.hp_p_profile_kw[rows])
+    series = [scenario.actual_of(name)[rows] for name in
+              ("base_p_kw", "base_q_kvar", "pv_p_fore_kw")]
+    return session.scheduled_injections(*series, ev_p_kw,
+                                        scenario.actual_of("hp_p_profile_kw")[rows])
