@@ -2,99 +2,103 @@
 
 #include <cmath>
 #include <unordered_map>
+#include <unordered_set>
 
 #include "dercoord/errors.hpp"
 
 namespace dercoord {
 namespace {
 
-void require(bool ok, const std::string& path, const char* reason) {
-  if (!ok) throw InputError(path, reason);
-}
+bool finite_positive(double v) { return std::isfinite(v) && v > 0.0; }
+bool power_factor(double pf) { return std::isfinite(pf) && pf > 0.0 && pf <= 1.0; }
 
-void require_finite(double v, const std::string& path) {
-  require(std::isfinite(v), path, "must be finite");
-}
-
-void require_positive(double v, const std::string& path) {
-  require(std::isfinite(v) && v > 0.0, path, "must be finite and > 0");
-}
-
-void require_power_factor(double pf, const std::string& path) {
-  require(std::isfinite(pf) && pf > 0.0 && pf <= 1.0, path, "must be in (0, 1]");
-}
-
-void require_within(double v, double lo, double hi, const std::string& path,
+void require_within(ProblemSink& sink, double v, double lo, double hi, const std::string& path,
                     const std::string& what) {
   if (!std::isfinite(v) || v < lo || v > hi)
-    throw InputError(path, "must be within [" + std::to_string(lo) + ", " + std::to_string(hi) +
-                               "] (" + what + "), got " + std::to_string(v));
+    sink.input(path, "must be within [" + std::to_string(lo) + ", " + std::to_string(hi) + "] (" +
+                         what + "), got " + std::to_string(v));
 }
 
-void validate_pv(const PvSystem& pv, const std::string& path) {
-  require_positive(pv.s_kva, path + ".s_kva");
-  require_within(pv.p_fore_kw, 0.0, pv.s_kva, path + ".p_fore_kw", "0 to the inverter rating s_kva");
-  require_power_factor(pv.pf_min, path + ".pf_min");
-  require_finite(pv.q_sched_kvar, path + ".q_sched_kvar");
-  require(std::hypot(pv.p_fore_kw, pv.q_sched_kvar) <= pv.s_kva * (1.0 + 1e-9),
-          path + ".q_sched_kvar", "p_fore_kw and q_sched_kvar exceed the rating s_kva");
+void validate_pv(const PvSystem& pv, const std::string& path, ProblemSink& sink) {
+  sink.require(finite_positive(pv.s_kva), path + ".s_kva", "must be finite and > 0");
+  require_within(sink, pv.p_fore_kw, 0.0, pv.s_kva, path + ".p_fore_kw", "0 to the inverter rating s_kva");
+  sink.require(power_factor(pv.pf_min), path + ".pf_min", "must be in (0, 1]");
+  sink.require(std::isfinite(pv.q_sched_kvar), path + ".q_sched_kvar", "must be finite");
+  sink.require(std::hypot(pv.p_fore_kw, pv.q_sched_kvar) <= pv.s_kva * (1.0 + 1e-9),
+               path + ".q_sched_kvar", "p_fore_kw and q_sched_kvar exceed the rating s_kva");
 }
 
-void validate_ev(const EvCharger& ev, const std::string& path) {
-  require_positive(ev.s_kva, path + ".s_kva");
-  require_within(ev.p_sched_kw, 0.0, ev.s_kva, path + ".p_sched_kw", "0 to the charger rating s_kva");
-  require_power_factor(ev.pf_min, path + ".pf_min");
-  require_within(ev.soc, 0.0, 1.0, path + ".soc", "a state of charge");
-  require_finite(ev.q_sched_kvar, path + ".q_sched_kvar");
-  require(std::hypot(ev.p_sched_kw, ev.q_sched_kvar) <= ev.s_kva * (1.0 + 1e-9),
-          path + ".q_sched_kvar", "p_sched_kw and q_sched_kvar exceed the rating s_kva");
+void validate_ev(const EvCharger& ev, const std::string& path, ProblemSink& sink) {
+  sink.require(finite_positive(ev.s_kva), path + ".s_kva", "must be finite and > 0");
+  require_within(sink, ev.p_sched_kw, 0.0, ev.s_kva, path + ".p_sched_kw", "0 to the charger rating s_kva");
+  sink.require(power_factor(ev.pf_min), path + ".pf_min", "must be in (0, 1]");
+  require_within(sink, ev.soc, 0.0, 1.0, path + ".soc", "a state of charge");
+  sink.require(std::isfinite(ev.q_sched_kvar), path + ".q_sched_kvar", "must be finite");
+  sink.require(std::hypot(ev.p_sched_kw, ev.q_sched_kvar) <= ev.s_kva * (1.0 + 1e-9),
+               path + ".q_sched_kvar", "p_sched_kw and q_sched_kvar exceed the rating s_kva");
 }
 
-void validate_hp(const HeatPump& hp, const std::string& path) {
-  require_positive(hp.p_max_kw, path + ".p_max_kw");
-  require_within(hp.p_set_kw, 0.0, hp.p_max_kw, path + ".p_set_kw", "0 to the capacity p_max_kw");
-  require_power_factor(hp.pf, path + ".pf");
-  require_finite(hp.temp_dev_degc, path + ".temp_dev_degc");
-  require_positive(hp.temp_band_degc, path + ".temp_band_degc");
+void validate_hp(const HeatPump& hp, const std::string& path, ProblemSink& sink) {
+  sink.require(finite_positive(hp.p_max_kw), path + ".p_max_kw", "must be finite and > 0");
+  require_within(sink, hp.p_set_kw, 0.0, hp.p_max_kw, path + ".p_set_kw", "0 to the capacity p_max_kw");
+  sink.require(power_factor(hp.pf), path + ".pf", "must be in (0, 1]");
+  sink.require(std::isfinite(hp.temp_dev_degc), path + ".temp_dev_degc", "must be finite");
+  sink.require(finite_positive(hp.temp_band_degc), path + ".temp_band_degc", "must be finite and > 0");
 }
 
-void validate_costs(const CostParams& c) {
-  const std::pair<double, const char*> fields[] = {{c.c_loss, "costs.c_loss"},
-                                                   {c.c_pv, "costs.c_pv"},
-                                                   {c.c0_ev, "costs.c0_ev"},
-                                                   {c.c_hp_min, "costs.c_hp_min"},
-                                                   {c.c_hp_slope, "costs.c_hp_slope"}};
-  for (const auto& [v, path] : fields)
-    require(std::isfinite(v) && v >= 0.0, path, "must be finite and >= 0 (EUR/MWh)");
-}
-
-}  // namespace
-
-void validate_case_data(const Case& c, const Network& net) {
+void validate_households(const Case& c, ProblemSink& sink) {
+  std::unordered_set<Id> node_ids;
+  for (const Node& n : c.network.nodes) node_ids.insert(n.id);
   std::unordered_map<Id, std::size_t> seen;
   for (std::size_t k = 0; k < c.households.size(); ++k) {
     const Household& h = c.households[k];
     const std::string path = "households[" + std::to_string(k) + "]";
     const auto [it, fresh] = seen.emplace(h.id, k);
     if (!fresh)
-      throw InputError(path + ".id", "duplicate id " + std::to_string(h.id) + " (also households[" +
-                                         std::to_string(it->second) + "])");
-    net.node_position(h.node, path + ".node");
-    require_finite(h.p_load_kw, path + ".p_load_kw");
-    require_finite(h.q_load_kvar, path + ".q_load_kvar");
-    if (h.pv) validate_pv(*h.pv, path + ".pv");
-    if (h.ev) validate_ev(*h.ev, path + ".ev");
-    if (h.hp) validate_hp(*h.hp, path + ".hp");
+      sink.input(path + ".id", "duplicate id " + std::to_string(h.id) + " (also households[" +
+                                   std::to_string(it->second) + "])");
+    // The message of Network::node_position, which the network built from these nodes gives.
+    sink.require(node_ids.count(h.node) > 0, path + ".node", "unknown node id " + std::to_string(h.node));
+    sink.require(std::isfinite(h.p_load_kw), path + ".p_load_kw", "must be finite");
+    sink.require(std::isfinite(h.q_load_kvar), path + ".q_load_kvar", "must be finite");
+    if (h.pv) validate_pv(*h.pv, path + ".pv", sink);
+    if (h.ev) validate_ev(*h.ev, path + ".ev", sink);
+    if (h.hp) validate_hp(*h.hp, path + ".hp", sink);
   }
-  validate_limits(c.limits, "limits");
-  validate_costs(c.costs);
-  require(c.step.t_max >= 1, "step.t_max", "must be >= 1");
-  if (c.step.t < 1 || c.step.t > c.step.t_max)
-    throw InputError("step.t", "must be within 1..t_max (" + std::to_string(c.step.t_max) +
-                                   "), got " + std::to_string(c.step.t));
-  require(std::isfinite(c.power_flow.tol_pu) && c.power_flow.tol_pu > 0.0, "power_flow.tol_pu",
-          "must be finite and > 0");
-  require(c.power_flow.max_iter >= 1, "power_flow.max_iter", "must be >= 1");
+}
+
+void validate_costs(const CostParams& c, ProblemSink& sink) {
+  const std::pair<double, const char*> fields[] = {{c.c_loss, "costs.c_loss"},
+                                                   {c.c_pv, "costs.c_pv"},
+                                                   {c.c0_ev, "costs.c0_ev"},
+                                                   {c.c_hp_min, "costs.c_hp_min"},
+                                                   {c.c_hp_slope, "costs.c_hp_slope"}};
+  for (const auto& [v, path] : fields)
+    sink.require(std::isfinite(v) && v >= 0.0, path, "must be finite and >= 0 (EUR/MWh)");
+}
+
+void validate_step(const StepInfo& s, ProblemSink& sink) {
+  sink.require(s.t_max >= 1, "step.t_max", "must be >= 1");
+  if (s.t < 1 || s.t > s.t_max)
+    sink.input("step.t", "must be within 1..t_max (" + std::to_string(s.t_max) + "), got " +
+                             std::to_string(s.t));
+}
+
+}  // namespace
+
+void validate_case_data(const Case& c, ProblemSink& sink) {
+  validate_households(c, sink);
+  sink.attempt([&] { validate_limits(c.limits, "limits"); });  // limits.cpp: first problem only
+  validate_costs(c.costs, sink);
+  validate_step(c.step, sink);
+  sink.require(std::isfinite(c.power_flow.tol_pu) && c.power_flow.tol_pu > 0.0, "power_flow.tol_pu",
+               "must be finite and > 0");
+  sink.require(c.power_flow.max_iter >= 1, "power_flow.max_iter", "must be >= 1");
+}
+
+void validate_case_data(const Case& c) {
+  ProblemSink first_error;
+  validate_case_data(c, first_error);
 }
 
 void node_injections(const Network& net, const std::vector<Household>& households,

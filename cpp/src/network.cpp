@@ -15,40 +15,36 @@ std::string element_path(const char* table, std::size_t pos) {
   return std::string(table) + "[" + std::to_string(pos) + "]";
 }
 
-void require(bool ok, const std::string& path, const char* reason) {
-  if (!ok) throw InputError(path, reason);
-}
-
 bool finite_non_negative(double v) { return std::isfinite(v) && v >= 0.0; }
 bool finite_positive(double v) { return std::isfinite(v) && v > 0.0; }
 
-void validate_node(const Node& n, const std::string& path) {
-  require(finite_positive(n.vn_kv), path + ".vn_kv", "must be finite and > 0");
+void validate_node(const Node& n, const std::string& path, ProblemSink& sink) {
+  sink.require(finite_positive(n.vn_kv), path + ".vn_kv", "must be finite and > 0");
 }
 
-void validate_line(const Line& l, const std::string& path) {
-  require(finite_non_negative(l.r_ohm), path + ".r_ohm", "must be finite and >= 0");
-  require(finite_non_negative(l.x_ohm), path + ".x_ohm", "must be finite and >= 0");
-  require(l.r_ohm > 0.0 || l.x_ohm > 0.0, path + ".r_ohm",
-          "r_ohm and x_ohm are both 0 (a zero-impedance branch): fuse the two nodes instead");
-  require(finite_non_negative(l.g_us), path + ".g_us", "must be finite and >= 0");
-  require(finite_non_negative(l.b_us), path + ".b_us", "must be finite and >= 0");
-  require(finite_positive(l.i_max_a), path + ".i_max_a", "must be finite and > 0");
-  require(l.from_node != l.to_node, path + ".to_node", "equals from_node (a self-loop)");
+void validate_line(const Line& l, const std::string& path, ProblemSink& sink) {
+  sink.require(finite_non_negative(l.r_ohm), path + ".r_ohm", "must be finite and >= 0");
+  sink.require(finite_non_negative(l.x_ohm), path + ".x_ohm", "must be finite and >= 0");
+  sink.require(l.r_ohm > 0.0 || l.x_ohm > 0.0, path + ".r_ohm",
+               "r_ohm and x_ohm are both 0 (a zero-impedance branch): fuse the two nodes instead");
+  sink.require(finite_non_negative(l.g_us), path + ".g_us", "must be finite and >= 0");
+  sink.require(finite_non_negative(l.b_us), path + ".b_us", "must be finite and >= 0");
+  sink.require(finite_positive(l.i_max_a), path + ".i_max_a", "must be finite and > 0");
+  sink.require(l.from_node != l.to_node, path + ".to_node", "equals from_node (a self-loop)");
 }
 
-void validate_transformer(const Transformer& t, const std::string& path) {
-  require(finite_positive(t.sn_kva), path + ".sn_kva", "must be finite and > 0");
-  require(finite_positive(t.vn_hv_kv), path + ".vn_hv_kv", "must be finite and > 0");
-  require(finite_positive(t.vn_lv_kv), path + ".vn_lv_kv", "must be finite and > 0");
-  require(finite_positive(t.vk_percent), path + ".vk_percent", "must be finite and > 0");
-  require(finite_non_negative(t.vkr_percent), path + ".vkr_percent", "must be finite and >= 0");
-  require(t.vkr_percent <= t.vk_percent, path + ".vkr_percent", "must be <= vk_percent");
-  require(finite_non_negative(t.pfe_kw), path + ".pfe_kw", "must be finite and >= 0");
-  require(finite_non_negative(t.i0_percent), path + ".i0_percent", "must be finite and >= 0");
-  require(std::isfinite(t.shift_deg), path + ".shift_deg", "must be finite");
-  require(finite_positive(t.tap_ratio), path + ".tap_ratio", "must be finite and > 0");
-  require(t.hv_node != t.lv_node, path + ".lv_node", "equals hv_node (a self-loop)");
+void validate_transformer(const Transformer& t, const std::string& path, ProblemSink& sink) {
+  sink.require(finite_positive(t.sn_kva), path + ".sn_kva", "must be finite and > 0");
+  sink.require(finite_positive(t.vn_hv_kv), path + ".vn_hv_kv", "must be finite and > 0");
+  sink.require(finite_positive(t.vn_lv_kv), path + ".vn_lv_kv", "must be finite and > 0");
+  sink.require(finite_positive(t.vk_percent), path + ".vk_percent", "must be finite and > 0");
+  sink.require(finite_non_negative(t.vkr_percent), path + ".vkr_percent", "must be finite and >= 0");
+  sink.require(t.vkr_percent <= t.vk_percent, path + ".vkr_percent", "must be <= vk_percent");
+  sink.require(finite_non_negative(t.pfe_kw), path + ".pfe_kw", "must be finite and >= 0");
+  sink.require(finite_non_negative(t.i0_percent), path + ".i0_percent", "must be finite and >= 0");
+  sink.require(std::isfinite(t.shift_deg), path + ".shift_deg", "must be finite");
+  sink.require(finite_positive(t.tap_ratio), path + ".tap_ratio", "must be finite and > 0");
+  sink.require(t.hv_node != t.lv_node, path + ".lv_node", "equals hv_node (a self-loop)");
 }
 
 /// An undirected edge of the topology before orientation.
@@ -163,74 +159,104 @@ Index Network::node_position(Id id, const std::string& path) const {
   return it->second;
 }
 
-Network Network::build(NetworkData data, Topology topology) {
-  Network net;
-  net.data_ = std::move(data);
-  const NetworkData& d = net.data_;
-  const auto n = static_cast<Index>(d.nodes.size());
-  if (n == 0) throw InputError("nodes", "the network has no nodes");
+namespace {
 
-  for (Index i = 0; i < n; ++i) {
+using NodeIndex = std::unordered_map<Id, Index>;
+
+/// Node positions by id; reports bad nodes and repeated ids.
+NodeIndex index_nodes(const NetworkData& d, ProblemSink& sink) {
+  NodeIndex pos;
+  for (std::size_t i = 0; i < d.nodes.size(); ++i) {
     const std::string path = element_path("nodes", i);
-    validate_node(d.nodes[i], path);
-    const auto [it, fresh] = net.node_position_.emplace(d.nodes[i].id, i);
+    validate_node(d.nodes[i], path, sink);
+    const auto [it, fresh] = pos.emplace(d.nodes[i].id, static_cast<Index>(i));
     if (!fresh)
-      throw InputError(path + ".id", "duplicate id " + std::to_string(d.nodes[i].id) +
-                                         " (also nodes[" + std::to_string(it->second) + "])");
+      sink.input(path + ".id", "duplicate id " + std::to_string(d.nodes[i].id) + " (also nodes[" +
+                                   std::to_string(it->second) + "])");
   }
-  if (!std::isfinite(d.slack.vm_pu) || d.slack.vm_pu <= 0.0)
-    throw InputError("slack.vm_pu", "must be finite and > 0");
-  if (!std::isfinite(d.slack.va_deg)) throw InputError("slack.va_deg", "must be finite");
-  const Index slack = net.node_position(d.slack.node, "slack.node");
+  return pos;
+}
 
-  // Branch ids are unique across lines and transformers separately (they are separate tables).
+/// The position of node `id`; nullopt (reported as Network::node_position words it) if unknown.
+std::optional<Index> find_node(const NodeIndex& pos, Id id, const std::string& path, ProblemSink& sink) {
+  const auto it = pos.find(id);
+  if (it != pos.end()) return it->second;
+  sink.input(path, "unknown node id " + std::to_string(id));
+  return std::nullopt;
+}
+
+void validate_slack(const Slack& s, ProblemSink& sink) {
+  sink.require(std::isfinite(s.vm_pu) && s.vm_pu > 0.0, "slack.vm_pu", "must be finite and > 0");
+  sink.require(std::isfinite(s.va_deg), "slack.va_deg", "must be finite");
+}
+
+/// "duplicate id 7 (also lines[2])" unless `id` is new in `seen`.
+void check_unique(std::unordered_map<Id, std::size_t>& seen, Id id, std::size_t k,
+                  const char* table, ProblemSink& sink) {
+  const auto [it, fresh] = seen.emplace(id, k);
+  if (!fresh)
+    sink.input(element_path(table, k) + ".id", "duplicate id " + std::to_string(id) + " (also " +
+                                                  element_path(table, it->second) + ")");
+}
+
+/// The branches as undirected edges, lines then transformers (edge index = element index when
+/// nothing was reported). Branch ids are unique per table: they are separate id spaces.
+std::vector<Edge> branch_edges(const NetworkData& d, const NodeIndex& pos, ProblemSink& sink) {
   std::vector<Edge> edges;
   std::unordered_map<Id, std::size_t> seen;
   for (std::size_t k = 0; k < d.lines.size(); ++k) {
     const std::string path = element_path("lines", k);
     const Line& l = d.lines[k];
-    const auto [it, fresh] = seen.emplace(l.id, k);
-    if (!fresh)
-      throw InputError(path + ".id", "duplicate id " + std::to_string(l.id) + " (also lines[" +
-                                         std::to_string(it->second) + "])");
-    const Index a = net.node_position(l.from_node, path + ".from_node");
-    const Index b = net.node_position(l.to_node, path + ".to_node");
-    validate_line(l, path);
-    if (d.nodes[a].vn_kv != d.nodes[b].vn_kv)
-      throw InputError(path, "connects nodes of different nominal voltage (" +
-                                 std::to_string(d.nodes[a].vn_kv) + " and " +
-                                 std::to_string(d.nodes[b].vn_kv) + " kV)");
-    edges.push_back({a, b, BranchKind::Line, static_cast<Index>(k)});
+    check_unique(seen, l.id, k, "lines", sink);
+    const std::optional<Index> a = find_node(pos, l.from_node, path + ".from_node", sink);
+    const std::optional<Index> b = find_node(pos, l.to_node, path + ".to_node", sink);
+    validate_line(l, path, sink);
+    if (!a || !b) continue;
+    if (d.nodes[*a].vn_kv != d.nodes[*b].vn_kv)
+      sink.input(path, "connects nodes of different nominal voltage (" +
+                           std::to_string(d.nodes[*a].vn_kv) + " and " +
+                           std::to_string(d.nodes[*b].vn_kv) + " kV)");
+    edges.push_back({*a, *b, BranchKind::Line, static_cast<Index>(k)});
   }
   seen.clear();
   for (std::size_t k = 0; k < d.transformers.size(); ++k) {
     const std::string path = element_path("transformers", k);
     const Transformer& t = d.transformers[k];
-    const auto [it, fresh] = seen.emplace(t.id, k);
-    if (!fresh)
-      throw InputError(path + ".id", "duplicate id " + std::to_string(t.id) +
-                                         " (also transformers[" + std::to_string(it->second) +
-                                         "])");
-    const Index a = net.node_position(t.hv_node, path + ".hv_node");
-    const Index b = net.node_position(t.lv_node, path + ".lv_node");
-    validate_transformer(t, path);
-    edges.push_back({a, b, BranchKind::Transformer, static_cast<Index>(k)});
+    check_unique(seen, t.id, k, "transformers", sink);
+    const std::optional<Index> a = find_node(pos, t.hv_node, path + ".hv_node", sink);
+    const std::optional<Index> b = find_node(pos, t.lv_node, path + ".lv_node", sink);
+    validate_transformer(t, path, sink);
+    if (a && b) edges.push_back({*a, *b, BranchKind::Transformer, static_cast<Index>(k)});
   }
+  return edges;
+}
 
+/// The outcome of the breadth-first search from the slack.
+struct Search {
+  std::vector<Index> order;             // internal -> position
+  std::vector<Index> internal_of_node;  // position -> internal
+  std::vector<Index> parent_edge;       // position -> edge reaching it first (-1: the slack)
+  std::string loop_branch;              // meshed: a branch on a loop
+};
+
+/// Breadth-first from the slack: orients every branch and finds loops and islands (reported to
+/// `sink` as TopologyError; a loop only under RadialOnly).
+Search search_from_slack(const NetworkData& d, const std::vector<Edge>& edges, Index slack,
+                         Topology topology, ProblemSink& sink) {
+  const auto n = static_cast<Index>(d.nodes.size());
   std::vector<std::vector<Index>> incident(n);
   for (std::size_t e = 0; e < edges.size(); ++e) {
     incident[edges[e].a].push_back(static_cast<Index>(e));
     incident[edges[e].b].push_back(static_cast<Index>(e));
   }
-
-  // Breadth-first from the slack: orients every branch and detects loops and islands.
-  net.order_.reserve(n);
-  net.internal_of_node_.assign(n, -1);
+  Search s;
+  s.order.reserve(n);
+  s.internal_of_node.assign(n, -1);
+  s.parent_edge.assign(n, -1);
   std::vector<char> edge_used(edges.size(), 0);
-  std::vector<Index> parent_edge(n, -1);
   std::deque<Index> queue{slack};
-  net.internal_of_node_[slack] = 0;
-  net.order_.push_back(slack);
+  s.internal_of_node[slack] = 0;
+  s.order.push_back(slack);
   while (!queue.empty()) {
     const Index u = queue.front();
     queue.pop_front();
@@ -238,65 +264,112 @@ Network Network::build(NetworkData data, Topology topology) {
       if (edge_used[e]) continue;
       edge_used[e] = 1;
       const Index w = edges[e].a == u ? edges[e].b : edges[e].a;
-      if (net.internal_of_node_[w] >= 0) {
+      if (s.internal_of_node[w] >= 0) {
         if (topology == Topology::RadialOnly)
-          throw TopologyError(edge_name(d, edges[e]),
-                              "closes a loop (node " + std::to_string(d.nodes[w].id) +
-                                  " is reached twice from the slack); the network must be radial");
+          sink.topology(edge_name(d, edges[e]),
+                        "closes a loop (node " + std::to_string(d.nodes[w].id) +
+                            " is reached twice from the slack); the network must be radial");
         // Meshed on request: the first loop-closing edge is on a cycle, the one to name.
-        if (net.loop_branch_.empty()) net.loop_branch_ = edge_name(d, edges[e]);
+        else if (s.loop_branch.empty())
+          s.loop_branch = edge_name(d, edges[e]);
         continue;
       }
-      net.internal_of_node_[w] = static_cast<Index>(net.order_.size());
-      net.order_.push_back(w);
-      parent_edge[w] = e;
+      s.internal_of_node[w] = static_cast<Index>(s.order.size());
+      s.order.push_back(w);
+      s.parent_edge[w] = e;
       queue.push_back(w);
     }
   }
   for (Index i = 0; i < n; ++i)
-    if (net.internal_of_node_[i] < 0)
-      throw TopologyError(node_name(d, i), "has no path to the slack (an island)");
+    if (s.internal_of_node[i] < 0) sink.topology(node_name(d, i), "has no path to the slack (an island)");
+  return s;
+}
 
+/// The edge of element `e` (lines, then transformers).
+Edge edge_of_element(const NetworkData& d, const NodeIndex& pos, Index e) {
+  const auto n_lines = static_cast<Index>(d.lines.size());
+  if (e < n_lines) return {pos.at(d.lines[e].from_node), pos.at(d.lines[e].to_node), BranchKind::Line, e};
+  const Transformer& t = d.transformers[e - n_lines];
+  return {pos.at(t.hv_node), pos.at(t.lv_node), BranchKind::Transformer, e - n_lines};
+}
+
+}  // namespace
+
+Network Network::build(NetworkData data, Topology topology) {
+  ProblemSink first_error;  // throws at the first problem, so the optional is always set
+  return std::move(*build_checked(std::move(data), topology, first_error));
+}
+
+std::optional<Network> Network::build_checked(NetworkData data, Topology topology, ProblemSink& sink) {
+  Network net;
+  net.data_ = std::move(data);
+  const NetworkData& d = net.data_;
+  const auto n = static_cast<Index>(d.nodes.size());
+  if (n == 0) {
+    sink.input("nodes", "the network has no nodes");
+    return std::nullopt;
+  }
+  const std::size_t before = sink.count();
+  net.node_position_ = index_nodes(d, sink);
+  validate_slack(d.slack, sink);
+  const std::optional<Index> slack = find_node(net.node_position_, d.slack.node, "slack.node", sink);
+  const std::vector<Edge> edges = branch_edges(d, net.node_position_, sink);
+  if (sink.count() > before) return std::nullopt;  // the topology of bad tables is guesswork
+
+  Search s = search_from_slack(d, edges, *slack, topology, sink);
+  if (sink.count() > before) return std::nullopt;
+  net.order_ = std::move(s.order);
+  net.internal_of_node_ = std::move(s.internal_of_node);
+  net.loop_branch_ = std::move(s.loop_branch);
   net.vn_kv_.resize(n);
   for (Index k = 0; k < n; ++k) net.vn_kv_[k] = d.nodes[net.order_[k]].vn_kv;
   if (!net.is_radial()) {
     net.build_meshed_branches();
     return net;
   }
+  if (!net.build_radial_branches(s.parent_edge, sink)) return std::nullopt;
+  net.build_sweep_arrays();
+  return net;
+}
 
-  // Branch b feeds internal node b + 1.
-  net.branches_.resize(n - 1);
-  net.children_.assign(n, {});
-  net.branch_of_element_.assign(edges.size(), -1);
+bool Network::build_radial_branches(const std::vector<Index>& parent_element, ProblemSink& sink) {
+  const NetworkData& d = data_;
+  const auto n = static_cast<Index>(d.nodes.size());
+  const std::size_t before = sink.count();
+  branches_.resize(n - 1);
+  children_.assign(n, {});
+  branch_of_element_.assign(d.lines.size() + d.transformers.size(), -1);
   for (Index k = 1; k < n; ++k) {
-    const Edge& e = edges[parent_edge[net.order_[k]]];
-    BranchPu& br = net.branches_[k - 1];
-    const Index child_pos = net.order_[k];
+    const Index child_pos = order_[k];
+    const Index element = parent_element[child_pos];
+    const Edge e = edge_of_element(d, node_position_, element);
+    BranchPu& br = branches_[k - 1];
     const Index parent_pos = e.a == child_pos ? e.b : e.a;
-    br.from = net.internal_of_node_[parent_pos];
+    br.from = internal_of_node_[parent_pos];
     br.to = k;
     br.kind = e.kind;
     br.reversed = parent_pos != e.a;
     br.source = e.source;
     if (e.kind == BranchKind::Line) {
       line_pu(d.lines[e.source], d.nodes[parent_pos].vn_kv, br);
+    } else if (br.reversed) {
+      sink.topology(edge_name(d, e),
+                    "is fed from its LV side; the slack must be on the HV side of every transformer");
+      continue;
     } else {
-      const Transformer& t = d.transformers[e.source];
-      if (br.reversed) {
-        throw TopologyError(edge_name(d, e),
-                            "is fed from its LV side; the slack must be on the HV side of every "
-                            "transformer");
-      }
-      transformer_pu(t, d.nodes[parent_pos].vn_kv, d.nodes[child_pos].vn_kv, br);
+      transformer_pu(d.transformers[e.source], d.nodes[parent_pos].vn_kv, d.nodes[child_pos].vn_kv, br);
     }
-    br.i_base_from_a = kBaseMva * 1000.0 / (std::sqrt(3.0) * net.vn_kv_[br.from]);
-    br.i_base_to_a = kBaseMva * 1000.0 / (std::sqrt(3.0) * net.vn_kv_[br.to]);
-    net.children_[br.from].push_back(k - 1);
-    const Index element = e.kind == BranchKind::Line ? e.source : static_cast<Index>(d.lines.size()) + e.source;
-    net.branch_of_element_[element] = k - 1;
+    br.i_base_from_a = kBaseMva * 1000.0 / (std::sqrt(3.0) * vn_kv_[br.from]);
+    br.i_base_to_a = kBaseMva * 1000.0 / (std::sqrt(3.0) * vn_kv_[br.to]);
+    children_[br.from].push_back(k - 1);
+    branch_of_element_[element] = k - 1;
   }
-  SweepArrays& sw = net.sweep_;
-  for (const BranchPu& br : net.branches_) {
+  return sink.count() == before;
+}
+
+void Network::build_sweep_arrays() {
+  SweepArrays& sw = sweep_;
+  for (const BranchPu& br : branches_) {
     sw.from.push_back(br.from);
     sw.z_pu.push_back(br.z_pf_pu);
     sw.y_from_pu.push_back(br.y_from_pu);
@@ -307,7 +380,6 @@ Network Network::build(NetworkData data, Topology topology) {
     sw.plain.push_back(sw.unit_ratio.back() && br.y_from_pu == Complex(0.0, 0.0) &&
                        br.y_to_pu == Complex(0.0, 0.0));
   }
-  return net;
 }
 
 }  // namespace dercoord

@@ -7,185 +7,17 @@
 
 #include "dercoord/errors.hpp"
 #include "dercoord/ipopt_socp.hpp"
+#include "dercoord/json_fields.hpp"
 
 namespace dercoord {
 
-namespace {
-
 using nlohmann::json;
 
-std::string element_kind(const Network& net, ViolationKind kind, Index element) {
-  if (kind != ViolationKind::Overloading) return "node";
-  return element < net.n_lines() ? "line" : "transformer";
-}
-
-json violation_json(const Network& net, const Violation& v) {
-  return {{"kind", to_string(v.kind)}, {"element", element_kind(net, v.kind, v.element)},
-          {"id", v.id}, {"value", v.value}, {"limit", v.limit}, {"excess", v.excess()}};
-}
-
-json violations_json(const Network& net, const std::vector<Violation>& vs) {
-  json out = json::array();
-  for (const Violation& v : vs) out.push_back(violation_json(net, v));
-  return out;
-}
-
-json unmet_json(const Network& net, const std::vector<UnmetLimit>& us) {
-  json out = json::array();
-  for (const UnmetLimit& u : us) {
-    out.push_back({{"kind", to_string(u.kind)}, {"element", element_kind(net, u.kind, u.element)},
-                   {"id", u.id}, {"socp_value", u.value}, {"limit", u.limit},
-                   {"excess", u.excess()}});
-  }
-  return out;
-}
-
-/// A number, or null when it is not finite (JSON has no NaN / Inf).
-json number(double x) { return std::isfinite(x) ? json(x) : json(nullptr); }
-
-json grid_state_json(const Network& net, const GridState& g) {
-  const bool ok = g.status == PowerFlowStatus::Converged;
-  return {{"power_flow_status", to_string(g.status)},
-          {"vm_min_pu", ok ? number(g.vm_min_pu) : json(nullptr)},
-          {"vm_max_pu", ok ? number(g.vm_max_pu) : json(nullptr)},
-          {"loading_max_percent", ok ? number(g.loading_max_percent) : json(nullptr)},
-          {"losses_kw", ok ? number(g.losses_kw) : json(nullptr)},
-          {"violations", violations_json(net, g.violations)}};
-}
-
-json household_json(const Household& h, const HouseholdSetpoint& sp, const HouseholdCurtailment& k) {
-  json o = json::object();
-  if (h.ev) {
-    o["p_ev_kw"] = sp.p_ev_kw;
-    o["q_ev_kvar"] = sp.q_ev_kvar;
-    o["p_ev_dn_kw"] = k.p_ev_dn_kw;
-  }
-  if (h.pv) {
-    o["p_pv_kw"] = sp.p_pv_kw;
-    o["q_pv_kvar"] = sp.q_pv_kvar;
-    o["p_pv_dn_kw"] = k.p_pv_dn_kw;
-  }
-  if (h.hp) {
-    o["p_hp_kw"] = sp.p_hp_kw;
-    o["q_hp_kvar"] = sp.q_hp_kvar;
-    o["p_hp_up_kw"] = k.p_hp_up_kw;
-    o["p_hp_dn_kw"] = k.p_hp_dn_kw;
-  }
-  return o;
-}
-
-json objective_json(const ObjectiveParts& o) {
-  return {{"loss", o.loss_eur_per_h},   {"ev", o.ev_eur_per_h},
-          {"pv", o.pv_eur_per_h},       {"hp_up", o.hp_up_eur_per_h},
-          {"hp_dn", o.hp_dn_eur_per_h}, {"slack_penalty", o.slack_penalty_eur_per_h},
-          {"total", o.total_eur_per_h}};
-}
-
-json rounds_json(const Network& net, const std::vector<RoundReport>& rounds) {
-  json out = json::array();
-  for (const RoundReport& r : rounds) {
-    const bool ok = r.pf_status == PowerFlowStatus::Converged;
-    out.push_back({{"round", r.round},
-                   {"status", to_string(r.status)},
-                   {"iterations", r.iterations},
-                   {"linear_solver", r.linear_solver},
-                   {"warm_started", r.warm_started},
-                   {"message", r.message.empty() ? json(nullptr) : json(r.message)},
-                   {"objective_eur_per_h", number(r.objective_eur_per_h)},
-                   {"relaxation_gap_max_pu", number(r.relaxation_gap_max_pu)},
-                   {"inexact_branches", r.inexact_branches},
-                   {"loss_weight_raised", r.loss_weight_raised},
-                   {"power_flow_status", to_string(r.pf_status)},
-                   {"pf_vm_min_pu", ok ? number(r.pf_vm_min_pu) : json(nullptr)},
-                   {"pf_vm_max_pu", ok ? number(r.pf_vm_max_pu) : json(nullptr)},
-                   {"pf_loading_max_percent", ok ? number(r.pf_loading_max_percent) : json(nullptr)},
-                   {"violations", violations_json(net, r.violations)},
-                   {"unmet_limits", unmet_json(net, r.unmet)},
-                   {"solve_s", r.solve_s},
-                   {"recheck_s", r.recheck_s}});
-  }
-  return out;
-}
-
-/// SOCP voltages per node id and loadings per line / transformer id (empty if not solved).
-json socp_state_json(const Network& net, const CoordinationResult& cr) {
-  json nodes = json::object(), lines = json::object(), trafos = json::object();
-  if (cr.socp_vm_pu.size() == net.n_nodes()) {
-    for (Index k = 0; k < net.n_nodes(); ++k) {
-      nodes[std::to_string(net.data().nodes[k].id)] = cr.socp_vm_pu[k];
-    }
-  }
-  if (cr.socp_loading_percent.size() == net.n_branches()) {
-    for (Index k = 0; k < net.n_lines(); ++k) {
-      lines[std::to_string(net.data().lines[k].id)] = cr.socp_loading_percent[k];
-    }
-    for (Index k = 0; k < net.n_transformers(); ++k) {
-      trafos[std::to_string(net.data().transformers[k].id)] =
-          cr.socp_loading_percent[net.n_lines() + k];
-    }
-  }
-  return {{"vm_pu", nodes}, {"line_loading_percent", lines}, {"transformer_loading_percent", trafos}};
-}
-
-}  // namespace
-
-json step_result_to_json(const Network& net, const Case& c, const StepResult& r) {
-  const CoordinationResult& cr = r.coordination;
-  json households = json::object();
-  for (std::size_t k = 0; k < c.households.size(); ++k) {
-    households[std::to_string(c.households[k].id)] =
-        household_json(c.households[k], r.setpoints[k], r.curtailments[k]);
-  }
-  json gap_branch = nullptr;
-  if (cr.gap_branch >= 0) {
-    gap_branch = {{"element", cr.gap_branch < net.n_lines() ? "line" : "transformer"},
-                  {"id", cr.gap_branch_id}};
-  }
-  return {{"format", kStepResultFormat},
-          {"case", c.name},
-          {"coordinated", r.coordinated},
-          {"status", to_string(cr.status)},
-          {"ipopt_status", cr.ipopt_status},
-          {"iterations", cr.iterations},
-          {"objective_eur_per_h", objective_json(cr.objective)},
-          {"relaxation_gap_max_pu", number(cr.relaxation_gap_max_pu)},
-          {"relaxation_gap_branch", gap_branch},
-          {"unmet_limits", unmet_json(net, cr.unmet_limits)},
-          {"households", households},
-          {"before", grid_state_json(net, r.before)},
-          {"after", grid_state_json(net, r.after)},
-          {"rounds", rounds_json(net, cr.rounds)},
-          {"warm_start", r.warm_start},
-          {"socp", socp_state_json(net, cr)},
-          {"timings_s",
-           {{"power_flow_before", r.timings.power_flow_before_s},
-            {"model_build", r.timings.model_build_s},
-            {"solve", r.timings.solve_s},
-            {"recheck", r.timings.recheck_s},
-            {"total", r.timings.total_s}}}};
-}
-
 namespace {
-
-double read_number(const json& v, const std::string& path) {
-  if (!v.is_number()) throw InputError(path, "must be a number");
-  const double x = v.get<double>();
-  if (!std::isfinite(x)) throw InputError(path, "must be finite");
-  return x;
-}
-
-int read_int(const json& v, const std::string& path, int lo, int hi) {
-  if (!v.is_number_integer()) throw InputError(path, "must be an integer");
-  const auto x = v.get<std::int64_t>();
-  if (x < lo || x > hi) {
-    throw InputError(path, "must be in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
-  }
-  return static_cast<int>(x);
-}
 
 std::function<void(const json&, const std::string&)> positive(double& field) {
   return [&field](const json& v, const std::string& p) {
-    const double x = read_number(v, p);
+    const double x = option_number(v, p);
     if (!(x > 0.0)) throw InputError(p, "must be > 0");
     field = x;
   };
@@ -193,7 +25,7 @@ std::function<void(const json&, const std::string&)> positive(double& field) {
 
 std::function<void(const json&, const std::string&)> non_negative(double& field) {
   return [&field](const json& v, const std::string& p) {
-    const double x = read_number(v, p);
+    const double x = option_number(v, p);
     if (x < 0.0) throw InputError(p, "must be >= 0");
     field = x;
   };
@@ -202,14 +34,14 @@ std::function<void(const json&, const std::string&)> non_negative(double& field)
 /// A number in (0, 0.5] (Ipopt's range for its bound pushes).
 std::function<void(const json&, const std::string&)> fraction(double& field) {
   return [&field](const json& v, const std::string& p) {
-    const double x = read_number(v, p);
+    const double x = option_number(v, p);
     if (!(x > 0.0 && x <= 0.5)) throw InputError(p, "must be in (0, 0.5]");
     field = x;
   };
 }
 
 std::function<void(const json&, const std::string&)> integer(int& field, int lo, int hi) {
-  return [&field, lo, hi](const json& v, const std::string& p) { field = read_int(v, p, lo, hi); };
+  return [&field, lo, hi](const json& v, const std::string& p) { field = option_int(v, p, lo, hi); };
 }
 
 std::function<void(const json&, const std::string&)> one_of(std::string& field,
@@ -245,7 +77,7 @@ std::vector<double> read_number_array(const json& obj, const std::string& key,
   std::vector<double> out;
   out.reserve(a.size());
   for (std::size_t k = 0; k < a.size(); ++k) {
-    out.push_back(read_number(a[k], p + "[" + std::to_string(k) + "]"));
+    out.push_back(option_number(a[k], p + "[" + std::to_string(k) + "]"));
   }
   return out;
 }
@@ -295,7 +127,11 @@ PrimalDualPoint solver_point_from_json(const json& j, const std::string& path) {
 
 CoordinationOptions read_coordination_options(const json& obj, const std::string& path) {
   CoordinationOptions o;
-  if (obj.is_null()) return o;
+  if (!obj.is_null()) update_coordination_options(obj, o, path);
+  return o;
+}
+
+void update_coordination_options(const json& obj, CoordinationOptions& o, const std::string& path) {
   if (!obj.is_object()) throw InputError(path, "must be an object");
   const std::map<std::string, std::function<void(const json&, const std::string&)>> readers = {
       {"tol", positive(o.tol)},
@@ -320,7 +156,6 @@ CoordinationOptions read_coordination_options(const json& obj, const std::string
     if (it == readers.end()) throw InputError(path + "." + key, "unknown field");
     it->second(value, path + "." + key);
   }
-  return o;
 }
 
 }  // namespace dercoord

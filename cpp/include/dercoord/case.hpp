@@ -4,6 +4,7 @@
 #include <string>
 #include <vector>
 
+#include "dercoord/errors.hpp"
 #include "dercoord/household.hpp"
 #include "dercoord/limits.hpp"
 #include "dercoord/network.hpp"
@@ -36,9 +37,12 @@ struct Case {
   PowerFlowOptions power_flow;
 };
 
-/// Validate everything that is not the network topology (households, limits, costs, step).
-/// Throws InputError with the field path, e.g. `households[12].ev.s_kva: must be > 0`.
-void validate_case_data(const Case& c, const Network& net);
+/// Validate everything that is not the network (households, limits, costs, step, power-flow
+/// options); household nodes must be ids of `c.network.nodes`. Problems go to `sink`, with the
+/// field path, e.g. `households[12].ev.s_kva: must be finite and > 0`.
+void validate_case_data(const Case& c, ProblemSink& sink);
+/// The same, throwing InputError at the first problem.
+void validate_case_data(const Case& c);
 
 /// Net node injections (kW, kvar; NetworkData node order) of all households at given set-points.
 void node_injections(const Network& net, const std::vector<Household>& households,

@@ -1,8 +1,11 @@
 #pragma once
-/// One exception hierarchy for bad input. Numerical outcomes (non-convergence, solver failure)
-/// are never exceptions: they are statuses inside result structs.
+/// One exception hierarchy for bad input, and the sink readers and validators report to.
+/// Numerical outcomes (non-convergence, solver failure) are never exceptions: they are statuses
+/// inside result structs.
+#include <cstdint>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace dercoord {
@@ -18,11 +21,13 @@ class Error : public std::runtime_error {
 class InputError : public Error {
  public:
   InputError(std::string path, const std::string& reason)
-      : Error(path + ": " + reason), path_(std::move(path)) {}
+      : Error(path + ": " + reason), path_(std::move(path)), reason_(reason) {}
   const std::string& path() const noexcept { return path_; }
+  const std::string& reason() const noexcept { return reason_; }
 
  private:
   std::string path_;
+  std::string reason_;
 };
 
 /// The network's topology cannot be handled (loop, island, second parent, no slack).
@@ -30,11 +35,79 @@ class InputError : public Error {
 class TopologyError : public Error {
  public:
   TopologyError(std::string element, const std::string& reason)
-      : Error(element + ": " + reason), element_(std::move(element)) {}
+      : Error(element + ": " + reason), element_(std::move(element)), reason_(reason) {}
   const std::string& element() const noexcept { return element_; }
+  const std::string& reason() const noexcept { return reason_; }
 
  private:
   std::string element_;
+  std::string reason_;
+};
+
+/// Which error a problem is: a bad field (InputError) or a network that cannot be handled
+/// (TopologyError).
+enum class ProblemKind : std::uint8_t { Input = 0, Topology = 1 };
+
+inline const char* to_string(ProblemKind k) { return k == ProblemKind::Input ? "input" : "topology"; }
+
+/// One problem of a document: the JSON path (or, for topology, the element) and the reason,
+/// the two halves of the exception's what().
+struct CaseProblem {
+  std::string path;
+  std::string reason;
+  ProblemKind kind = ProblemKind::Input;
+};
+
+/// Where readers and validators report problems. One code path serves both uses:
+/// - FirstError (the default): a report throws the InputError / TopologyError it describes,
+///   so reading stops at the first problem, as `read_case` always has;
+/// - Collect: a report is recorded and the caller goes on with its next field or element, so
+///   one pass lists every problem (`case_problems`).
+/// Code that throws (conversions, lookups) is wrapped in `attempt`, the recovery point.
+class ProblemSink {
+ public:
+  enum class Mode : std::uint8_t { FirstError = 0, Collect = 1 };
+
+  explicit ProblemSink(Mode mode = Mode::FirstError) : mode_(mode) {}
+
+  void input(std::string path, const std::string& reason) {
+    if (mode_ == Mode::FirstError) throw InputError(std::move(path), reason);
+    problems_.push_back({std::move(path), reason, ProblemKind::Input});
+  }
+  void topology(std::string element, const std::string& reason) {
+    if (mode_ == Mode::FirstError) throw TopologyError(std::move(element), reason);
+    problems_.push_back({std::move(element), reason, ProblemKind::Topology});
+  }
+  /// Reports `reason` at `path` unless `ok`.
+  void require(bool ok, const std::string& path, const std::string& reason) {
+    if (!ok) input(path, reason);
+  }
+
+  /// Runs `step`. In Collect mode an InputError / TopologyError it throws is recorded and false
+  /// returned (the step's remaining checks are skipped); in FirstError mode it propagates.
+  template <class Step>
+  bool attempt(Step&& step) {
+    if (mode_ == Mode::FirstError) {
+      step();
+      return true;
+    }
+    try {
+      step();
+      return true;
+    } catch (const InputError& e) {
+      problems_.push_back({e.path(), e.reason(), ProblemKind::Input});
+    } catch (const TopologyError& e) {
+      problems_.push_back({e.element(), e.reason(), ProblemKind::Topology});
+    }
+    return false;
+  }
+
+  std::size_t count() const noexcept { return problems_.size(); }
+  const std::vector<CaseProblem>& problems() const noexcept { return problems_; }
+
+ private:
+  Mode mode_;
+  std::vector<CaseProblem> problems_;
 };
 
 }  // namespace dercoord

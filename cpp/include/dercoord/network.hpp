@@ -28,6 +28,7 @@
 #include <unordered_map>
 #include <vector>
 
+#include "dercoord/errors.hpp"
 #include "dercoord/types.hpp"
 
 namespace dercoord {
@@ -126,6 +127,9 @@ class Network {
   /// AllowMeshed, a loop is kept (is_radial() false) instead of being a TopologyError; a radial
   /// network is built the same way under both options.
   static Network build(NetworkData data, Topology topology = Topology::RadialOnly);
+  /// The same checks, reported to `sink`: nullopt when any was reported. The topology is
+  /// checked only when the element tables are valid (a bad reference would make it guesswork).
+  static std::optional<Network> build_checked(NetworkData data, Topology topology, ProblemSink& sink);
 
   /// False when the network has a loop (only possible with Topology::AllowMeshed).
   bool is_radial() const noexcept { return loop_branch_.empty(); }
@@ -168,6 +172,11 @@ class Network {
  private:
   /// Meshed: every element becomes a branch, element order and orientation (network.cpp).
   void build_meshed_branches();
+  /// Radial: branch b feeds internal node b + 1, from the breadth-first search's parent edges
+  /// (`parent_element[pos]`: lines then transformers; -1 for the slack). False if a
+  /// transformer is fed from its LV side (reported to `sink`).
+  bool build_radial_branches(const std::vector<Index>& parent_element, ProblemSink& sink);
+  void build_sweep_arrays();
 
   NetworkData data_;
   std::vector<Index> order_;

@@ -1,6 +1,7 @@
 #pragma once
-/// JSON for one operation step: the result document written by `dercoord_cli` and the case's
-/// optional `coordination` options object.
+/// JSON read for one operation step: the case's optional `coordination` options object and the
+/// solver point. (The step's result document is written by result_json.hpp, included here for
+/// the callers that found step_result_to_json in this header.)
 ///
 /// Options object (every key optional, defaults of CoordinationOptions; `meta` ignored):
 ///   tol (> 0), max_iter (int >= 1), max_cpu_time_s (> 0), max_recheck_rounds (int >= 0),
@@ -13,15 +14,10 @@
 
 #include <nlohmann/json.hpp>
 
+#include "dercoord/result_json.hpp"
 #include "dercoord/step.hpp"
 
 namespace dercoord {
-
-inline constexpr const char* kStepResultFormat = "dercoord-step-result";
-
-/// The step result: households keyed by household id (set-points kW / kvar, curtailments kW),
-/// grid state before / after, solver statistics, rounds, SOCP voltages / loadings, timings.
-nlohmann::json step_result_to_json(const Network& net, const Case& c, const StepResult& r);
 
 /// A solver point (StepOptions::warm_start, CoordinationResult::solver_point) as JSON:
 /// {"format": "dercoord-solver-point", "layout": <uint64>, "grid": <uint64>, "x": [...],
@@ -38,5 +34,9 @@ PrimalDualPoint solver_point_from_json(const nlohmann::json& j,
 /// ("unknown field"), wrong types and out-of-range values.
 CoordinationOptions read_coordination_options(const nlohmann::json& obj,
                                               const std::string& path = "coordination");
+/// Read the keys of `obj` into `o`, leaving the others as they are (same checks and messages):
+/// the command line's options on top of the case's, each object read once.
+void update_coordination_options(const nlohmann::json& obj, CoordinationOptions& o,
+                                 const std::string& path = "coordination");
 
 }  // namespace dercoord

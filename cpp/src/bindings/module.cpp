@@ -11,6 +11,7 @@
 #include "dercoord/errors.hpp"
 #include "dercoord/limits.hpp"
 #include "dercoord/power_flow.hpp"
+#include "dercoord/result_json.hpp"
 
 namespace py = pybind11;
 using namespace dercoord;
@@ -32,10 +33,7 @@ std::vector<ViolationTuple> violation_tuples(const Network& net, const std::vect
   std::vector<ViolationTuple> out;
   out.reserve(vs.size());
   for (const Violation& v : vs) {
-    const char* element = v.kind != ViolationKind::Overloading ? "node"
-                          : v.element < net.n_lines()          ? "line"
-                                                               : "transformer";
-    out.emplace_back(to_string(v.kind), element, v.id, v.value, v.limit);
+    out.emplace_back(to_string(v.kind), element_kind(net, v.kind, v.element), v.id, v.value, v.limit);
   }
   return out;
 }
@@ -259,12 +257,33 @@ void bind_case_handle(py::module_& m) {
       });
 }
 
+using ProblemTuple = std::tuple<std::string, std::string, std::string>;
+
+void bind_case_problems(py::module_& m) {
+  m.def(
+      "case_problems",
+      [](const std::string& text, const std::string& source) {
+        std::vector<CaseProblem> problems;
+        {
+          py::gil_scoped_release release;
+          problems = case_problems(text, source);
+        }
+        std::vector<ProblemTuple> out;
+        out.reserve(problems.size());
+        for (const CaseProblem& p : problems) out.emplace_back(p.path, p.reason, to_string(p.kind));
+        return out;
+      },
+      py::arg("text"), py::arg("source") = "<input>",
+      "Every problem of the case in JSON `text` as [(path, reason, kind)], kind \"input\" "
+      "(InputError) or \"topology\" (TopologyError), in the order the reader meets them; empty "
+      "when the case is valid. Syntax errors name `source`.");
+}
+
 }  // namespace
 
 CaseHandle CaseHandle::from_json_text(const std::string& text) {
-  const nlohmann::json j = parse_case_json(text);
-  CaseHandle h{read_case(j), Network{}, read_coordination_options_raw(j), {}, {}};
-  h.net = Network::build(h.case_.network, topology_of(h.case_.power_flow));
+  ValidatedCase v = parse_validated_case(text);
+  CaseHandle h{std::move(v.case_data), std::move(v.network), std::move(v.coordination_raw), {}, {}};
   std::vector<HouseholdSetpoint> sched;
   sched.reserve(h.case_.households.size());
   for (const Household& hh : h.case_.households) sched.push_back(scheduled_setpoint(hh));
@@ -279,5 +298,6 @@ PYBIND11_MODULE(_core, m) {
   bind_errors(m);
   bind_power_flow_results(m);
   bind_case_handle(m);
+  bind_case_problems(m);
   bind_step(m);
 }

@@ -29,6 +29,7 @@
 #include "dercoord/limits.hpp"
 #include "dercoord/network.hpp"
 #include "dercoord/power_flow.hpp"
+#include "dercoord/result_json.hpp"
 #include "dercoord/step.hpp"
 #include "dercoord/step_io.hpp"
 
@@ -271,24 +272,11 @@ void emit(const nlohmann::json& result, const std::optional<std::string>& output
 // ---------------------------------------------------------------------------------------------
 // The run.
 
-/// A case file read once: the case, its network and its raw "coordination" object (read from
-/// the same document, so the options always belong to the case that is run).
-struct LoadedCase {
-  dercoord::Case c;
-  std::optional<dercoord::Network> net;
-  nlohmann::json coordination_raw;
-};
-
-/// Read the case and build its network. Errors in the file's content carry only the JSON path;
-/// the file name is added so the line on stderr says where to look.
-LoadedCase load_case(const std::string& path) {
+/// Read the case, validate it and build its network, once. Errors in the file's content carry
+/// only the JSON path; the file name is added so the line on stderr says where to look.
+dercoord::ValidatedCase load_case(const std::string& path) {
   try {
-    const nlohmann::json doc = dercoord::read_json_file(path);
-    LoadedCase loaded{dercoord::read_case(doc), std::nullopt,
-                      dercoord::read_coordination_options_raw(doc)};
-    loaded.net.emplace(
-        dercoord::Network::build(loaded.c.network, dercoord::topology_of(loaded.c.power_flow)));
-    return loaded;
+    return dercoord::read_validated_case_file(path);
   } catch (const dercoord::InputError& e) {
     if (e.path() == path) throw BadInput(e.what());  // already names the file (open, syntax)
     throw BadInput(path + ": " + e.what());
@@ -298,20 +286,31 @@ LoadedCase load_case(const std::string& path) {
 }
 
 /// Command-line values replace the case's; the combination is validated by the same function
-/// that validates cases, so the rules live in one place.
-void apply_overrides(const CliOptions& o, dercoord::Case& c, const dercoord::Network& net) {
-  if (o.tol_pu) c.power_flow.tol_pu = *o.tol_pu;
-  if (o.max_iter) c.power_flow.max_iter = *o.max_iter;
-  if (o.method) c.power_flow.method = *o.method;
-  if (o.verify) c.power_flow.verify = true;
-  if (o.v_min_pu) c.limits.v_min_pu = *o.v_min_pu;
-  if (o.v_max_pu) c.limits.v_max_pu = *o.v_max_pu;
-  if (o.loading_max_percent) c.limits.loading_max_percent = *o.loading_max_percent;
-  if (o.c_loss) c.costs.c_loss = *o.c_loss;
-  if (o.c_pv) c.costs.c_pv = *o.c_pv;
-  if (o.c0_ev) c.costs.c0_ev = *o.c0_ev;
+/// that validates cases, so the rules live in one place. Without an override the case stands
+/// as it was validated when read.
+void apply_overrides(const CliOptions& o, dercoord::Case& c) {
+  bool given = false;
+  const auto set = [&given](auto& field, const auto& value) {
+    if (!value) return;
+    field = *value;
+    given = true;
+  };
+  set(c.power_flow.tol_pu, o.tol_pu);
+  set(c.power_flow.max_iter, o.max_iter);
+  set(c.power_flow.method, o.method);
+  set(c.limits.v_min_pu, o.v_min_pu);
+  set(c.limits.v_max_pu, o.v_max_pu);
+  set(c.limits.loading_max_percent, o.loading_max_percent);
+  set(c.costs.c_loss, o.c_loss);
+  set(c.costs.c_pv, o.c_pv);
+  set(c.costs.c0_ev, o.c0_ev);
+  if (o.verify) {
+    c.power_flow.verify = true;
+    given = true;
+  }
+  if (!given) return;
   try {
-    dercoord::validate_case_data(c, net);
+    dercoord::validate_case_data(c);
   } catch (const dercoord::InputError& e) {
     throw UsageError(std::string("invalid command-line override: ") + e.what());
   }
@@ -345,23 +344,23 @@ nlohmann::json run_case(const dercoord::Case& c, const dercoord::Network& net, b
 }
 
 /// The coordination options of the case file's "coordination" object, with the command
-/// line's on top. A bad value from the file is bad input; one from the command line a usage
-/// error.
+/// line's on top; each object is read once. A bad value from the file is bad input; one from
+/// the command line a usage error.
 dercoord::CoordinationOptions coordination_options(const std::string& path,
                                                    const nlohmann::json& from_case,
                                                    const nlohmann::json& overrides) {
+  dercoord::CoordinationOptions opt;
   try {
-    dercoord::read_coordination_options(from_case);
+    opt = dercoord::read_coordination_options(from_case);
   } catch (const dercoord::InputError& e) {
     throw BadInput(path + ": " + e.what());
   }
-  nlohmann::json raw = from_case.is_object() ? from_case : nlohmann::json::object();
-  raw.update(overrides);
   try {
-    return dercoord::read_coordination_options(raw);
+    dercoord::update_coordination_options(overrides, opt);
   } catch (const dercoord::InputError& e) {
     throw UsageError(std::string("invalid command-line override: ") + e.what());
   }
+  return opt;
 }
 
 /// The solver point of an earlier step; nullopt if the file does not exist (a cold start).
@@ -376,9 +375,10 @@ std::optional<dercoord::PrimalDualPoint> load_solver_point(const std::string& pa
 }
 
 /// The real-time step: power flow, coordination when a limit is violated, re-check.
-nlohmann::json run_step_case(const LoadedCase& loaded, const CliOptions& o, bool& converged) {
-  const dercoord::Case& c = loaded.c;
-  const dercoord::Network& net = *loaded.net;
+nlohmann::json run_step_case(const dercoord::ValidatedCase& loaded, const CliOptions& o,
+                             bool& converged) {
+  const dercoord::Case& c = loaded.case_data;
+  const dercoord::Network& net = loaded.network;
   dercoord::StepOptions opt;
   opt.coordination = coordination_options(o.case_path, loaded.coordination_raw, o.coordination);
   std::optional<dercoord::PrimalDualPoint> warm;
@@ -413,10 +413,11 @@ int run(const std::vector<std::string>& args) {
     std::cout << "dercoord_cli " << DERCOORD_VERSION << '\n';
     return kExitOk;
   }
-  LoadedCase loaded = load_case(o.case_path);
-  apply_overrides(o, loaded.c, *loaded.net);
+  dercoord::ValidatedCase loaded = load_case(o.case_path);
+  apply_overrides(o, loaded.case_data);
   bool converged = false;
-  emit(o.step ? run_step_case(loaded, o, converged) : run_case(loaded.c, *loaded.net, converged),
+  emit(o.step ? run_step_case(loaded, o, converged)
+              : run_case(loaded.case_data, loaded.network, converged),
        o.output_path);
   return converged ? kExitOk : kExitNotConverged;
 }
