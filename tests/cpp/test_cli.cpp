@@ -13,6 +13,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "dercoord/case_io.hpp"
+
 namespace {
 
 namespace fs = std::filesystem;
@@ -177,6 +179,23 @@ TEST_F(CliTest, BadInputExitsOneWithOneLineAndWritesNoFile) {
     expect_one_error_line(r, expected[name]["message"].get<std::string>());
     EXPECT_FALSE(fs::exists(out));
     EXPECT_TRUE(r.out.empty());
+  }
+}
+
+// The CLI's error line is the reader's first problem (the one Python's Case.load reports
+// first), for every file of the bad-input corpus.
+TEST_F(CliTest, BadInputLineIsTheReadersFirstProblemForEveryCorpusFile) {
+  const json expected = json::parse(read_text(kData + "/bad_input/expected.json"))["files"];
+  for (const auto& item : expected.items()) {
+    SCOPED_TRACE(item.key());
+    const std::string file = kData + "/bad_input/" + item.key();
+    const auto problems = dercoord::case_problems(read_text(file), file);
+    ASSERT_FALSE(problems.empty());
+    const auto& first = problems.front();
+    const std::string where = first.path == file ? "" : file + ": ";
+    const CliRun r = run({"--power-flow", file});
+    EXPECT_EQ(r.code, 1);
+    EXPECT_EQ(r.err, "dercoord_cli: error: " + where + first.path + ": " + first.reason + "\n");
   }
 }
 
