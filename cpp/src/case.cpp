@@ -12,35 +12,43 @@ namespace {
 bool finite_positive(double v) { return std::isfinite(v) && v > 0.0; }
 bool power_factor(double pf) { return std::isfinite(pf) && pf > 0.0 && pf <= 1.0; }
 
-void require_within(ProblemSink& sink, double v, double lo, double hi, const std::string& path,
+bool require_within(ProblemSink& sink, double v, double lo, double hi, const std::string& path,
                     const std::string& what) {
-  if (!std::isfinite(v) || v < lo || v > hi)
+  const bool ok = std::isfinite(v) && v >= lo && v <= hi;
+  if (!ok)
     sink.input(path, "must be within [" + std::to_string(lo) + ", " + std::to_string(hi) + "] (" +
                          what + "), got " + std::to_string(v));
+  return ok;
 }
 
+// Each device: a check that depends on a value reported bad is skipped (it would only echo it).
+
 void validate_pv(const PvSystem& pv, const std::string& path, ProblemSink& sink) {
-  sink.require(finite_positive(pv.s_kva), path + ".s_kva", "must be finite and > 0");
-  require_within(sink, pv.p_fore_kw, 0.0, pv.s_kva, path + ".p_fore_kw", "0 to the inverter rating s_kva");
+  const bool rated = sink.require(finite_positive(pv.s_kva), path + ".s_kva", "must be finite and > 0");
+  const bool p_ok = rated && require_within(sink, pv.p_fore_kw, 0.0, pv.s_kva, path + ".p_fore_kw",
+                                            "0 to the inverter rating s_kva");
   sink.require(power_factor(pv.pf_min), path + ".pf_min", "must be in (0, 1]");
-  sink.require(std::isfinite(pv.q_sched_kvar), path + ".q_sched_kvar", "must be finite");
-  sink.require(std::hypot(pv.p_fore_kw, pv.q_sched_kvar) <= pv.s_kva * (1.0 + 1e-9),
-               path + ".q_sched_kvar", "p_fore_kw and q_sched_kvar exceed the rating s_kva");
+  const bool q_ok = sink.require(std::isfinite(pv.q_sched_kvar), path + ".q_sched_kvar", "must be finite");
+  if (p_ok && q_ok)
+    sink.require(std::hypot(pv.p_fore_kw, pv.q_sched_kvar) <= pv.s_kva * (1.0 + 1e-9),
+                 path + ".q_sched_kvar", "p_fore_kw and q_sched_kvar exceed the rating s_kva");
 }
 
 void validate_ev(const EvCharger& ev, const std::string& path, ProblemSink& sink) {
-  sink.require(finite_positive(ev.s_kva), path + ".s_kva", "must be finite and > 0");
-  require_within(sink, ev.p_sched_kw, 0.0, ev.s_kva, path + ".p_sched_kw", "0 to the charger rating s_kva");
+  const bool rated = sink.require(finite_positive(ev.s_kva), path + ".s_kva", "must be finite and > 0");
+  const bool p_ok = rated && require_within(sink, ev.p_sched_kw, 0.0, ev.s_kva, path + ".p_sched_kw",
+                                            "0 to the charger rating s_kva");
   sink.require(power_factor(ev.pf_min), path + ".pf_min", "must be in (0, 1]");
   require_within(sink, ev.soc, 0.0, 1.0, path + ".soc", "a state of charge");
-  sink.require(std::isfinite(ev.q_sched_kvar), path + ".q_sched_kvar", "must be finite");
-  sink.require(std::hypot(ev.p_sched_kw, ev.q_sched_kvar) <= ev.s_kva * (1.0 + 1e-9),
-               path + ".q_sched_kvar", "p_sched_kw and q_sched_kvar exceed the rating s_kva");
+  const bool q_ok = sink.require(std::isfinite(ev.q_sched_kvar), path + ".q_sched_kvar", "must be finite");
+  if (p_ok && q_ok)
+    sink.require(std::hypot(ev.p_sched_kw, ev.q_sched_kvar) <= ev.s_kva * (1.0 + 1e-9),
+                 path + ".q_sched_kvar", "p_sched_kw and q_sched_kvar exceed the rating s_kva");
 }
 
 void validate_hp(const HeatPump& hp, const std::string& path, ProblemSink& sink) {
-  sink.require(finite_positive(hp.p_max_kw), path + ".p_max_kw", "must be finite and > 0");
-  require_within(sink, hp.p_set_kw, 0.0, hp.p_max_kw, path + ".p_set_kw", "0 to the capacity p_max_kw");
+  if (sink.require(finite_positive(hp.p_max_kw), path + ".p_max_kw", "must be finite and > 0"))
+    require_within(sink, hp.p_set_kw, 0.0, hp.p_max_kw, path + ".p_set_kw", "0 to the capacity p_max_kw");
   sink.require(power_factor(hp.pf), path + ".pf", "must be in (0, 1]");
   sink.require(std::isfinite(hp.temp_dev_degc), path + ".temp_dev_degc", "must be finite");
   sink.require(finite_positive(hp.temp_band_degc), path + ".temp_band_degc", "must be finite and > 0");
@@ -78,8 +86,7 @@ void validate_costs(const CostParams& c, ProblemSink& sink) {
 }
 
 void validate_step(const StepInfo& s, ProblemSink& sink) {
-  sink.require(s.t_max >= 1, "step.t_max", "must be >= 1");
-  if (s.t < 1 || s.t > s.t_max)
+  if (sink.require(s.t_max >= 1, "step.t_max", "must be >= 1") && (s.t < 1 || s.t > s.t_max))
     sink.input("step.t", "must be within 1..t_max (" + std::to_string(s.t_max) + "), got " +
                              std::to_string(s.t));
 }

@@ -23,10 +23,11 @@ void validate_node(const Node& n, const std::string& path, ProblemSink& sink) {
 }
 
 void validate_line(const Line& l, const std::string& path, ProblemSink& sink) {
-  sink.require(finite_non_negative(l.r_ohm), path + ".r_ohm", "must be finite and >= 0");
-  sink.require(finite_non_negative(l.x_ohm), path + ".x_ohm", "must be finite and >= 0");
-  sink.require(l.r_ohm > 0.0 || l.x_ohm > 0.0, path + ".r_ohm",
-               "r_ohm and x_ohm are both 0 (a zero-impedance branch): fuse the two nodes instead");
+  const bool r_ok = sink.require(finite_non_negative(l.r_ohm), path + ".r_ohm", "must be finite and >= 0");
+  const bool x_ok = sink.require(finite_non_negative(l.x_ohm), path + ".x_ohm", "must be finite and >= 0");
+  if (r_ok && x_ok)
+    sink.require(l.r_ohm > 0.0 || l.x_ohm > 0.0, path + ".r_ohm",
+                 "r_ohm and x_ohm are both 0 (a zero-impedance branch): fuse the two nodes instead");
   sink.require(finite_non_negative(l.g_us), path + ".g_us", "must be finite and >= 0");
   sink.require(finite_non_negative(l.b_us), path + ".b_us", "must be finite and >= 0");
   sink.require(finite_positive(l.i_max_a), path + ".i_max_a", "must be finite and > 0");
@@ -37,9 +38,11 @@ void validate_transformer(const Transformer& t, const std::string& path, Problem
   sink.require(finite_positive(t.sn_kva), path + ".sn_kva", "must be finite and > 0");
   sink.require(finite_positive(t.vn_hv_kv), path + ".vn_hv_kv", "must be finite and > 0");
   sink.require(finite_positive(t.vn_lv_kv), path + ".vn_lv_kv", "must be finite and > 0");
-  sink.require(finite_positive(t.vk_percent), path + ".vk_percent", "must be finite and > 0");
-  sink.require(finite_non_negative(t.vkr_percent), path + ".vkr_percent", "must be finite and >= 0");
-  sink.require(t.vkr_percent <= t.vk_percent, path + ".vkr_percent", "must be <= vk_percent");
+  const bool vk_ok = sink.require(finite_positive(t.vk_percent), path + ".vk_percent", "must be finite and > 0");
+  const bool vkr_ok =
+      sink.require(finite_non_negative(t.vkr_percent), path + ".vkr_percent", "must be finite and >= 0");
+  if (vk_ok && vkr_ok)
+    sink.require(t.vkr_percent <= t.vk_percent, path + ".vkr_percent", "must be <= vk_percent");
   sink.require(finite_non_negative(t.pfe_kw), path + ".pfe_kw", "must be finite and >= 0");
   sink.require(finite_non_negative(t.i0_percent), path + ".i0_percent", "must be finite and >= 0");
   sink.require(std::isfinite(t.shift_deg), path + ".shift_deg", "must be finite");
@@ -212,7 +215,9 @@ std::vector<Edge> branch_edges(const NetworkData& d, const NodeIndex& pos, Probl
     const std::optional<Index> b = find_node(pos, l.to_node, path + ".to_node", sink);
     validate_line(l, path, sink);
     if (!a || !b) continue;
-    if (d.nodes[*a].vn_kv != d.nodes[*b].vn_kv)
+    // A bad vn_kv is reported with its node, not again as a mismatch.
+    const bool rated = finite_positive(d.nodes[*a].vn_kv) && finite_positive(d.nodes[*b].vn_kv);
+    if (rated && d.nodes[*a].vn_kv != d.nodes[*b].vn_kv)
       sink.input(path, "connects nodes of different nominal voltage (" +
                            std::to_string(d.nodes[*a].vn_kv) + " and " +
                            std::to_string(d.nodes[*b].vn_kv) + " kV)");

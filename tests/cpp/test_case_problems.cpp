@@ -78,6 +78,19 @@ TEST(CaseProblems, ValueProblemsOfNetworkAndHouseholdsAreAllListed) {
   EXPECT_EQ(ps[1].reason, "must be finite and > 0");
 }
 
+// A check that depends on a value already reported bad is skipped: it would only echo it.
+TEST(CaseProblems, ABadValueIsReportedOnceNotAgainByTheChecksUsingIt) {
+  json j = small_case();
+  j["nodes"][0]["vn_kv"] = -0.4;          // not again as "different nominal voltage"
+  j["lines"][0]["r_ohm"] = -1.0;
+  j["lines"][0]["x_ohm"] = 0.0;           // not again as "both 0"
+  j["households"][0]["ev"]["s_kva"] = 0;  // not again as "p_sched_kw above the rating"
+  j["step"] = {{"t", 5}, {"t_max", 0}};   // not again as "t beyond t_max"
+  EXPECT_EQ(paths_of(dercoord::case_problems(j.dump())),
+            (std::vector<std::string>{"nodes[0].vn_kv", "lines[0].r_ohm",
+                                      "households[0].ev.s_kva", "step.t_max"}));
+}
+
 TEST(CaseProblems, UnknownKeysAndAnElementThatIsNotAnObject) {
   json j = small_case();
   j["nodes"][0] = 5;                      // this element cannot be read at all

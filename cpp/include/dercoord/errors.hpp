@@ -78,9 +78,11 @@ class ProblemSink {
     if (mode_ == Mode::FirstError) throw TopologyError(std::move(element), reason);
     problems_.push_back({std::move(element), reason, ProblemKind::Topology});
   }
-  /// Reports `reason` at `path` unless `ok`.
-  void require(bool ok, const std::string& path, const std::string& reason) {
+  /// Reports `reason` at `path` unless `ok`; returns `ok`, so that checks depending on this
+  /// value can be skipped (in Collect mode they would only echo this problem).
+  bool require(bool ok, const std::string& path, const std::string& reason) {
     if (!ok) input(path, reason);
+    return ok;
   }
 
   /// Runs `step`. In Collect mode an InputError / TopologyError it throws is recorded and false
