@@ -1,7 +1,9 @@
-"""The case format in Python (dercoord.case, case_schema.json) against the C++ reader.
+"""The case format: the C++ reader (the one validator, reached from Python through
+dercoord.case and _core.case_problems) and case_schema.json (the editors' contract).
 
-Every file of tests/data/bad_input must be rejected by both, with the JSON path and the reason
-substring tests/data/bad_input/expected.json gives for it.
+Every file of tests/data/bad_input must be rejected with the JSON path and the reason substring
+tests/data/bad_input/expected.json gives for it, with the same path and reason from C++ and
+Python; the schema must accept every case the reader accepts.
 """
 import copy
 import doctest
@@ -12,6 +14,9 @@ from pathlib import Path
 import jsonschema
 import pytest
 
+import coordination_cases
+from dercoord.importers import simbench as dsb
+
 import dercoord.case
 from dercoord import _core
 from dercoord.case import Case, case_problems, case_schema, parse_case_text, validate_case_dict
@@ -21,6 +26,9 @@ DATA = Path(__file__).resolve().parents[1] / "data"
 BAD = DATA / "bad_input"
 EXPECTED = json.loads((BAD / "expected.json").read_text())["files"]
 GOOD = sorted((DATA / "cases").glob("*/case.json"))
+BAD_TOPOLOGY = DATA / "bad_topology"
+CURATED = ("winter_evening", "summer_noon", "quiet", "reactive_only", "infeasible_base_load",
+           "ieee_winter_evening")
 
 
 def minimal_case():
@@ -207,3 +215,70 @@ def test_cases_built_from_python_are_not_mutated_by_validation():
     before = copy.deepcopy(d)
     validate_case_dict(d)
     assert d == before
+
+
+def schema_accepts_what_cpp_accepts(d):
+    assert _core.case_problems(json.dumps(d)) == []
+    errors = [e.message for e in jsonschema.Draft202012Validator(case_schema()).iter_errors(d)]
+    assert errors == []
+
+
+@pytest.mark.parametrize("name", CURATED)
+def test_schema_accepts_the_curated_cases(name):
+    schema_accepts_what_cpp_accepts(getattr(coordination_cases, name)())
+
+
+@pytest.mark.parametrize("code", dsb.LV_GRID_CODES)
+def test_schema_accepts_cases_imported_from_simbench(simbench_grid, code):
+    schema_accepts_what_cpp_accepts(simbench_grid(code).case)
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_python_and_cpp_give_the_same_path_and_reason(name):
+    file = str(BAD / name)
+    path, reason, kind = _core.case_problems((BAD / name).read_bytes(), file)[0]
+    assert kind == "input"
+    with pytest.raises(InputError) as py:
+        Case.load(file)
+    assert (py.value.path, py.value.reason) == (path, reason)
+    with pytest.raises(InputError) as cpp:
+        _core.CaseHandle.from_json((BAD / name).read_text())
+    assert str(cpp.value) == f"{cpp.value.path}: {reason}"
+
+
+def test_core_case_problems_lists_every_problem_with_its_kind():
+    d = minimal_case()
+    d["nodes"][1]["vn_kv"] = "0.4"
+    d["lines"][0]["i_max_a"] = None
+    d["households"] = [{"id": 1, "node": 9}, {"id": 2}]
+    assert _core.case_problems(json.dumps(d)) == [
+        ("nodes[1].vn_kv", "expected a number, got string", "input"),
+        ("lines[0].i_max_a", "expected a number, got null", "input"),
+        ("households[1].node", "required field missing", "input"),
+    ]  # reading problems hide the value checks (the unknown node 9)
+    assert _core.case_problems("[1,", "x.json")[0][0] == "x.json"
+
+
+def test_core_case_problems_reports_topology_as_its_own_kind():
+    for name, want in json.loads((BAD_TOPOLOGY / "expected.json").read_text())["files"].items():
+        path, reason, kind = _core.case_problems((BAD_TOPOLOGY / name).read_text())[0]
+        assert (kind, path) == ("topology", want["element"]), name
+        assert want["message"] in reason
+
+
+def test_load_lists_every_problem(tmp_path):
+    d = minimal_case()
+    d["nodes"][0]["vn_kv"] = -0.4
+    d["lines"][0]["r_ohm"] = -1.0
+    d["limits"] = {"v_min_pu": 1.2}
+    d["households"] = [{"id": 1, "node": 1, "ev": {"soc": 1.5}}, {"id": 1, "node": 1}]
+    target = tmp_path / "case.json"
+    target.write_text(json.dumps(d))
+    with pytest.raises(InputError) as info:
+        Case.load(target)
+    assert [p for p, _ in info.value.problems] == [
+        "nodes[0].vn_kv", "lines[0].r_ohm", "households[0].ev.soc", "households[1].id",
+        "limits.v_min_pu"]
+    assert info.value.path == "nodes[0].vn_kv"
+    assert str(info.value).startswith("nodes[0].vn_kv: must be finite and > 0 (and 4 more: "
+                                      "lines[0].r_ohm: must be finite and >= 0; ")

@@ -2,9 +2,10 @@
 
 There is one hierarchy for C++ and Python: ``Error`` is the base, ``InputError`` (a field of the
 input is bad; its ``path`` attribute is the JSON-style path, e.g. ``households[12].ev.s_kva``) and
-``TopologyError`` (the network is not radial, or has an island) derive from it. Python-side
-checks (``dercoord.case.validate_case_dict``) raise these same classes, so callers catch one
-type whichever side found the problem. They derive from ``Exception``, not ``ValueError``.
+``TopologyError`` (the network is not radial, or has an island) derive from it. The case checks
+(``dercoord.case``) and the importers raise these same classes, so callers catch one type per
+kind of problem wherever it was found: a bad field is an ``InputError``, a network that cannot be
+handled a ``TopologyError``. They derive from ``Exception``, not ``ValueError``.
 
 There are no fallback classes: without the compiled ``dercoord._core`` module the package cannot
 work, and a second, look-alike hierarchy would make ``except InputError`` miss the real errors.
