@@ -161,8 +161,7 @@ void read_step(const json& j, const std::string& path, StepInfo& s, ProblemSink&
 void read_power_flow_flag(const Fields& f, const char* key, bool& out) {
   const json* v = f.find(key);
   if (v == nullptr) return;
-  if (!v->is_boolean()) return f.sink().input(f.path_of(key), expected("a boolean", *v));
-  out = v->get<bool>();
+  if (f.sink().require(v->is_boolean(), f.path_of(key), expected("a boolean", *v))) out = v->get<bool>();
 }
 
 void read_power_flow(const json& j, const std::string& path, PowerFlowOptions& o, ProblemSink& sink) {
