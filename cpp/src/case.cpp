@@ -44,6 +44,8 @@ void validate_ev(const EvCharger& ev, const std::string& path, ProblemSink& sink
   if (p_ok && q_ok)
     sink.require(std::hypot(ev.p_sched_kw, ev.q_sched_kvar) <= ev.s_kva * (1.0 + 1e-9),
                  path + ".q_sched_kvar", "p_sched_kw and q_sched_kvar exceed the rating s_kva");
+  sink.require(ev.departure_step >= 0, path + ".departure_step",
+               "must be >= 0 (the EV's departure step; 0: step.t_max)");
 }
 
 void validate_hp(const HeatPump& hp, const std::string& path, ProblemSink& sink) {

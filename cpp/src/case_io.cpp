@@ -86,13 +86,15 @@ PvSystem read_pv(const json& j, const std::string& path, ProblemSink& sink) {
 }
 
 EvCharger read_ev(const json& j, const std::string& path, ProblemSink& sink) {
-  const Fields f(j, path, {"s_kva", "p_sched_kw", "pf_min", "soc", "q_sched_kvar"}, sink);
+  const Fields f(j, path, {"s_kva", "p_sched_kw", "pf_min", "soc", "q_sched_kvar",
+                           "departure_step"}, sink);
   EvCharger ev;
   f.opt("s_kva", ev.s_kva);
   f.opt("p_sched_kw", ev.p_sched_kw);
   f.opt("pf_min", ev.pf_min);
   f.opt("soc", ev.soc);
   f.opt("q_sched_kvar", ev.q_sched_kvar);
+  f.opt("departure_step", ev.departure_step);
   return ev;
 }
 

@@ -107,7 +107,7 @@ StepResult StepSession::step(const StepInputs& in, const StepOptions& opt) {
   const StepInfo previous_step = case_.step;
   case_.step = in.step;
   try {
-    validate_case_data(case_, net_);
+    validate_case_data(case_);
   } catch (...) {
     std::swap(case_.households, next);
     case_.step = previous_step;

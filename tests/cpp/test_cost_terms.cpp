@@ -59,5 +59,26 @@ TEST(CostTerms, HouseholdCostsOnlyForPresentDevices) {
   EXPECT_DOUBLE_EQ(largest_cost_eur_per_mwh(c, p), 200.0);
 }
 
+TEST(CostTerms, EachEvWeighsWithItsOwnDeparture) {
+  // c_ev_j = c0 (1 - SoC_j) / (T_dep_j - t + 1): at t = 10 an EV leaving at step 12 has 3
+  // steps left, one leaving at 30 has 21; one without a departure uses t_max = 96 (87 left).
+  const CostParams p;
+  StepInfo step;
+  step.t = 10;
+  Household soon, late, unset;
+  for (Household* h : {&soon, &late, &unset}) {
+    h->ev = EvCharger{};
+    h->ev->soc = 0.25;
+  }
+  soon.ev->departure_step = 12;
+  late.ev->departure_step = 30;
+  const std::vector<HouseholdCosts> c = household_costs({soon, late, unset}, p, step);
+  EXPECT_DOUBLE_EQ(c[0].ev_eur_per_mwh, 1440.0 * 0.75 / 3.0);
+  EXPECT_DOUBLE_EQ(c[1].ev_eur_per_mwh, 1440.0 * 0.75 / 21.0);
+  EXPECT_DOUBLE_EQ(c[2].ev_eur_per_mwh, 1440.0 * 0.75 / 87.0);
+  soon.ev->departure_step = 5;  // already past its departure: the full remaining weight
+  EXPECT_DOUBLE_EQ(household_costs({soon}, p, step)[0].ev_eur_per_mwh, 1440.0 * 0.75);
+}
+
 }  // namespace
 }  // namespace dercoord
