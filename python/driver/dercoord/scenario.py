@@ -118,7 +118,7 @@ class Scenario:
         households = self.case.data["households"]
 
         def column(device: str, key: str) -> np.ndarray:
-            return np.array([h[device][key] for h in households], float)
+            return np.array([h[device][key] if device in h else 0.0 for h in households], float)
 
         return {"pv_s_kva": column("pv", "s_kva"), "ev_s_kva": column("ev", "s_kva"),
                 "hp_p_max_kw": column("hp", "p_max_kw")}
@@ -222,58 +222,187 @@ def _household_profile_names(net) -> tuple[list[str], list[str]]:
     return pv, hp
 
 
+@dataclass
+class DevicePlan:
+    """Which households get which device, and their sizes.
+
+    ``pv``, ``ev``, ``hp``: the share of households with that device (0..1; the households are
+    drawn with the scenario's seed), each sized by ScenarioParameters. ``table``: the user's
+    own devices instead, one row per household id (the pandapower load index) with columns
+    ``pv_kwp``, ``pv_kva``, ``ev_kw``, ``hp_kw``, ``tank_l`` (0 or missing: no such device;
+    ``pv_kva`` defaults to ``pv_kwp``, ``tank_l`` to the sizing rule, ``hp_kw`` 0 means none);
+    households not in the table have none.
+    """
+
+    pv: float = 1.0
+    ev: float = 1.0
+    hp: float = 1.0
+    table: pd.DataFrame | None = None
+
+
+@dataclass
+class HouseholdProfiles:
+    """The user's base-load series: steps x households (columns: household ids = pandapower
+    load indices), kW and (optionally) kvar, on a regular 15-minute DatetimeIndex."""
+
+    p_kw: pd.DataFrame
+    q_kvar: pd.DataFrame | None = None
+
+
 def build_scenario(grid: str = DEFAULT_GRID, params: ScenarioParameters | None = None, *,
-                   net=None, cache_dir=None, limits: dict | None = None) -> Scenario:
-    """The 100 % penetration scenario on SimBench grid ``grid`` (or on ``net``).
+                   net=None, cache_dir=None, limits: dict | None = None,
+                   devices: DevicePlan | None = None, costs: dict | None = None,
+                   profiles: HouseholdProfiles | None = None, shape_net=None) -> Scenario:
+    """The PV / EV / heat-pump scenario on SimBench grid ``grid`` (or on ``net``).
 
     ``limits`` (v_min_pu, v_max_pu, loading_max_percent) go into the case; default 0.9 / 1.1 /
-    100 %. The PV and heat-pump shapes are drawn per household with ``params.seed``.
+    100 %; ``costs`` (the case's `costs` object) likewise. ``devices`` chooses who has which
+    device (default: every household all three, the paper's 100 % scenario). The PV and
+    heat-pump shapes are drawn per household with ``params.seed`` from SimBench's shapes: the
+    grid's own for a SimBench net, else those of ``shape_net`` (default: the default grid's),
+    and the base loads then come from ``profiles``.
     """
     from dercoord.importers.simbench import absolute_profiles, load_simbench
 
     params = params or ScenarioParameters()
+    devices = devices or DevicePlan()
     source = load_simbench(grid, cache_dir=cache_dir) if net is None else net
     net = household_net(source)
     data = from_pandapower(net, name=grid)
     data["limits"] = dict(limits or {"v_min_pu": 0.9, "v_max_pu": 1.1,
                                      "loading_max_percent": 100.0})
-    rng = np.random.default_rng(params.seed)
+    if costs:
+        data["costs"] = dict(costs)
     loads = [h["id"] for h in data["households"]]
-    pv_names, hp_names = _household_profile_names(net)
-    pv_chosen, pv_shape = _pick_columns(net.profiles["renewables"], pv_names, len(loads), rng)
-    hp_chosen, hp_shape = _pick_columns(net.profiles["load"], hp_names, len(loads), rng)
-    hp_profile_kw = scale_hp_shape_kw(hp_shape, params)
-    hp_p_max_kw = params.hp_oversize * hp_profile_kw.max(axis=0)
-    heat_rated_kw = hp_p_max_kw * params.hp_cop
-    volume_l = tank_volume_l(heat_rated_kw, params)
-    _add_devices(data, params, hp_p_max_kw, volume_l, pv_chosen, hp_chosen)
+    if profiles is None:
+        absolute = absolute_profiles(source)
+        scaling = net.load.loc[loads, "scaling"].fillna(1.0).to_numpy(float)
+        base_p_kw = 1000.0 * absolute[("load", "p_mw")][loads].to_numpy(float) * scaling
+        base_q_kvar = 1000.0 * absolute[("load", "q_mvar")][loads].to_numpy(float) * scaling
+        time_index = pd.date_range("2016-01-01", periods=len(base_p_kw), freq="15min")
+        shapes_of = net
+    else:
+        time_index, base_p_kw, base_q_kvar = _user_base_loads(profiles, net, loads)
+        shapes_of = household_net(shape_net if shape_net is not None
+                                  else load_simbench(DEFAULT_GRID, cache_dir=cache_dir))
+    rng = np.random.default_rng(params.seed)
+    pv_names, hp_names = _household_profile_names(shapes_of)
+    pv_chosen, pv_shape = _pick_columns(shapes_of.profiles["renewables"], pv_names, len(loads), rng)
+    hp_chosen, hp_shape = _pick_columns(shapes_of.profiles["load"], hp_names, len(loads), rng)
+    if profiles is not None:
+        pv_shape, hp_shape = _shape_on(time_index, pv_shape), _shape_on(time_index, hp_shape)
+    sizes = _device_sizes(devices, params, loads, scale_hp_shape_kw(hp_shape, params))
+    _add_devices(data, params, sizes, pv_chosen, hp_chosen)
     case = Case.from_dict(data)
-    profiles = absolute_profiles(source)
-    base_p_kw = 1000.0 * profiles[("load", "p_mw")][loads].to_numpy(float)
-    base_q_kvar = 1000.0 * profiles[("load", "q_mvar")][loads].to_numpy(float)
-    scaling = net.load.loc[loads, "scaling"].fillna(1.0).to_numpy(float)
-    n_steps = len(base_p_kw)
     return Scenario(
-        grid=grid, net=net, case=case, params=params,
-        time_index=pd.date_range("2016-01-01", periods=n_steps, freq="15min"),
+        grid=grid, net=net, case=case, params=params, time_index=time_index,
         household_ids=np.asarray(case.handle.household_ids),
         node_position=np.asarray(case.handle.household_node_positions),
-        base_p_kw=base_p_kw * scaling, base_q_kvar=base_q_kvar * scaling,
-        pv_p_fore_kw=np.clip(pv_shape, 0.0, 1.0) * params.pv_kw,
-        hp_p_profile_kw=hp_profile_kw, hp_p_max_kw=hp_p_max_kw, hp_heat_rated_kw=heat_rated_kw,
-        tank_volume_l=volume_l, pv_profile_name=pv_chosen, hp_profile_name=hp_chosen)
+        base_p_kw=base_p_kw, base_q_kvar=base_q_kvar,
+        pv_p_fore_kw=np.clip(pv_shape, 0.0, 1.0) * sizes["pv_kwp"],
+        hp_p_profile_kw=sizes["hp_profile_kw"], hp_p_max_kw=sizes["hp_p_max_kw"],
+        hp_heat_rated_kw=sizes["hp_p_max_kw"] * params.hp_cop, tank_volume_l=sizes["tank_l"],
+        pv_profile_name=pv_chosen, hp_profile_name=hp_chosen)
 
 
-def _add_devices(data: dict, params: ScenarioParameters, hp_p_max_kw: np.ndarray,
-                 volume_l: np.ndarray, pv_names: list[str], hp_names: list[str]) -> None:
+def _device_sizes(devices: DevicePlan, params: ScenarioParameters, loads: list,
+                  hp_profile_kw: np.ndarray) -> dict:
+    """Per household (H,): PV kWp / kVA, EV kW, HP rated kW, tank litres (0: no device), and
+    the HP schedules (steps x H; 0 without a heat pump, never above the rating)."""
+    n = len(loads)
+    if devices.table is not None:
+        sizes = _sizes_from_table(devices.table, loads)
+    else:
+        rng = np.random.default_rng([params.seed, 2])
+        has = {kind: _drawn(getattr(devices, kind), n, rng) for kind in ("pv", "ev", "hp")}
+        sizes = {"pv_kwp": np.where(has["pv"], params.pv_kw, 0.0),
+                 "pv_kva": np.where(has["pv"], params.pv_s_kva, 0.0),
+                 "ev_kw": np.where(has["ev"], params.ev_s_kva, 0.0),
+                 "hp_kw": np.where(has["hp"], np.nan, 0.0), "tank_l": np.full(n, np.nan)}
+    has_hp = sizes["hp_kw"] != 0.0  # NaN: sized by the rule
+    sized_max = params.hp_oversize * hp_profile_kw.max(axis=0)
+    p_max = np.where(np.isnan(sizes["hp_kw"]), sized_max, sizes["hp_kw"])
+    sizes["hp_p_max_kw"] = np.where(has_hp, p_max, 0.0)
+    sizes["hp_profile_kw"] = np.where(has_hp, np.minimum(hp_profile_kw, sizes["hp_p_max_kw"]), 0.0)
+    rule_l = tank_volume_l(sizes["hp_p_max_kw"] * params.hp_cop, params)
+    sizes["tank_l"] = np.where(np.isnan(sizes["tank_l"]), rule_l, sizes["tank_l"])
+    return sizes
+
+
+def _drawn(share: float, n: int, rng: np.random.Generator) -> np.ndarray:
+    """(n,) bool: round(share n) households drawn without replacement (all for share 1)."""
+    if share >= 1.0:
+        return np.ones(n, dtype=bool)
+    chosen = np.zeros(n, dtype=bool)
+    chosen[rng.choice(n, size=int(round(share * n)), replace=False)] = True
+    return chosen
+
+
+def _sizes_from_table(table: pd.DataFrame, loads: list) -> dict:
+    from dercoord.errors import InputError
+
+    known = {int(i): j for j, i in enumerate(loads)}
+    unknown = [i for i in table.index if int(i) not in known]
+    if unknown:
+        raise InputError(f"devices.table[{unknown[0]}]",
+                         "unknown household id (ids are the grid's load indices)")
+    n = len(loads)
+    out = {"pv_kwp": np.zeros(n), "pv_kva": np.zeros(n), "ev_kw": np.zeros(n),
+           "hp_kw": np.zeros(n), "tank_l": np.full(n, np.nan)}
+    for hid, row in table.iterrows():
+        j = known[int(hid)]
+        for column in ("pv_kwp", "ev_kw", "hp_kw"):
+            value = row.get(column, 0.0)
+            out[column][j] = 0.0 if pd.isna(value) else float(value)
+        kva, tank = row.get("pv_kva", np.nan), row.get("tank_l", np.nan)
+        out["pv_kva"][j] = out["pv_kwp"][j] if pd.isna(kva) or kva == 0 else float(kva)
+        out["tank_l"][j] = np.nan if pd.isna(tank) or tank == 0 else float(tank)
+    return out
+
+
+def _user_base_loads(profiles: HouseholdProfiles, net, loads: list):
+    """(time index, p kW, q kvar) of the user's profiles in household order; q from the load's
+    own power factor (its static q_mvar / p_mw) where no kvar series is given."""
+    from dercoord.errors import InputError
+
+    p = profiles.p_kw
+    missing = [i for i in loads if i not in p.columns]
+    if missing:
+        raise InputError("profiles.load_p", f"no column for load {missing[0]} (one column per "
+                                            "pandapower load index, kW)")
+    p_kw = p[loads].to_numpy(float)
+    if profiles.q_kvar is not None:
+        q_kvar = profiles.q_kvar.reindex(columns=loads).fillna(0.0).to_numpy(float)
+    else:
+        static = net.load.loc[loads]
+        p_mw = static["p_mw"].to_numpy(float)
+        ratio = np.divide(static["q_mvar"].to_numpy(float), p_mw, out=np.zeros(len(loads)),
+                          where=p_mw != 0)
+        q_kvar = p_kw * ratio
+    return pd.DatetimeIndex(p.index), p_kw, q_kvar
+
+
+def _shape_on(time_index: pd.DatetimeIndex, shape: np.ndarray) -> np.ndarray:
+    """SimBench's yearly shapes (15-minute rows of 2016) at the user's times: the same
+    quarter-hour of the same day of the year."""
+    rows = ((time_index.dayofyear.to_numpy() - 1) * 96 + time_index.hour.to_numpy() * 4
+            + time_index.minute.to_numpy() // 15) % len(shape)
+    return shape[rows]
+
+
+def _add_devices(data: dict, params: ScenarioParameters, sizes: dict, pv_names: list[str],
+                 hp_names: list[str]) -> None:
     for i, household in enumerate(data["households"]):
-        household["pv"] = {"s_kva": params.pv_s_kva, "pf_min": params.pv_pf_min}
-        household["ev"] = {"s_kva": params.ev_s_kva, "pf_min": params.ev_pf_min}
-        household["hp"] = {"p_max_kw": round(float(hp_p_max_kw[i]), 6), "pf": params.hp_pf,
-                           "temp_band_degc": params.tank_band_degc}
+        if sizes["pv_kwp"][i] > 0:
+            household["pv"] = {"s_kva": float(sizes["pv_kva"][i]), "pf_min": params.pv_pf_min}
+        if sizes["ev_kw"][i] > 0:
+            household["ev"] = {"s_kva": float(sizes["ev_kw"][i]), "pf_min": params.ev_pf_min}
+        if sizes["hp_p_max_kw"][i] > 0:
+            household["hp"] = {"p_max_kw": round(float(sizes["hp_p_max_kw"][i]), 6),
+                               "pf": params.hp_pf, "temp_band_degc": params.tank_band_degc}
         household.setdefault("meta", {})["scenario"] = {
             "pv_profile": pv_names[i], "hp_profile": hp_names[i],
-            "tank_volume_l": float(volume_l[i])}
+            "tank_volume_l": float(sizes["tank_l"][i])}
 
 
 # --------------------------------------------------------------------------------- EV sessions
