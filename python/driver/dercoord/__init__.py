@@ -10,6 +10,9 @@ from dercoord.case import Case
 from dercoord.importers.pandapower import from_pandapower
 from dercoord.power_flow import power_flow, power_flow_batch
 from dercoord.step import run_step
+from dercoord.forecast import ForecastModel
+from dercoord.scenario import DevicePlan, ScenarioParameters
+from dercoord.study import Study, StudyResult, simulate, write
 
 __all__ = [
     "__version__",
@@ -21,4 +24,11 @@ __all__ = [
     "power_flow",
     "power_flow_batch",
     "run_step",
+    "DevicePlan",
+    "ForecastModel",
+    "ScenarioParameters",
+    "Study",
+    "StudyResult",
+    "simulate",
+    "write",
 ]

@@ -52,10 +52,12 @@ def device_kpis(run: LoopResult) -> dict:
     step_h = run.scenario.params.step_h
     band = run.scenario.params.tank_band_degc
     temp_dev = np.vstack([hh["hp_temp_dev_degc"], run.tanks.temp_dev_degc[None, :]])
+    has_hp = run.scenario.hp_p_max_kw > 0
     full = run.ev.full_at_departure()
     heat_capacity = run.tanks.heat_capacity_kwh_per_degc
     return {
-        "pv_curtailed_kwh": _positive_kwh(hh["pv_p_fore_kw"] - hh["pv_p_kw"], step_h),
+        # What the sun gave and the heat actually asked for (the forecasts where they are perfect).
+        "pv_curtailed_kwh": _positive_kwh(hh["pv_p_available_kw"] - hh["pv_p_kw"], step_h),
         "ev_curtailed_kwh": _positive_kwh(hh["ev_p_sched_kw"] - hh["ev_p_kw"], step_h),
         "hp_down_regulated_kwh": _positive_kwh(hh["hp_p_sched_kw"] - hh["hp_p_kw"], step_h),
         "hp_up_regulated_kwh": _positive_kwh(hh["hp_p_kw"] - hh["hp_p_sched_kw"], step_h),
@@ -66,12 +68,12 @@ def device_kpis(run: LoopResult) -> dict:
         "ev_min_soc_at_departure": (float(run.ev.delivered_share().min()) if full.size
                                     else 1.0),
         "hp_energy_kwh": float(hh["hp_p_kw"].sum() * step_h),
-        "hp_profile_energy_kwh": float(hh["hp_p_profile_kw"].sum() * step_h),
+        "hp_profile_energy_kwh": float(hh["hp_p_profile_actual_kw"].sum() * step_h),
         "heat_deficit_at_end_kwh": float(-(run.tanks.temp_dev_degc * heat_capacity).sum()),
         "tank_max_abs_dev_degc": float(np.abs(temp_dev).max()),
         "tank_min_dev_degc": float(temp_dev.min()),
-        "tanks_within_band": int((np.abs(temp_dev) <= band + 1e-9).all(axis=0).sum()),
-        "tanks": int(temp_dev.shape[1]),
+        "tanks_within_band": int(((np.abs(temp_dev) <= band + 1e-9).all(axis=0) & has_hp).sum()),
+        "tanks": int(has_hp.sum()),
         "ev_energy_balance_error_kwh": float(abs(hh["ev_p_kw"].sum() * step_h
                                                  - run.ev.delivered_kwh.sum())),
     }

@@ -30,16 +30,48 @@ def branch_labels(run: LoopResult) -> list[str]:
     return ([f"line {i}" for i in handle.line_ids] + [f"trafo {i}" for i in handle.trafo_ids])
 
 
+#: Set-points within this of zero or of their schedule are the solver's tolerance, not a
+#: decision (an interior point stops a hair inside its bounds): reported as exactly that.
+SETPOINT_TOL_KW = 1e-6
+#: Set-point columns and the schedule each one snaps to.
+_SNAP = {"pv_p_kw": "pv_p_available_kw", "ev_p_kw": "ev_p_sched_kw", "hp_p_kw": "hp_p_sched_kw",
+         "pv_q_kvar": None, "ev_q_kvar": None}
+
+
+def rounded_setpoints(households: dict) -> dict:
+    """The household arrays with set-points snapped to 0 or to their schedule where they lie
+    within SETPOINT_TOL_KW of it (a 2.97e-08 kW EV set-point is 0; 3.67999999 kW is 3.68)."""
+    out = dict(households)
+    for column, schedule in _SNAP.items():
+        values = np.asarray(households[column], dtype=float)
+        values = np.where(np.abs(values) <= SETPOINT_TOL_KW, 0.0, values)
+        if schedule is not None:
+            target = np.asarray(households[schedule], dtype=float)
+            values = np.where(np.abs(values - target) <= SETPOINT_TOL_KW, target, values)
+        out[column] = values
+    return out
+
+
 def households_frame(run: LoopResult) -> pd.DataFrame:
-    """Long table: one row per (step, household)."""
+    """Long table: one row per (step, household) with the household's id, name, node and
+    pandapower load index; set-points rounded by :func:`rounded_setpoints`."""
     n_steps, n_households = run.households["ev_p_kw"].shape
+    households = run.scenario.case.data["households"]
     frame = pd.DataFrame({
         "time": np.repeat(run.time_index, n_households),
         "household_id": np.tile(run.scenario.household_ids, n_steps),
+        "name": np.tile([h.get("name", "") for h in households], n_steps),
+        "node": np.tile([h["node"] for h in households], n_steps),
+        "pandapower_load": np.tile([_load_index(h) for h in households], n_steps),
     })
-    for name, values in run.households.items():
+    for name, values in rounded_setpoints(run.households).items():
         frame[name] = values.reshape(-1)
     return frame
+
+
+def _load_index(household: dict) -> int:
+    source = household.get("meta", {}).get("pandapower", {})
+    return int(source["index"]) if source.get("table") == "load" else -1
 
 
 def summary_dict(uncontrolled: LoopResult, controlled: LoopResult, extra: dict | None = None
@@ -73,30 +105,40 @@ def _json_safe(value):
 
 
 def write_results(uncontrolled: LoopResult, controlled: LoopResult, out_dir: Path,
-                  extra: dict | None = None) -> list[Path]:
-    """Write the tables and the summary; returns the paths written."""
+                  extra: dict | None = None, parquet: bool = False) -> list[Path]:
+    """Write the tables (CSV, and Parquet beside them with ``parquet``) and the summary;
+    returns the paths written."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     for label, run in (("uncontrolled", uncontrolled), ("controlled", controlled)):
-        written += _write_run(run, label, out_dir)
+        written += _write_run(run, label, out_dir, parquet)
     summary = out_dir / "summary.json"
     summary.write_text(json.dumps(summary_dict(uncontrolled, controlled, extra), indent=2) + "\n")
     written.append(summary)
     return written
 
 
-def _write_run(run: LoopResult, label: str, out_dir: Path) -> list[Path]:
-    paths = {name: out_dir / f"{name}_{label}.csv"
-             for name in ("steps", "vm_pu", "loading_percent", "households")}
-    run.steps.to_csv(paths["steps"])
+def _write_run(run: LoopResult, label: str, out_dir: Path, parquet: bool) -> list[Path]:
     node_ids = run.scenario.case.handle.node_ids
-    pd.DataFrame(run.vm_pu, index=run.time_index, columns=node_ids).to_csv(
-        paths["vm_pu"], index_label="time")
-    pd.DataFrame(run.loading_percent, index=run.time_index, columns=branch_labels(run)).to_csv(
-        paths["loading_percent"], index_label="time")
-    households_frame(run).to_csv(paths["households"], index=False)
-    return list(paths.values())
+    vm = pd.DataFrame(run.vm_pu, index=run.time_index, columns=node_ids)
+    loading = pd.DataFrame(run.loading_percent, index=run.time_index, columns=branch_labels(run))
+    for frame in (vm, loading):
+        frame.index.name = "time"
+    tables = {"steps": (run.steps, True), "vm_pu": (vm, True), "loading_percent": (loading, True),
+              "households": (households_frame(run), False)}
+    written = []
+    for name, (frame, with_index) in tables.items():
+        path = out_dir / f"{name}_{label}.csv"
+        frame.to_csv(path, index=with_index)
+        written.append(path)
+        if parquet:
+            path = out_dir / f"{name}_{label}.parquet"
+            table = frame.copy()
+            table.columns = [str(c) for c in table.columns]
+            table.to_parquet(path, index=with_index)
+            written.append(path)
+    return written
 
 
 def format_kpi_table(uncontrolled: LoopResult, controlled: LoopResult) -> str:
@@ -110,57 +152,19 @@ def simulate(grid: str | None = None, *, day=None, start_hour: float = 8.0, n_st
              seed: int = 0, limits: dict | None = None, out_dir="out/simulate",
              validate: bool = False, figures: bool = True, progress: bool = True,
              cache_dir=None, coordination: dict | None = None, warm_start: bool = True) -> dict:
-    """The case study end to end: scenario, year scan, the window with and without control,
-    tables, summary, figures and (optionally) the pandapower validation. Returns the summary
-    plus ``paths`` and ``seconds``. ``warm_start=False`` solves every coordinated step from
-    the cold start (LoopOptions.warm_start)."""
-    import time
+    """The case study on a SimBench grid end to end (``dercoord.simulate`` on
+    ``Study.from_simbench``, then ``dercoord.write``). Returns the summary plus ``paths`` and
+    ``kpi_markdown``. ``warm_start=False`` solves every coordinated step from the cold start."""
+    from dercoord.scenario import DEFAULT_GRID, ScenarioParameters
+    from dercoord.study import Study, simulate as simulate_study, write
 
-    from dercoord.loop import LoopOptions, run_window, window_of_day, worst_winter_window, year_scan
-    from dercoord.scenario import DEFAULT_GRID, ScenarioParameters, build_scenario
-
-    timings = {}
-    started = time.perf_counter()
-    scenario = build_scenario(grid or DEFAULT_GRID, ScenarioParameters(seed=seed),
-                              cache_dir=cache_dir, limits=limits)
-    timings["scenario_s"] = time.perf_counter() - started
-    scan, _ = year_scan(scenario, start_hour)
-    timings["year_scan_s"], timings["year_scan_power_flow_s"] = scan.seconds_total, scan.seconds_power_flow
-    window = (worst_winter_window(scan, scenario, start_hour) if day is None
-              else window_of_day(scenario, day, start_hour, n_steps))
-    if day is None and n_steps != window.n_steps:
-        window = type(window)(window.start_step, n_steps)
-    uncontrolled = run_window(scenario, window, LoopOptions(control=False, progress=False))
-    controlled = run_window(scenario, window, LoopOptions(control=True, progress=progress,
-                                                          coordination=coordination or {},
-                                                          warm_start=warm_start))
-    timings["loop_uncontrolled_s"], timings["loop_controlled_s"] = (uncontrolled.seconds_total,
-                                                                    controlled.seconds_total)
-    extra = {"timings_s": timings, "year_scan": _scan_summary(scan)}
-    if validate:
-        from dercoord.validate import validate_with_pandapower
-
-        extra["validation_pandapower"] = validate_with_pandapower(controlled)
-    out_dir = Path(out_dir)
-    paths = write_results(uncontrolled, controlled, out_dir, extra)
-    if figures:
-        from dercoord.plots import write_figures
-
-        figure_started = time.perf_counter()
-        paths += write_figures(uncontrolled, controlled, out_dir / "figures")
-        timings["figures_s"] = time.perf_counter() - figure_started
-    timings["total_s"] = time.perf_counter() - started
-    (out_dir / "summary.json").write_text(
-        json.dumps(summary_dict(uncontrolled, controlled, extra), indent=2) + "\n")
-    summary = summary_dict(uncontrolled, controlled, extra)
+    study = Study.from_simbench(grid or DEFAULT_GRID, params=ScenarioParameters(seed=seed),
+                                limits=limits, day=day, start_hour=start_hour, n_steps=n_steps,
+                                cache_dir=cache_dir, coordination=coordination or {},
+                                warm_start=warm_start)
+    result = simulate_study(study, progress=progress, validate=validate)
+    paths = write(result, out_dir, figures=figures)
+    summary = result.summary()
     summary["paths"] = [str(p) for p in paths]
-    summary["kpi_markdown"] = format_kpi_table(uncontrolled, controlled)
+    summary["kpi_markdown"] = format_kpi_table(result.uncontrolled, result.controlled)
     return summary
-
-
-def _scan_summary(scan) -> dict:
-    steps = scan.steps
-    return {"steps": len(steps), "violating_steps": int((steps["n_violations"] > 0).sum()),
-            "min_vm_pu": float(steps["min_vm_pu"].min()),
-            "max_loading_percent": float(steps["max_loading_percent"].max()),
-            "seconds_power_flow": scan.seconds_power_flow, "seconds_total": scan.seconds_total}

@@ -1,0 +1,335 @@
+"""Studies: your grid and your data, a year scan and a closed-loop window, with and without
+coordination.
+
+A :class:`Study` is a grid (a SimBench code or any radial pandapower net), a time axis and
+base-load profiles, devices (PV, EV with sessions, heat pump with tank), limits, costs,
+coordination options and a forecast model. :func:`simulate` runs the year scan (uncontrolled,
+every profile step in one batched power flow), picks the window (the worst winter day by
+default) and runs it in closed loop without and with coordination; :func:`write` writes the
+result folder. The command line's ``dercoord simulate --study study.toml`` reads the same study
+from a file (``docs/study_file.md``)::
+
+    import dercoord
+    study = dercoord.Study.from_simbench("1-LV-rural2--2-sw", costs={"c_pv": 300.0})
+    result = dercoord.simulate(study)
+    print(result.kpis)                       # KPI x (uncontrolled, controlled)
+    result.households("controlled").head()   # one row per step and household
+    dercoord.write(result, "out/my-study")
+"""
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import hashlib
+import logging
+import os
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from dercoord.errors import InputError
+from dercoord.forecast import ForecastModel, with_forecasts
+from dercoord.loop import LoopOptions, LoopResult, run_window
+from dercoord.scan import YearScan, Window, window_of_day, worst_winter_window, year_scan
+from dercoord.scenario import (DEFAULT_GRID, DevicePlan, HouseholdProfiles, Scenario,
+                               ScenarioParameters, build_scenario)
+
+log = logging.getLogger("dercoord")
+
+__all__ = ["Study", "StudyResult", "simulate", "write"]
+
+
+@dataclass
+class Study:
+    """Everything one study needs; every field has a working default (the paper's case study
+    on the default SimBench grid). Units: kW, kvar, pu, percent, EUR/MWh, hours."""
+
+    grid: str = DEFAULT_GRID             # a SimBench code, or the name of ``net``
+    net: object = None                   # a pandapower net (None: the SimBench grid ``grid``)
+    profiles: HouseholdProfiles | None = None  # base loads (None: SimBench's own profiles)
+    devices: DevicePlan = field(default_factory=DevicePlan)
+    ev_sessions: pd.DataFrame | None = None    # the user's sessions (None: Monte Carlo)
+    params: ScenarioParameters = field(default_factory=ScenarioParameters)
+    limits: dict | None = None           # v_min_pu, v_max_pu, loading_max_percent
+    costs: dict | None = None            # c_loss, c_pv, c0_ev, c_hp_min, c_hp_slope (EUR/MWh)
+    coordination: dict = field(default_factory=dict)  # options of the real-time step
+    forecast: ForecastModel = field(default_factory=ForecastModel)
+    margin_vm_pu: float = 0.0            # the coordination aims this far inside the limits
+    margin_loading_percent: float = 0.0
+    day: str | None = None               # YYYY-MM-DD (None: the worst winter day of the scan)
+    start_hour: float = 8.0              # window start, hour of the day
+    n_steps: int = 96                    # window length (15-minute steps)
+    warm_start: bool = True              # each coordinated step starts from the previous one
+    cache_dir: str | None = None         # pickle cache for SimBench nets
+    source: dict = field(default_factory=dict)  # where the study came from (file, sha256)
+
+    @classmethod
+    def from_simbench(cls, code: str = DEFAULT_GRID, **fields) -> "Study":
+        """The case study on SimBench grid ``code`` (its own profiles), with any field changed."""
+        return cls(grid=code, **fields)
+
+    @classmethod
+    def from_pandapower(cls, net, load_p_kw: pd.DataFrame, load_q_kvar: pd.DataFrame | None = None,
+                        name: str = "pandapower grid", **fields) -> "Study":
+        """A study on any radial pandapower net (``pp.from_json`` included) with the user's base
+        loads: ``load_p_kw`` is steps x loads (a 15-minute DatetimeIndex; one column per
+        pandapower load index, kW), ``load_q_kvar`` likewise (default: each load's own power
+        factor). PV and heat-pump shapes come from SimBench (docs/study_file.md)."""
+        return cls(grid=name, net=net, profiles=HouseholdProfiles(load_p_kw, load_q_kvar),
+                   **fields)
+
+    @classmethod
+    def from_toml(cls, path) -> "Study":
+        """The study of a study file (docs/study_file.md); paths in it are relative to it."""
+        from dercoord.study_file import read_study
+
+        return read_study(path)
+
+    def scenario(self) -> Scenario:
+        """The study's scenario: grid, households with their devices, profiles, forecasts."""
+        check_study(self)
+        scenario = build_scenario(self.grid, self.params, net=self.net, cache_dir=self.cache_dir,
+                                  limits=self.limits, devices=self.devices, costs=self.costs,
+                                  profiles=self.profiles)
+        scenario = with_forecasts(scenario, self.forecast)
+        if self.ev_sessions is not None:
+            scenario = dataclasses.replace(scenario, ev_session_table=self.ev_sessions)
+        return scenario
+
+    def loop_options(self, control: bool, progress: bool) -> LoopOptions:
+        return LoopOptions(control=control, coordination=dict(self.coordination),
+                           progress=progress and control, warm_start=self.warm_start,
+                           margin_vm_pu=self.margin_vm_pu,
+                           margin_loading_percent=self.margin_loading_percent)
+
+
+def check_study(study: Study) -> None:
+    """Refuse what cannot run, naming the field, before any work starts."""
+    if not isinstance(study.n_steps, (int, np.integer)) or study.n_steps < 1:
+        raise InputError("time.steps", f"must be an integer >= 1, got {study.n_steps!r}")
+    if not (0.0 <= study.start_hour < 24.0):
+        raise InputError("time.start_hour", f"must be within [0, 24), got {study.start_hour!r}")
+    if study.day is not None:
+        try:
+            pd.Timestamp(study.day)
+        except (ValueError, TypeError):
+            raise InputError("time.day", f"not a date (YYYY-MM-DD): {study.day!r}") from None
+    for name, value in (("margin.vm_pu", study.margin_vm_pu),
+                        ("margin.loading_percent", study.margin_loading_percent)):
+        if not (np.isfinite(value) and value >= 0.0):
+            raise InputError(name, f"must be finite and >= 0, got {value!r}")
+    if study.params.step_h != 0.25:
+        raise InputError("time.step_minutes", "only 15-minute steps are supported")
+    for share in ("pv", "ev", "hp"):
+        value = getattr(study.devices, share)
+        if not (0.0 <= value <= 1.0):
+            raise InputError(f"devices.{share}.penetration", f"must be within [0, 1], got {value!r}")
+
+
+@dataclass
+class StudyResult:
+    """What :func:`simulate` produced; frames are pandas, units in the column names."""
+
+    study: Study
+    scenario: Scenario
+    scan: YearScan
+    window: Window
+    uncontrolled: LoopResult
+    controlled: LoopResult
+    timings_s: dict
+    started_at: str
+    finished_at: str
+    validation: dict | None = None
+
+    def run(self, which: str) -> LoopResult:
+        if which not in ("uncontrolled", "controlled"):
+            raise InputError("run", f"must be 'uncontrolled' or 'controlled', got {which!r}")
+        return getattr(self, which)
+
+    @property
+    def kpis(self) -> pd.DataFrame:
+        """The KPI table: one row per KPI, columns uncontrolled / controlled."""
+        from dercoord.kpis import kpi_table
+
+        rows = kpi_table(self.uncontrolled, self.controlled)
+        return pd.DataFrame([(u, c) for _, u, c in rows], index=[name.strip() for name, _, _ in rows],
+                            columns=["uncontrolled", "controlled"])
+
+    @property
+    def any_violation(self) -> bool:
+        """Whether the uncontrolled window violates a limit at all (else nothing to control)."""
+        from dercoord.kpis import grid_kpis
+
+        return grid_kpis(self.uncontrolled)["violating_steps"] > 0
+
+    def steps(self, which: str = "controlled") -> pd.DataFrame:
+        """One row per step: statuses, grid state at the schedules and as implemented, timings."""
+        return self.run(which).steps
+
+    def households(self, which: str = "controlled") -> pd.DataFrame:
+        """One row per step and household: id, name, node, pandapower load index, forecasts,
+        actuals, schedules, set-points (kW / kvar, rounded to the solver's accuracy) and states."""
+        from dercoord.results import households_frame
+
+        return households_frame(self.run(which))
+
+    def branches(self, which: str = "controlled") -> pd.DataFrame:
+        """Loading per step (rows) and branch (columns ``line <id>`` / ``trafo <id>``), percent."""
+        from dercoord.results import branch_labels
+
+        run = self.run(which)
+        return pd.DataFrame(run.loading_percent, index=run.time_index, columns=branch_labels(run))
+
+    def voltages(self, which: str = "controlled") -> pd.DataFrame:
+        """Voltage per step (rows) and node id (columns), pu, of the implemented power flow."""
+        run = self.run(which)
+        return pd.DataFrame(run.vm_pu, index=run.time_index,
+                            columns=run.scenario.case.handle.node_ids)
+
+    def summary(self) -> dict:
+        """summary.json: KPIs of both runs, window, limits, parameters, timings, the year scan,
+        the dercoord version, the study file and its sha256, start and end times."""
+        from dercoord.results import summary_dict
+
+        return summary_dict(self.uncontrolled, self.controlled, self.summary_extra())
+
+    def summary_extra(self) -> dict:
+        from dercoord import __version__
+
+        extra = {"dercoord_version": __version__, "study": self.study.source or None,
+                 "started_at": self.started_at, "finished_at": self.finished_at,
+                 "any_violation_uncontrolled": self.any_violation,
+                 "device_models": _device_models_note(self.study),
+                 "forecast": dataclasses.asdict(self.study.forecast),
+                 "margin": {"vm_pu": self.study.margin_vm_pu,
+                            "loading_percent": self.study.margin_loading_percent},
+                 "timings_s": self.timings_s, "year_scan": _scan_summary(self.scan)}
+        if self.validation is not None:
+            extra["validation_pandapower"] = self.validation
+        return extra
+
+
+def _device_models_note(study: Study) -> str:
+    """Which device set the scan and the loop model (both: the study's, SimBench's own
+    devices are out of service)."""
+    return ("the year scan and the closed loop both model the study's devices; the grid's own "
+            "SimBench device loads, sgens and storages are out of service")
+
+
+def _scan_summary(scan: YearScan) -> dict:
+    steps = scan.steps
+    return {"steps": len(steps), "violating_steps": int((steps["n_violations"] > 0).sum()),
+            "min_vm_pu": float(steps["min_vm_pu"].min()),
+            "max_loading_percent": float(steps["max_loading_percent"].max()),
+            "seconds_power_flow": scan.seconds_power_flow, "seconds_total": scan.seconds_total}
+
+
+def _now() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+
+
+def choose_window(study: Study, scan: YearScan, scenario: Scenario) -> Window:
+    """The study's day, or the worst winter day of the scan (the worst day of the profiles when
+    they hold no winter day)."""
+    if study.day is not None:
+        return window_of_day(scenario, study.day, study.start_hour, study.n_steps)
+    try:
+        window = worst_winter_window(scan, scenario, study.start_hour)
+    except ValueError:
+        log.info("the profiles hold no full winter day: the worst day of the profiles is used")
+        window = worst_winter_window(scan, scenario, study.start_hour,
+                                     months=tuple(range(1, 13)))
+    return Window(window.start_step, study.n_steps)
+
+
+def simulate(study: Study | None = None, *, progress: bool = True,
+             validate: bool = False) -> StudyResult:
+    """Scenario, year scan, the window without and with coordination. ``validate`` re-runs the
+    controlled window in pandapower and reports the largest difference."""
+    study = study or Study()
+    started_at, started = _now(), time.perf_counter()
+    timings = {}
+    log.info("building the scenario on %s", study.grid)
+    scenario = study.scenario()
+    timings["scenario_s"] = time.perf_counter() - started
+    log.info("year scan: %d steps, %d households", scenario.n_steps, scenario.n_households)
+    scan, _ = year_scan(scenario, study.start_hour)
+    timings["year_scan_s"], timings["year_scan_power_flow_s"] = (scan.seconds_total,
+                                                                 scan.seconds_power_flow)
+    window = choose_window(study, scan, scenario)
+    if window.start_step + window.n_steps > scenario.n_steps:
+        raise InputError("time.steps", f"the window of {window.n_steps} steps from "
+                                       f"{scenario.time_index[window.start_step]} runs past "
+                                       "the profiles' end")
+    log.info("closed loop from %s, %d steps", scenario.time_index[window.start_step],
+             window.n_steps)
+    uncontrolled = run_window(scenario, window, study.loop_options(False, progress))
+    controlled = run_window(scenario, window, study.loop_options(True, progress))
+    timings["loop_uncontrolled_s"] = uncontrolled.seconds_total
+    timings["loop_controlled_s"] = controlled.seconds_total
+    validation = None
+    if validate:
+        from dercoord.validate import validate_with_pandapower
+
+        validation = validate_with_pandapower(controlled)
+    timings["total_s"] = time.perf_counter() - started
+    return StudyResult(study, scenario, scan, window, uncontrolled, controlled, timings,
+                       started_at, _now(), validation)
+
+
+def write(result: StudyResult, out_dir, *, figures: bool = True, parquet: bool = True
+          ) -> list[Path]:
+    """Write the result folder (docs/scenario.md, "Outputs"): CSV and Parquet tables,
+    ``summary.json``, figures. All or nothing: the files are written into a temporary folder
+    beside ``out_dir`` and moved into place at the end; an existing ``out_dir`` is replaced
+    whole (never mixed with an older run), and an interrupted write leaves it as it was."""
+    out_dir = Path(out_dir)
+    _check_out_dir(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    temporary = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
+    shutil.rmtree(temporary, ignore_errors=True)
+    try:
+        written = _write_into(result, temporary, figures, parquet)
+        _replace_folder(temporary, out_dir)
+    except BaseException:
+        shutil.rmtree(temporary, ignore_errors=True)
+        raise
+    return [out_dir / p.relative_to(temporary) for p in written]
+
+
+def _check_out_dir(out_dir: Path) -> None:
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError("output.folder", f"{out_dir} exists and is not a folder")
+    parent = out_dir.parent if str(out_dir.parent) else Path(".")
+    existing = next((p for p in [parent, *parent.parents] if p.exists()), Path("."))
+    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+        raise InputError("output.folder", f"cannot write into {existing}")
+
+
+def _write_into(result: StudyResult, folder: Path, figures: bool, parquet: bool) -> list[Path]:
+    from dercoord.results import write_results
+
+    folder.mkdir(parents=True)
+    written = write_results(result.uncontrolled, result.controlled, folder,
+                            extra=result.summary_extra(), parquet=parquet)
+    if figures:
+        from dercoord.plots import write_figures
+
+        written += write_figures(result.uncontrolled, result.controlled, folder / "figures")
+    return written
+
+
+def _replace_folder(new: Path, target: Path) -> None:
+    old = target.parent / f".{target.name}.old-{os.getpid()}"
+    if target.exists():
+        target.rename(old)
+    new.rename(target)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def file_sha256(path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
