@@ -1,19 +1,42 @@
-"""The ``dercoord`` command."""
+"""The ``dercoord`` command: year scans and closed-loop studies of low-voltage grids.
+
+Every mistake in the command line or the study file is one line ``dercoord: error: ...`` and
+exit status 2 before any work starts; an interrupted run says so, leaves the output folder as
+it was and exits 130. Progress goes to stderr and only to a terminal; ``-v`` / ``-q`` set how
+much is logged (Python's ``logging``, logger ``dercoord``).
+"""
 from __future__ import annotations
 
 import argparse
+import logging
+import os
 import platform
 import sys
 from pathlib import Path
 
 from dercoord.errors import Error
 
+log = logging.getLogger("dercoord")
+
+#: What each command's grid model holds, said in --help and in the outputs.
+SCAN_DEVICES = ("devices: the grid's own SimBench data (loads, PV sgens, storages, heat-pump "
+                "and EV loads as they are)")
+SIMULATE_DEVICES = ("devices: the study's PV, EVs and heat pumps (SimBench's own device loads, "
+                    "sgens and storages are out of service)")
+
+
+class UsageError(Error):
+    """A mistake in the command line or the study file: exit 2 before any work."""
+
 
 def _scan(args: argparse.Namespace) -> int:
     from dercoord.scan import scan_year, write_scan
 
-    print(f"Year scan of {args.grid}: uncontrolled power flow at every 15-minute step ...",
-          flush=True)
+    _check_grid(args.grid)
+    _check_limits(args)
+    out = _check_out(args.out)
+    log.warning("Year scan of %s: uncontrolled power flow at every 15-minute step (%s) ...",
+                args.grid, SCAN_DEVICES)
     scan = scan_year(args.grid, v_min_pu=args.v_min, v_max_pu=args.v_max,
                      loading_max_percent=args.loading_max)
     steps = scan.steps
@@ -22,6 +45,7 @@ def _scan(args: argparse.Namespace) -> int:
     print(f"  {scan.n_nodes} nodes, {scan.n_branches} branches, {n} steps; power flow "
           f"{scan.seconds_power_flow:.3f} s ({scan.seconds_power_flow / n * 1e6:.1f} us/step), "
           f"total {scan.seconds_total:.1f} s on {platform.processor() or platform.machine()}")
+    print(f"  {SCAN_DEVICES}")
     print(f"  not converged: {int((~steps['converged']).sum())} steps")
     print(f"  steps with a violation: {violating} ({100.0 * violating / n:.1f} %)")
     print(f"  lowest voltage {steps['min_vm_pu'].min():.4f} pu, highest "
@@ -33,39 +57,139 @@ def _scan(args: argparse.Namespace) -> int:
         print(f"    {day.date()}  violating steps {int(row.violating_steps):3d}  "
               f"min {row.min_vm_pu:.4f} pu  max loading {row.max_loading_percent:.1f} %")
     print(f"  worst winter day (Dec-Feb): {scan.worst_day((12, 1, 2)).date()}")
-    for path in write_scan(scan, Path(args.out)):
+    for path in write_scan(scan, out):
         print(f"  wrote {path}")
     return 0
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from dercoord.results import simulate
+    from dercoord.results import format_kpi_table
+    from dercoord.study import simulate, write
 
-    limits = {"v_min_pu": args.v_min, "v_max_pu": args.v_max,
-              "loading_max_percent": args.loading_max}
-    print(f"Simulating {args.grid or 'the default grid'}: 100 % PV / EV / heat pumps, year scan, "
-          f"then the {'worst winter day' if args.day is None else args.day} in closed loop ...",
-          flush=True)
-    summary = simulate(args.grid, day=args.day, start_hour=args.start, n_steps=args.steps,
-                       seed=args.seed, limits=limits, out_dir=args.out, validate=args.validate,
-                       figures=not args.no_figures, cache_dir=args.cache_dir,
-                       warm_start=not args.cold_start)
+    study, out, figures, parquet = _study_of_args(args)
+    window = f"the day {study.day}" if study.day else "the worst winter day"
+    log.warning("Simulating %s: year scan, then %s in closed loop, without and with "
+                "coordination ...", study.grid, window)
+    result = simulate(study, progress=_progress_wanted(args), validate=args.validate)
+    paths = write(result, out, figures=figures, parquet=parquet)
+    summary = result.summary()
     timings = summary["timings_s"]
     print(f"  grid {summary['grid']}, {summary['households']} households, window "
           f"{summary['window']['start']} + {summary['window']['steps']} steps")
+    print(f"  {SIMULATE_DEVICES}")
+    if study.source:
+        print(f"  study {study.source['file']} (sha256 {study.source['sha256'][:12]})")
     print(f"  year scan {timings['year_scan_power_flow_s']:.2f} s (power flow), closed loop "
           f"{timings['loop_controlled_s']:.1f} s, total {timings['total_s']:.1f} s")
-    print(summary["kpi_markdown"])
+    if not result.any_violation:
+        print("  no limit is violated in this window without control: nothing to coordinate "
+              "(the KPI table shows the uncontrolled state twice)")
+    print(format_kpi_table(result.uncontrolled, result.controlled))
     if "validation_pandapower" in summary:
         diff = summary["validation_pandapower"]["max_abs_diff"]
         print(f"  pandapower re-run of the controlled window: max |dvm| {diff['vm_pu']:.2e} pu, "
               f"max |dloading| lines {diff['line_loading_percent']:.2e} %, transformers "
               f"{diff['trafo_loading_percent']:.2e} %")
-    out = Path(args.out)
-    print(f"  report: {out / 'summary.json'} (tables: {out}/*.csv)")
-    if not args.no_figures:
+    print(f"  report: {out / 'summary.json'} (tables: {out}/*.csv"
+          f"{', *.parquet' if parquet else ''}; {len(paths)} files)")
+    if figures:
         print(f"  figures: {out / 'figures'}/")
     return 0
+
+
+def _study_of_args(args: argparse.Namespace):
+    """The study of the command line (a study file, or the options), checked before any work."""
+    import dataclasses
+
+    from dercoord.study import Study, check_study
+    from dercoord.scenario import ScenarioParameters
+
+    if args.study is not None:
+        from dercoord.study_file import output_options
+
+        given = [flag for flag, value in (("--grid", args.grid), ("--day", args.day),
+                                          ("--seed", args.seed)) if value is not None]
+        if given:
+            raise UsageError(f"{', '.join(given)} cannot be combined with --study (set it in "
+                             "the study file)")
+        study = Study.from_toml(args.study)
+        output = output_options(args.study)
+        out = _check_out(args.out if args.out is not None else output["folder"])
+        figures = output["figures"] and not args.no_figures
+        parquet = output["parquet"]
+    else:
+        grid = args.grid or Study().grid
+        _check_grid(grid)
+        _check_limits(args)
+        limits = {"v_min_pu": args.v_min, "v_max_pu": args.v_max,
+                  "loading_max_percent": args.loading_max}
+        study = Study.from_simbench(grid, params=ScenarioParameters(seed=args.seed or 0),
+                                    limits=limits, day=args.day, start_hour=args.start,
+                                    n_steps=args.steps, cache_dir=args.cache_dir)
+        out = _check_out(args.out if args.out is not None else "out/simulate")
+        figures, parquet = not args.no_figures, True
+        _check_day(args.day)
+    if args.cold_start:
+        study = dataclasses.replace(study, warm_start=False)
+    if args.cache_dir is not None:
+        study = dataclasses.replace(study, cache_dir=args.cache_dir)
+    check_study(study)
+    return study, out, figures, parquet
+
+
+def _check_grid(code: str) -> None:
+    import simbench
+
+    if code not in simbench.collect_all_simbench_codes():
+        raise UsageError(f"--grid: unknown SimBench code {code!r} (e.g. 1-LV-rural2--2-sw; "
+                         "a pandapower grid of your own goes into a study file: --study)")
+
+
+def _check_day(day) -> None:
+    if day is None:
+        return
+    import pandas as pd
+
+    try:
+        stamp = pd.Timestamp(day)
+    except (ValueError, TypeError):
+        raise UsageError(f"--day: not a date (YYYY-MM-DD): {day!r}") from None
+    if stamp.year != 2016 or stamp.normalize() == pd.Timestamp("2016-12-31"):
+        raise UsageError(f"--day: {day} is outside the SimBench profile year (2016-01-01 to "
+                         "2016-12-30 for a window of one day)")
+
+
+def _check_limits(args: argparse.Namespace) -> None:
+    for flag, value in (("--v-min", args.v_min), ("--v-max", args.v_max),
+                        ("--loading-max", args.loading_max)):
+        if not (value == value and 0.0 < value < float("inf")):
+            raise UsageError(f"{flag}: must be a finite number > 0, got {value}")
+    if args.v_min >= args.v_max:
+        raise UsageError(f"--v-min ({args.v_min}) must be below --v-max ({args.v_max})")
+
+
+def _check_out(out) -> Path:
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out: {out} exists and is not a folder")
+    existing = next(p for p in [out, *out.absolute().parents] if p.exists())
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise UsageError(f"--out: cannot write into {existing}")
+    return out
+
+
+def _progress_wanted(args: argparse.Namespace) -> bool:
+    return not args.quiet and sys.stderr.isatty()
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
 
 
 def _add_limit_options(parser: argparse.ArgumentParser) -> None:
@@ -76,27 +200,45 @@ def _add_limit_options(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="dercoord", description=__doc__)
+    from dercoord import __version__
+
+    formatter = argparse.ArgumentDefaultsHelpFormatter
+    parser = argparse.ArgumentParser(prog="dercoord", description=__doc__.splitlines()[0],
+                                     formatter_class=formatter)
+    parser.add_argument("--version", action="version", version=f"dercoord {__version__}")
+    verbosity = parser.add_mutually_exclusive_group()
+    verbosity.add_argument("-v", "--verbose", action="store_true", help="log every stage")
+    verbosity.add_argument("-q", "--quiet", action="store_true",
+                           help="only the results and errors; no progress bar")
     sub = parser.add_subparsers(dest="command", required=True)
-    scan = sub.add_parser("scan", help="uncontrolled power flow over a whole profile year")
+    scan = sub.add_parser("scan", formatter_class=formatter,
+                          help="uncontrolled power flow over a whole SimBench profile year",
+                          description="Uncontrolled power flow at every 15-minute step of a "
+                                      f"SimBench grid's year; {SCAN_DEVICES}.")
     scan.add_argument("--grid", default="1-LV-rural3--2-sw", help="SimBench code")
     scan.add_argument("--out", default="out/scan", help="output folder")
-    scan.add_argument("--v-min", type=float, default=0.9, help="lower voltage limit (pu)")
-    scan.add_argument("--v-max", type=float, default=1.1, help="upper voltage limit (pu)")
-    scan.add_argument("--loading-max", type=float, default=100.0,
-                      help="branch loading limit (percent)")
+    _add_limit_options(scan)
     scan.set_defaults(run=_scan)
-    sim = sub.add_parser("simulate", help="the case study: 100 %% penetration, year scan, "
-                         "closed-loop day with and without coordination, report and figures")
+    sim = sub.add_parser(
+        "simulate", formatter_class=formatter,
+        help="a study: year scan, then a closed-loop window without and with coordination",
+        description="A study: year scan, then a closed-loop window without and with "
+                    f"coordination, report, tables and figures; {SIMULATE_DEVICES}. Without "
+                    "--study: the paper's case study (100 %% PV / EV / heat pumps) on a SimBench "
+                    "grid; with --study: your grid and data (docs/study_file.md).")
+    sim.add_argument("--study", default=None, help="a study file (TOML, docs/study_file.md)")
     sim.add_argument("--grid", default=None,
-                     help="SimBench code (default: 1-LV-rural2--2-sw, see docs/scenario.md)")
+                     help="SimBench code (default 1-LV-rural2--2-sw, see docs/scenario.md)")
     sim.add_argument("--day", default=None,
                      help="YYYY-MM-DD (default: the worst winter day of the year scan)")
     sim.add_argument("--start", type=float, default=8.0, help="window start (hour of the day)")
-    sim.add_argument("--steps", type=int, default=96, help="window length (15-minute steps)")
-    sim.add_argument("--seed", type=int, default=0, help="seed of the EV and profile draws")
+    sim.add_argument("--steps", type=_positive_int, default=96,
+                     help="window length (15-minute steps)")
+    sim.add_argument("--seed", type=int, default=None, help="seed of the random draws (0)")
     _add_limit_options(sim)
-    sim.add_argument("--out", default="out/simulate", help="output folder")
+    sim.add_argument("--out", default=None,
+                     help="output folder, replaced whole (default out/simulate, or the study "
+                          "file's)")
     sim.add_argument("--validate", action="store_true",
                      help="re-run the controlled window in pandapower and report the difference")
     sim.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -109,12 +251,34 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _configure_logging(args: argparse.Namespace) -> None:
+    level = logging.INFO if args.verbose else logging.ERROR if args.quiet else logging.WARNING
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    log.handlers[:] = [handler]
+    log.setLevel(level)
+    log.propagate = False
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    _configure_logging(args)
     try:
         return args.run(args)
-    except Error as exc:
+    except (UsageError, Error) as exc:
+        # Every check of the command line and the study file runs before any work: these are
+        # usage errors; an Error found later (bad data deep in a run) is one too, reported the
+        # same way.
         print(f"dercoord: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("dercoord: interrupted; the output folder was left as it was", file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 -- a bug of ours: one line, the trace with -v
+        log.info("", exc_info=True)
+        print(f"dercoord: internal error: {type(exc).__name__}: {exc} (run with -v for the "
+              "trace, and please report it)", file=sys.stderr)
         return 1
 
 

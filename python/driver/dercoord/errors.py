@@ -18,4 +18,12 @@ except ImportError as exc:  # fail loudly, with the fix
         "`pip install .` from the repository root, which builds it"
     ) from exc
 
-__all__ = ["Error", "InputError", "TopologyError"]
+__all__ = ["Error", "InputError", "TopologyError", "input_error"]
+
+
+def input_error(path: str, reason: str) -> InputError:
+    """An InputError for a field found bad in Python, shaped like the core's: the message
+    ``"<path>: <reason>"`` and the ``path`` attribute."""
+    error = InputError(f"{path}: {reason}")
+    error.path = path
+    return error

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dercoord.errors import InputError
+from dercoord.errors import input_error
 
 #: The scenario's per-household series a forecast replaces: name -> kept >= 0.
 SERIES = {"base_p_kw": False, "base_q_kvar": False, "pv_p_fore_kw": True,
@@ -38,10 +38,10 @@ class ForecastModel:
 
     def __post_init__(self):
         if self.method not in METHODS:
-            raise InputError("forecast.method", f"must be one of {', '.join(METHODS)}, "
+            raise input_error("forecast.method", f"must be one of {', '.join(METHODS)}, "
                                                 f"got {self.method!r}")
         if not (np.isfinite(self.error) and self.error >= 0.0):
-            raise InputError("forecast.error", f"must be finite and >= 0, got {self.error!r}")
+            raise input_error("forecast.error", f"must be finite and >= 0, got {self.error!r}")
 
     @property
     def is_perfect(self) -> bool:

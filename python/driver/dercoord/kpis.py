@@ -128,6 +128,8 @@ def kpi_table(uncontrolled: LoopResult, controlled: LoopResult) -> list[tuple[st
         ("steps with a violation", u["grid"]["violating_steps"], c["grid"]["violating_steps"]),
         ("  under-voltage steps", u["grid"]["under_voltage_steps"], c["grid"]["under_voltage_steps"]),
         ("  overloading steps", u["grid"]["overloading_steps"], c["grid"]["overloading_steps"]),
+        ("  of them from forecast error", u["grid"]["violating_steps_from_forecast_error"],
+         c["grid"]["violating_steps_from_forecast_error"]),
         ("lowest voltage (pu)", round(u["grid"]["min_vm_pu"], 4), round(c["grid"]["min_vm_pu"], 4)),
         ("highest voltage (pu)", round(u["grid"]["max_vm_pu"], 4), round(c["grid"]["max_vm_pu"], 4)),
         ("highest loading (%)", round(u["grid"]["max_loading_percent"], 1),

@@ -339,12 +339,12 @@ def _drawn(share: float, n: int, rng: np.random.Generator) -> np.ndarray:
 
 
 def _sizes_from_table(table: pd.DataFrame, loads: list) -> dict:
-    from dercoord.errors import InputError
+    from dercoord.errors import input_error
 
     known = {int(i): j for j, i in enumerate(loads)}
     unknown = [i for i in table.index if int(i) not in known]
     if unknown:
-        raise InputError(f"devices.table[{unknown[0]}]",
+        raise input_error(f"devices.table[{unknown[0]}]",
                          "unknown household id (ids are the grid's load indices)")
     n = len(loads)
     out = {"pv_kwp": np.zeros(n), "pv_kva": np.zeros(n), "ev_kw": np.zeros(n),
@@ -363,12 +363,12 @@ def _sizes_from_table(table: pd.DataFrame, loads: list) -> dict:
 def _user_base_loads(profiles: HouseholdProfiles, net, loads: list):
     """(time index, p kW, q kvar) of the user's profiles in household order; q from the load's
     own power factor (its static q_mvar / p_mw) where no kvar series is given."""
-    from dercoord.errors import InputError
+    from dercoord.errors import input_error
 
     p = profiles.p_kw
     missing = [i for i in loads if i not in p.columns]
     if missing:
-        raise InputError("profiles.load_p", f"no column for load {missing[0]} (one column per "
+        raise input_error("profiles.load_p", f"no column for load {missing[0]} (one column per "
                                             "pandapower load index, kW)")
     p_kw = p[loads].to_numpy(float)
     if profiles.q_kvar is not None:
@@ -464,14 +464,15 @@ def uncontrolled_ev_kw(sessions: EvSessions, n_steps: int, step_h: float) -> np.
     """(steps, H) EV power without control: full power from arrival until the need is met."""
     n_households = sessions.arrival_step.shape[1]
     p_kw = np.zeros((n_steps, n_households))
-    full_steps = sessions.need_kwh / (sessions.s_kva * step_h)
+    s_kva = np.broadcast_to(np.asarray(sessions.s_kva, dtype=float), (n_households,))
+    full_steps = sessions.need_kwh / (np.where(s_kva > 0, s_kva, 1.0) * step_h)
     for d in range(sessions.n_days):
         whole = np.floor(full_steps[d] + 1e-12).astype(np.int64)
-        rest_kw = (full_steps[d] - whole) * sessions.s_kva
+        rest_kw = (full_steps[d] - whole) * s_kva
         for j in range(n_households):
             a = sessions.arrival_step[d, j]
             stop = min(a + whole[j], sessions.departure_step[d, j])
-            p_kw[a:stop, j] = sessions.s_kva
+            p_kw[a:stop, j] = s_kva[j]
             if stop < sessions.departure_step[d, j] and rest_kw[j] > 1e-12:
                 p_kw[stop, j] = rest_kw[j]
     return p_kw

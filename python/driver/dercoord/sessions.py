@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from dercoord.errors import InputError
+from dercoord.errors import input_error
 from dercoord.scenario import EvSessions, ev_rng, ev_sessions
 
 REQUIRED = ("household", "arrival", "departure", "energy_kwh")
@@ -34,7 +34,7 @@ def read_session_table(path) -> pd.DataFrame:
 
     path = Path(path)
     if not path.is_file():
-        raise InputError(str(path), "no such file (EV session table)")
+        raise input_error(str(path), "no such file (EV session table)")
     if path.suffix.lower() in (".parquet", ".pq"):
         frame = pd.read_parquet(path)
     else:
@@ -46,32 +46,32 @@ def check_session_table(frame: pd.DataFrame, source: str = "ev_sessions") -> pd.
     """The table with typed columns; InputError naming the row and column of a bad entry."""
     missing = [c for c in REQUIRED if c not in frame.columns]
     if missing:
-        raise InputError(source, f"missing column(s) {', '.join(missing)} (needs "
+        raise input_error(source, f"missing column(s) {', '.join(missing)} (needs "
                                  f"{', '.join(REQUIRED)})")
     unknown = [c for c in frame.columns if c not in REQUIRED + OPTIONAL]
     if unknown:
-        raise InputError(f"{source}.{unknown[0]}", "unknown column")
+        raise input_error(f"{source}.{unknown[0]}", "unknown column")
     out = frame.copy()
     for column in ("arrival", "departure"):
         try:
             out[column] = pd.to_datetime(out[column])
         except (ValueError, TypeError) as exc:
-            raise InputError(f"{source}.{column}", f"not a timestamp column ({exc})") from None
+            raise input_error(f"{source}.{column}", f"not a timestamp column ({exc})") from None
     for column in ("energy_kwh",) + tuple(c for c in OPTIONAL if c in out):
         values = pd.to_numeric(out[column], errors="coerce")
         bad = ~np.isfinite(values.to_numpy(float)) | (values.to_numpy(float) < 0)
         if bad.any():
             row = int(np.flatnonzero(bad)[0])
-            raise InputError(f"{source}[{row}].{column}",
+            raise input_error(f"{source}[{row}].{column}",
                              f"must be a finite number >= 0, got {frame[column].iloc[row]!r}")
         out[column] = values.astype(float)
     if "soc_at_arrival" in out and (out["soc_at_arrival"] > 1).any():
         row = int(np.flatnonzero(out["soc_at_arrival"].to_numpy() > 1)[0])
-        raise InputError(f"{source}[{row}].soc_at_arrival", "must be within [0, 1]")
+        raise input_error(f"{source}[{row}].soc_at_arrival", "must be within [0, 1]")
     late = out["departure"] <= out["arrival"]
     if late.any():
         row = int(np.flatnonzero(late.to_numpy())[0])
-        raise InputError(f"{source}[{row}].departure",
+        raise input_error(f"{source}[{row}].departure",
                          f"{out['departure'].iloc[row]} is not after the arrival "
                          f"{out['arrival'].iloc[row]}")
     _refuse_overlaps(out, source)
@@ -84,7 +84,7 @@ def _refuse_overlaps(frame: pd.DataFrame, source: str) -> None:
     overlap = same & (ordered["arrival"].to_numpy()[1:] < ordered["departure"].to_numpy()[:-1])
     if overlap.any():
         row = int(ordered.index[1:][overlap][0])
-        raise InputError(f"{source}[{row}].arrival",
+        raise input_error(f"{source}[{row}].arrival",
                          f"household {frame['household'].loc[row]}'s session overlaps its "
                          "previous one (one EV charges one session at a time)")
 
@@ -96,7 +96,7 @@ def sessions_from_table(table: pd.DataFrame, household_ids, window_start: pd.Tim
     position = {hid: j for j, hid in enumerate(ids)}
     unknown = sorted(set(int(h) for h in table["household"]) - set(ids))
     if unknown:
-        raise InputError("ev_sessions.household", f"unknown household id {unknown[0]} (ids are "
+        raise input_error("ev_sessions.household", f"unknown household id {unknown[0]} (ids are "
                                                   "the grid's load indices)")
     step = pd.Timedelta(hours=step_h)
 
@@ -134,7 +134,11 @@ def window_sessions(scenario, start_step: int, n_steps: int) -> EvSessions:
     params = scenario.params
     if scenario.ev_session_table is None:
         start_hour = (start_step * params.step_h) % 24.0
-        return ev_sessions(params, scenario.n_households, n_steps, start_hour, ev_rng(scenario))
+        drawn = ev_sessions(params, scenario.n_households, n_steps, start_hour, ev_rng(scenario))
+        has_ev = scenario.ratings["ev_s_kva"] > 0  # households without an EV have no session
+        drawn.exists = drawn.exists & has_ev[None, :]
+        drawn.need_kwh = np.where(drawn.exists, drawn.need_kwh, 0.0)
+        return drawn
     return sessions_from_table(scenario.ev_session_table, scenario.household_ids,
                                scenario.time_index[start_step], n_steps, params.step_h,
                                scenario.ratings["ev_s_kva"], params.ev_efficiency)

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from dercoord.errors import InputError
+from dercoord.errors import input_error
 from dercoord.forecast import ForecastModel, with_forecasts
 from dercoord.loop import LoopOptions, LoopResult, run_window
 from dercoord.scan import YearScan, Window, window_of_day, worst_winter_window, year_scan
@@ -110,24 +110,24 @@ class Study:
 def check_study(study: Study) -> None:
     """Refuse what cannot run, naming the field, before any work starts."""
     if not isinstance(study.n_steps, (int, np.integer)) or study.n_steps < 1:
-        raise InputError("time.steps", f"must be an integer >= 1, got {study.n_steps!r}")
+        raise input_error("time.steps", f"must be an integer >= 1, got {study.n_steps!r}")
     if not (0.0 <= study.start_hour < 24.0):
-        raise InputError("time.start_hour", f"must be within [0, 24), got {study.start_hour!r}")
+        raise input_error("time.start_hour", f"must be within [0, 24), got {study.start_hour!r}")
     if study.day is not None:
         try:
             pd.Timestamp(study.day)
         except (ValueError, TypeError):
-            raise InputError("time.day", f"not a date (YYYY-MM-DD): {study.day!r}") from None
+            raise input_error("time.day", f"not a date (YYYY-MM-DD): {study.day!r}") from None
     for name, value in (("margin.vm_pu", study.margin_vm_pu),
                         ("margin.loading_percent", study.margin_loading_percent)):
         if not (np.isfinite(value) and value >= 0.0):
-            raise InputError(name, f"must be finite and >= 0, got {value!r}")
+            raise input_error(name, f"must be finite and >= 0, got {value!r}")
     if study.params.step_h != 0.25:
-        raise InputError("time.step_minutes", "only 15-minute steps are supported")
+        raise input_error("time.step_minutes", "only 15-minute steps are supported")
     for share in ("pv", "ev", "hp"):
         value = getattr(study.devices, share)
         if not (0.0 <= value <= 1.0):
-            raise InputError(f"devices.{share}.penetration", f"must be within [0, 1], got {value!r}")
+            raise input_error(f"devices.{share}.penetration", f"must be within [0, 1], got {value!r}")
 
 
 @dataclass
@@ -147,7 +147,7 @@ class StudyResult:
 
     def run(self, which: str) -> LoopResult:
         if which not in ("uncontrolled", "controlled"):
-            raise InputError("run", f"must be 'uncontrolled' or 'controlled', got {which!r}")
+            raise input_error("run", f"must be 'uncontrolled' or 'controlled', got {which!r}")
         return getattr(self, which)
 
     @property
@@ -262,7 +262,7 @@ def simulate(study: Study | None = None, *, progress: bool = True,
                                                                  scan.seconds_power_flow)
     window = choose_window(study, scan, scenario)
     if window.start_step + window.n_steps > scenario.n_steps:
-        raise InputError("time.steps", f"the window of {window.n_steps} steps from "
+        raise input_error("time.steps", f"the window of {window.n_steps} steps from "
                                        f"{scenario.time_index[window.start_step]} runs past "
                                        "the profiles' end")
     log.info("closed loop from %s, %d steps", scenario.time_index[window.start_step],
@@ -303,11 +303,11 @@ def write(result: StudyResult, out_dir, *, figures: bool = True, parquet: bool =
 
 def _check_out_dir(out_dir: Path) -> None:
     if out_dir.exists() and not out_dir.is_dir():
-        raise InputError("output.folder", f"{out_dir} exists and is not a folder")
+        raise input_error("output.folder", f"{out_dir} exists and is not a folder")
     parent = out_dir.parent if str(out_dir.parent) else Path(".")
     existing = next((p for p in [parent, *parent.parents] if p.exists()), Path("."))
     if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
-        raise InputError("output.folder", f"cannot write into {existing}")
+        raise input_error("output.folder", f"cannot write into {existing}")
 
 
 def _write_into(result: StudyResult, folder: Path, figures: bool, parquet: bool) -> list[Path]:
