@@ -379,6 +379,14 @@ void bind_session(py::module_& m) {
 }  // namespace
 
 void bind_step_session(py::module_& m) {
+  m.def("limit_defaults", [] {
+    const Limits l;
+    py::dict d;
+    d["v_min_pu"] = l.v_min_pu;
+    d["v_max_pu"] = l.v_max_pu;
+    d["loading_max_percent"] = l.loading_max_percent;
+    return d;
+  }, "The case's default limits (pu, percent).");
   bind_enums(m);
   bind_parts(m);
   bind_step_result(m);

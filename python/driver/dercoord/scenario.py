@@ -262,6 +262,7 @@ def build_scenario(grid: str = DEFAULT_GRID, params: ScenarioParameters | None =
     grid's own for a SimBench net, else those of ``shape_net`` (default: the default grid's),
     and the base loads then come from ``profiles``.
     """
+    from dercoord import _core
     from dercoord.importers.simbench import absolute_profiles, load_simbench
 
     params = params or ScenarioParameters()
@@ -269,8 +270,7 @@ def build_scenario(grid: str = DEFAULT_GRID, params: ScenarioParameters | None =
     source = load_simbench(grid, cache_dir=cache_dir) if net is None else net
     net = household_net(source)
     data = from_pandapower(net, name=grid)
-    data["limits"] = dict(limits or {"v_min_pu": 0.9, "v_max_pu": 1.1,
-                                     "loading_max_percent": 100.0})
+    data["limits"] = dict(limits or _core.limit_defaults())
     if costs:
         data["costs"] = dict(costs)
     loads = [h["id"] for h in data["households"]]

@@ -15,7 +15,9 @@ from pathlib import Path
 
 import pandas as pd
 
+from dercoord import _core
 from dercoord.errors import input_error
+from dercoord.scenario import ScenarioParameters
 
 
 @dataclass(frozen=True)
@@ -33,6 +35,11 @@ class Key:
 
 
 N = "number"
+#: Defaults come from where they live: the scenario's parameters and the core's options.
+_P = ScenarioParameters()
+_COSTS = _core.cost_defaults()
+_OPTIONS = _core.coordination_option_defaults()
+_LIMITS = _core.limit_defaults()
 SPEC: dict[str, dict[str, Key]] = {
     "": {
         "name": Key("string", "", "-", "the study's name (default: the grid's)"),
@@ -67,29 +74,29 @@ SPEC: dict[str, dict[str, Key]] = {
     },
     "devices.pv": {
         "penetration": Key(N, 1.0, "share", "households with PV", low=0, high=1),
-        "kwp": Key(N, 4.5, "kWp", "installed PV per household", positive=True),
-        "inverter_kva": Key(N, 4.5, "kVA", "inverter rating", positive=True),
-        "pf_min": Key(N, 0.9, "-", "minimum power factor", positive=True, high=1),
+        "kwp": Key(N, _P.pv_kw, "kWp", "installed PV per household", positive=True),
+        "inverter_kva": Key(N, _P.pv_s_kva, "kVA", "inverter rating", positive=True),
+        "pf_min": Key(N, _P.pv_pf_min, "-", "minimum power factor", positive=True, high=1),
     },
     "devices.ev": {
         "penetration": Key(N, 1.0, "share", "households with an EV", low=0, high=1),
-        "charger_kw": Key(N, 3.68, "kW", "charger rating (230 V x 16 A)", positive=True),
-        "pf_min": Key(N, 0.9, "-", "minimum power factor", positive=True, high=1),
-        "need_kwh_per_day": Key(N, 7.5, "kWh", "grid-side energy per day (Monte Carlo "
+        "charger_kw": Key(N, _P.ev_s_kva, "kW", "charger rating (230 V x 16 A)", positive=True),
+        "pf_min": Key(N, _P.ev_pf_min, "-", "minimum power factor", positive=True, high=1),
+        "need_kwh_per_day": Key(N, _P.ev_need_kwh_per_day, "kWh", "grid-side energy per day (Monte Carlo "
                                                "sessions)", low=0),
-        "efficiency": Key(N, 0.9, "-", "battery energy / grid energy", positive=True, high=1),
-        "arrival_mean_h": Key(N, 18.6, "h", "mean arrival, hour of the day (Monte Carlo)",
+        "efficiency": Key(N, _P.ev_efficiency, "-", "battery energy / grid energy", positive=True, high=1),
+        "arrival_mean_h": Key(N, _P.ev_arrival_mean_h, "h", "mean arrival, hour of the day (Monte Carlo)",
                               low=0, high=24),
-        "arrival_std_h": Key(N, 3.6, "h", "its standard deviation", low=0),
+        "arrival_std_h": Key(N, _P.ev_arrival_std_h, "h", "its standard deviation", low=0),
     },
     "devices.hp": {
         "penetration": Key(N, 1.0, "share", "households with a heat pump", low=0, high=1),
-        "annual_heat_kwh": Key(N, 6645.0, "kWh_th", "yearly heat per household", positive=True),
-        "cop": Key(N, 3.0, "-", "coefficient of performance", positive=True),
-        "oversize": Key(N, 1.2, "-", "rated electrical power / peak of its schedule",
+        "annual_heat_kwh": Key(N, _P.hp_annual_heat_kwh, "kWh_th", "yearly heat per household", positive=True),
+        "cop": Key(N, _P.hp_cop, "-", "coefficient of performance", positive=True),
+        "oversize": Key(N, _P.hp_oversize, "-", "rated electrical power / peak of its schedule",
                         positive=True),
-        "pf": Key(N, 0.95, "-", "power factor (lagging)", positive=True, high=1),
-        "tank_band_degc": Key(N, 5.0, "degC", "allowed tank deviation either way",
+        "pf": Key(N, _P.hp_pf, "-", "power factor (lagging)", positive=True, high=1),
+        "tank_band_degc": Key(N, _P.tank_band_degc, "degC", "allowed tank deviation either way",
                               positive=True),
     },
     "ev_sessions": {
@@ -98,26 +105,27 @@ SPEC: dict[str, dict[str, Key]] = {
                                         "default: the Monte Carlo of devices.ev"),
     },
     "limits": {
-        "v_min_pu": Key(N, 0.9, "pu", "lower voltage limit", positive=True),
-        "v_max_pu": Key(N, 1.1, "pu", "upper voltage limit", positive=True),
-        "loading_max_percent": Key(N, 100.0, "%", "branch loading limit", positive=True),
+        "v_min_pu": Key(N, _LIMITS["v_min_pu"], "pu", "lower voltage limit", positive=True),
+        "v_max_pu": Key(N, _LIMITS["v_max_pu"], "pu", "upper voltage limit", positive=True),
+        "loading_max_percent": Key(N, _LIMITS["loading_max_percent"], "%",
+                                   "branch loading limit", positive=True),
     },
     "costs": {
-        "c_loss": Key(N, 32.0, "EUR/MWh", "losses", low=0),
-        "c_pv": Key(N, 200.0, "EUR/MWh", "PV curtailment", low=0),
-        "c0_ev": Key(N, 1440.0, "EUR/MWh", "EV curtailment scale c0", low=0),
-        "c_hp_min": Key(N, 10.0, "EUR/MWh", "HP regulation floor", low=0),
-        "c_hp_slope": Key(N, 150.0, "EUR/MWh", "HP regulation slope", low=0),
+        "c_loss": Key(N, _COSTS["c_loss"], "EUR/MWh", "losses", low=0),
+        "c_pv": Key(N, _COSTS["c_pv"], "EUR/MWh", "PV curtailment", low=0),
+        "c0_ev": Key(N, _COSTS["c0_ev"], "EUR/MWh", "EV curtailment scale c0", low=0),
+        "c_hp_min": Key(N, _COSTS["c_hp_min"], "EUR/MWh", "HP regulation floor", low=0),
+        "c_hp_slope": Key(N, _COSTS["c_hp_slope"], "EUR/MWh", "HP regulation slope", low=0),
     },
     "coordination": {
         "warm_start": Key("bool", True, "-", "start each solve from the previous coordinated "
                                              "step's solver point"),
-        "max_recheck_rounds": Key("integer", 3, "-", "re-solves after the first", low=0,
+        "max_recheck_rounds": Key("integer", _OPTIONS["max_recheck_rounds"], "-", "re-solves after the first", low=0,
                                   high=100),
-        "tol": Key(N, 1e-10, "-", "Ipopt tolerance", positive=True),
-        "max_iter": Key("integer", 500, "-", "Ipopt iteration cap", low=1),
-        "linear_solver": Key("string", "ldl", "-", "ldl or mumps", choices=("ldl", "mumps")),
-        "slack_penalty": Key(N, 1e5, "-", "soft-limit penalty, multiple of the largest device "
+        "tol": Key(N, _OPTIONS["tol"], "-", "Ipopt tolerance", positive=True),
+        "max_iter": Key("integer", _OPTIONS["max_iter"], "-", "Ipopt iteration cap", low=1),
+        "linear_solver": Key("string", _OPTIONS["linear_solver"], "-", "ldl or mumps", choices=("ldl", "mumps")),
+        "slack_penalty": Key(N, _OPTIONS["slack_penalty"], "-", "soft-limit penalty, multiple of the largest device "
                                           "cost", positive=True),
     },
     "forecast": {
@@ -183,10 +191,13 @@ def _checked(raw: dict) -> dict:
     for section, keys in SPEC.items():
         table = _table_at(raw, section)
         for name, value in table.items():
-            if isinstance(value, dict) and f"{section}.{name}".lstrip(".") in SPEC:
+            sub = _path(section, name)
+            if sub in SPEC:
+                if not isinstance(value, dict):
+                    raise input_error(sub, f"must be a table ([{sub}])")
                 continue
             if name not in keys:
-                raise input_error(_path(section, name), "unknown key")
+                raise input_error(sub, "unknown key")
         for name, key in keys.items():
             out[section][name] = (_value(table[name], key, _path(section, name))
                                   if name in table else key.default)
