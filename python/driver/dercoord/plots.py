@@ -71,6 +71,31 @@ def _node_xy(run: LoopResult) -> np.ndarray | None:
     return np.asarray(xy, dtype=float)
 
 
+def _is_geographic(xy: np.ndarray) -> bool:
+    """Whether the coordinates look like longitude / latitude in degrees."""
+    return bool(np.all(np.abs(xy[:, 0]) <= 180.0) and np.all(np.abs(xy[:, 1]) <= 90.0))
+
+
+def _format_map_axes(ax, xy: np.ndarray) -> None:
+    """Few, rotated tick labels; axis names; true proportions (cos(latitude) for degrees)."""
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(4))
+    ax.yaxis.set_major_locator(MaxNLocator(5))
+    ax.ticklabel_format(useOffset=False, style="plain")
+    ax.tick_params(axis="x", labelrotation=30)
+    if _is_geographic(xy):
+        ax.set_xlabel("longitude (deg)")
+        if ax.get_subplotspec().is_first_col():
+            ax.set_ylabel("latitude (deg)")
+        ax.set_aspect(1.0 / max(np.cos(np.radians(xy[:, 1].mean())), 1e-3), adjustable="datalim")
+    else:
+        ax.set_xlabel("x")
+        if ax.get_subplotspec().is_first_col():
+            ax.set_ylabel("y")
+        ax.set_aspect("equal", adjustable="datalim")
+
+
 def network_map(uncontrolled: LoopResult, controlled: LoopResult):
     """Lines of the grid, nodes coloured by their lowest voltage over the window."""
     xy = _node_xy(uncontrolled)
@@ -79,7 +104,7 @@ def network_map(uncontrolled: LoopResult, controlled: LoopResult):
     plt = _pyplot()
     data = uncontrolled.scenario.case.data
     position = {int(i): k for k, i in enumerate(uncontrolled.scenario.case.handle.node_ids)}
-    fig, axes = plt.subplots(1, 2, figsize=(12, 5.5))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 6), sharey=True, layout="constrained")
     for ax, run, title in ((axes[0], uncontrolled, "without coordination"),
                            (axes[1], controlled, "with coordination")):
         for line in data.get("lines", []):
@@ -89,8 +114,8 @@ def network_map(uncontrolled: LoopResult, controlled: LoopResult):
                           vmin=0.85, vmax=1.0, s=18, zorder=2)
         slack = position[data["slack"]["node"]]
         ax.scatter(*xy[slack], marker="s", s=60, color="k", zorder=3, label="MV/LV substation")
-        ax.set_title(f"lowest voltage over the day, {title}")
-        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_title(f"lowest voltage over the day, {title}", fontsize=10)
+        _format_map_axes(ax, xy)
         ax.legend(loc="best", fontsize=8)
     fig.colorbar(dots, ax=axes, label="min voltage (pu)")
     fig.suptitle(f"{uncontrolled.scenario.grid}: {uncontrolled.scenario.n_households} households")
@@ -159,31 +184,128 @@ def worst_coordinated_step(run: LoopResult) -> int | None:
     return int(np.argmin(lowest))
 
 
+def feeder_distances(run: LoopResult) -> tuple[np.ndarray, np.ndarray, str]:
+    """Each node's electrical distance from the MV/LV transformer along the feeder.
+
+    Returns ``(distance, feeder, unit)`` in node order: the cable length (km) summed along the
+    path from the transformer's LV node where the pandapower net gives ``length_km`` for every
+    line, else the line impedance ``|r + jx|`` (ohm) summed; ``feeder`` is the index of the
+    feeder branch (the line leaving the transformer's LV node that the path starts with), -1 for
+    the slack and the transformer nodes. Nodes not reached get NaN.
+    """
+    data = run.scenario.case.data
+    node_ids = [int(i) for i in run.scenario.case.handle.node_ids]
+    position = {i: k for k, i in enumerate(node_ids)}
+    lines = data.get("lines", [])
+    net_lines = getattr(run.scenario.net, "line", None)
+    lengths = None
+    if net_lines is not None and "length_km" in net_lines and lines and all(
+            line["id"] in net_lines.index for line in lines):
+        lengths = [float(net_lines.at[line["id"], "length_km"]) for line in lines]
+        unit = "cable length from the transformer (km)"
+    else:
+        lengths = [float(np.hypot(line["r_ohm"], line["x_ohm"])) for line in lines]
+        unit = "line impedance |r + jx| from the transformer (ohm)"
+    neighbours: dict[int, list[tuple[int, float, bool]]] = {k: [] for k in range(len(node_ids))}
+    for line, length in zip(lines, lengths):
+        a, b = position[line["from_node"]], position[line["to_node"]]
+        neighbours[a].append((b, length, True))
+        neighbours[b].append((a, length, True))
+    for trafo in data.get("transformers", []):
+        a, b = position[trafo["hv_node"]], position[trafo["lv_node"]]
+        neighbours[a].append((b, 0.0, False))
+        neighbours[b].append((a, 0.0, False))
+    distance = np.full(len(node_ids), np.nan)
+    feeder = np.full(len(node_ids), -1, dtype=int)
+    start = position[data["slack"]["node"]]
+    distance[start] = 0.0
+    queue, n_feeders = [start], 0
+    while queue:
+        a = queue.pop(0)
+        for b, length, is_line in neighbours[a]:
+            if not np.isnan(distance[b]):
+                continue
+            distance[b] = distance[a] + length
+            if feeder[a] >= 0:
+                feeder[b] = feeder[a]
+            elif is_line:
+                feeder[b], n_feeders = n_feeders, n_feeders + 1
+            queue.append(b)
+    return distance, feeder, unit
+
+
+def _household_feeder(run: LoopResult, feeder: np.ndarray) -> np.ndarray:
+    return feeder[np.asarray(run.scenario.node_position)]
+
+
 def slot_before_after(run: LoopResult):
-    """One slot: voltages, EV / HP power and EV reactive power, schedules vs set-points."""
+    """One slot: the voltage profile along each feeder and the EV / HP / PV power per feeder,
+    schedules (before) vs set-points (after)."""
     k = worst_coordinated_step(run)
     if k is None:
         return None
     plt = _pyplot()
-    keep = non_slack(run.scenario.case)
+    distance, feeder, unit = feeder_distances(run)
+    data = run.scenario.case.data
+    position = {int(i): n for n, i in enumerate(run.scenario.case.handle.node_ids)}
+    feeders = sorted(set(int(f) for f in feeder if f >= 0))
+    colour = {f: f"C{n % 10}" for n, f in enumerate(feeders)}
+    fig, axes = plt.subplots(3, 1, figsize=(10, 10), gridspec_kw={"height_ratios": [3, 2, 1.4]})
+    ax = axes[0]
+    for line in data.get("lines", []):
+        a, b = position[line["from_node"]], position[line["to_node"]]
+        f = max(feeder[a], feeder[b])
+        for vm, style in ((run.vm_pu_schedule[k], ":"), (run.vm_pu[k], "-")):
+            ax.plot(distance[[a, b]], vm[[a, b]], style, color=colour.get(f, "0.5"), lw=0.9)
+    for f in feeders:
+        on = feeder == f
+        ax.scatter(distance[on], run.vm_pu_schedule[k][on], s=12, facecolors="none",
+                   edgecolors=colour[f])
+        ax.scatter(distance[on], run.vm_pu[k][on], s=12, color=colour[f],
+                   label=f"feeder {f + 1}")
+    ax.plot([], [], ":o", color="0.3", mfc="none", ms=4, label="before (schedules)")
+    ax.plot([], [], "-o", color="0.3", ms=4, label="after (set-points)")
+    ax.axhline(run.scenario.case.handle.limits["v_min_pu"], color="k", ls="--", lw=0.8,
+               label="lower limit")
+    ax.set_ylabel("voltage (pu), power flow")
+    ax.set_xlabel(unit)
+    ax.legend(fontsize=7, ncol=2, loc="best")
+    ax.set_title("voltage along each feeder", fontsize=10)
+
     hh = run.households
-    fig, axes = plt.subplots(3, 1, figsize=(10, 9))
-    axes[0].plot(run.vm_pu_schedule[k, keep], "o-", ms=3, label="before (schedules)")
-    axes[0].plot(run.vm_pu[k, keep], "o-", ms=3, label="after (set-points)")
-    axes[0].axhline(run.scenario.case.handle.limits["v_min_pu"], color="k", ls="--", lw=0.8)
-    axes[0].set_ylabel("voltage (pu)")
-    axes[0].set_xlabel("node")
-    x = np.arange(run.scenario.n_households)
-    width = 0.2
-    for offset, name, label in ((-1.5, "ev_p_sched_kw", "EV before"), (-0.5, "ev_p_kw", "EV after"),
-                                (0.5, "hp_p_sched_kw", "HP before"), (1.5, "hp_p_kw", "HP after")):
-        axes[1].bar(x + offset * width, hh[name][k], width, label=label)
-    axes[1].set_ylabel("power (kW)")
-    axes[2].bar(x, hh["ev_q_kvar"][k], color="C4")
-    axes[2].set_ylabel("EV reactive power (kvar)")
-    axes[2].set_xlabel("household (case order)")
-    for ax in axes[:2]:
-        ax.legend(fontsize=8)
+    hh_feeder = _household_feeder(run, feeder)
+    x = np.arange(len(feeders))
+    bars = (("ev_p_sched_kw", "ev_p_kw", "EV", 0), ("hp_p_sched_kw", "hp_p_kw", "HP", 2),
+            ("pv_p_fore_kw", "pv_p_kw", "PV", 4))
+    width = 0.13
+    shown = []
+    for before, after, label, n in bars:
+        b = np.array([hh[before][k][hh_feeder == f].sum() for f in feeders])
+        a = np.array([hh[after][k][hh_feeder == f].sum() for f in feeders])
+        if np.abs(b).max() >= 1e-6 or np.abs(a).max() >= 1e-6:  # no PV bars at night
+            shown.append((label, n, b, a))
+    for m, (label, n, b, a) in enumerate(shown):
+        centre = (2 * m + 0.5 - len(shown)) * width
+        axes[1].bar(x + centre, b, width, color=f"C{n}", alpha=0.45, label=f"{label} before")
+        axes[1].bar(x + centre + width, a, width, color=f"C{n}", label=f"{label} after")
+    axes[1].set_ylabel("power, sum over the feeder (kW)")
+    axes[1].set_xticks(x, [f"feeder {f + 1}" for f in feeders])
+    axes[1].legend(fontsize=7, ncol=5)
+    axes[1].set_title("EV / HP / PV power per feeder (devices with power in this slot): "
+                      "schedules (before) and set-points (after)", fontsize=10)
+    q = np.array([hh["ev_q_kvar"][k][hh_feeder == f].sum() for f in feeders])
+    changed = np.abs(hh["ev_p_kw"][k] - hh["ev_p_sched_kw"][k]) > 1e-6
+    changed |= np.abs(hh["hp_p_kw"][k] - hh["hp_p_sched_kw"][k]) > 1e-6
+    changed |= np.abs(hh["ev_q_kvar"][k]) > 1e-6
+    n_changed = [int((changed & (hh_feeder == f)).sum()) for f in feeders]
+    n_total = [int((hh_feeder == f).sum()) for f in feeders]
+    axes[2].bar(x, q, 0.5, color="C4")
+    for xi, qi, c, t in zip(x, q, n_changed, n_total):
+        axes[2].annotate(f"{c} of {t} households changed", (xi, qi), ha="center",
+                         va="bottom", fontsize=7)
+    axes[2].set_ylabel("EV reactive\ninjection (kvar)")
+    axes[2].set_xticks(x, [f"feeder {f + 1}" for f in feeders])
+    axes[2].margins(y=0.25)
     fig.suptitle(f"slot {run.time_index[k]}: before / after coordination")
     fig.tight_layout()
     return fig
@@ -199,23 +321,37 @@ def ev_households_to_show(run: LoopResult, n: int = 3) -> list[int]:
     return chosen[:n]
 
 
+def ev_charge_label(run: LoopResult) -> tuple[str, str]:
+    """(legend, axis) names of the loop's ``ev_soc``: the battery's state of charge where the
+    sessions give the battery, else the energy delivered over the energy needed."""
+    sessions = run.ev.sessions
+    if sessions.soc_at_arrival is not None and sessions.battery_kwh is not None:
+        return ("state of charge (energy delivered / needed without battery data)",
+                "state of charge")
+    return "energy delivered / needed", "energy delivered / needed"
+
+
 def ev_charging_profiles(run: LoopResult):
+    """EV power (schedule and set-point, kW) and the charge delivered, for a few households."""
     plt = _pyplot()
     hours = _hours(run)
+    share_label, share_axis = ev_charge_label(run)
     chosen = ev_households_to_show(run)
     fig, axes = plt.subplots(len(chosen), 1, figsize=(10, 2.6 * len(chosen)), sharex=True,
                              squeeze=False)
     for ax, j in zip(axes[:, 0], chosen):
         ax.step(hours, run.households["ev_p_sched_kw"][:, j], where="post", ls="--",
-                label="schedule")
-        ax.step(hours, run.households["ev_p_kw"][:, j], where="post", label="set-point")
-        ax.set_ylabel("kW")
+                label="schedule (kW)")
+        ax.step(hours, run.households["ev_p_kw"][:, j], where="post", label="set-point (kW)")
+        ax.set_ylabel("EV power (kW)")
         twin = ax.twinx()
-        twin.plot(hours, run.households["ev_soc"][:, j], color="C2", label="SoC")
+        twin.plot(hours, run.households["ev_soc"][:, j], color="C2", label=share_label)
         twin.set_ylim(0, 1.05)
-        twin.set_ylabel("SoC")
+        twin.set_ylabel(share_axis)
         ax.set_title(f"household {run.scenario.household_ids[j]}", fontsize=9)
-        ax.legend(loc="upper left", fontsize=8)
+        handles, labels = ax.get_legend_handles_labels()
+        twin_handles, twin_labels = twin.get_legend_handles_labels()
+        ax.legend(handles + twin_handles, labels + twin_labels, loc="upper left", fontsize=8)
     axes[-1, 0].set_xlabel(CLOCK_HOUR_LABEL)
     fig.tight_layout()
     return fig
