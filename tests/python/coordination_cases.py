@@ -111,22 +111,11 @@ def quiet(code: str = "1-LV-rural3--2-sw") -> dict:
 
 def apply_setpoints_to_pandapower(code: str, case: dict, households: dict):
     """A copy of the SimBench net whose loads / sgens carry the households' set-points
-    (households keyed by id, set-points in kW / kvar as run_step returns them)."""
-    import pandapower as pp
-    net = copy.deepcopy(simbench_net(code))
-    # The importer folds storage units into the households' p_load_kw: switch them off here too,
-    # or their power counts twice (a 93 kW discharge on rural3 scenario 2).
-    for table in ("load", "sgen", "storage"):
-        net[table]["in_service"] = False
-    for h in case["households"]:
-        sp = households[h["id"]]
-        p_kw = h["p_load_kw"] + sp.get("p_ev_kw", 0.0) + sp.get("p_hp_kw", 0.0)
-        q_kvar = h["q_load_kvar"] - sp.get("q_ev_kvar", 0.0) + sp.get("q_hp_kvar", 0.0)
-        pp.create_load(net, bus=h["node"], p_mw=p_kw / 1000, q_mvar=q_kvar / 1000)
-        if "p_pv_kw" in sp:
-            pp.create_sgen(net, bus=h["node"], p_mw=sp["p_pv_kw"] / 1000,
-                           q_mvar=sp.get("q_pv_kvar", 0.0) / 1000)
-    return net
+    (households keyed by id, set-points in kW / kvar as run_step returns them, unrounded):
+    dercoord.apply_setpoints, which also switches off the storages the importer folded into
+    the base loads."""
+    from dercoord.writeback import apply_setpoints
+    return apply_setpoints(simbench_net(code), case, households, round_kw=None)
 
 
 def hp_q_kvar(p_kw: float, pf: float = 0.95) -> float:

@@ -10,9 +10,11 @@ from dercoord.case import Case
 from dercoord.importers.pandapower import from_pandapower
 from dercoord.power_flow import power_flow, power_flow_batch
 from dercoord.step import run_step
+from dercoord.writeback import apply_setpoints
 
 __all__ = [
     "__version__",
+    "apply_setpoints",
     "Case",
     "Error",
     "InputError",
