@@ -13,9 +13,11 @@ from dercoord.step import run_step
 from dercoord.forecast import ForecastModel
 from dercoord.scenario import DevicePlan, ScenarioParameters
 from dercoord.study import Study, StudyResult, simulate, write
+from dercoord.writeback import apply_setpoints
 
 __all__ = [
     "__version__",
+    "apply_setpoints",
     "Case",
     "Error",
     "InputError",
