@@ -387,6 +387,16 @@ void bind_step_session(py::module_& m) {
     d["loading_max_percent"] = l.loading_max_percent;
     return d;
   }, "The case's default limits (pu, percent).");
+  m.def("heat_pump_defaults", [] {
+    const HeatPump hp;
+    py::dict d;
+    d["pf"] = hp.pf;
+    d["temp_band_degc"] = hp.temp_band_degc;
+    return d;
+  }, "A heat pump's defaults in the case format (power factor, tank band degC).");
+  m.def("tan_of_power_factor", &tan_of_power_factor, py::arg("pf"),
+        "tan(acos(pf)): reactive per active power at power factor pf in (0, 1] (a heat pump's "
+        "q = p tan).");
   bind_enums(m);
   bind_parts(m);
   bind_step_result(m);

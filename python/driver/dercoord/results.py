@@ -30,25 +30,20 @@ def branch_labels(run: LoopResult) -> list[str]:
     return ([f"line {i}" for i in handle.line_ids] + [f"trafo {i}" for i in handle.trafo_ids])
 
 
-#: Set-points within this of zero or of their schedule are the solver's tolerance, not a
-#: decision (an interior point stops a hair inside its bounds): reported as exactly that.
-SETPOINT_TOL_KW = 1e-6
-#: Set-point columns and the schedule each one snaps to.
+#: Set-point columns and the schedule each one snaps to (writeback.snap: the solver's accuracy).
 _SNAP = {"pv_p_kw": "pv_p_available_kw", "ev_p_kw": "ev_p_sched_kw", "hp_p_kw": "hp_p_sched_kw",
          "pv_q_kvar": None, "ev_q_kvar": None}
 
 
 def rounded_setpoints(households: dict) -> dict:
     """The household arrays with set-points snapped to 0 or to their schedule where they lie
-    within SETPOINT_TOL_KW of it (a 2.97e-08 kW EV set-point is 0; 3.67999999 kW is 3.68)."""
+    within SETPOINT_ROUND_KW of it (a 2.97e-08 kW EV set-point is 0; 3.67999999 kW is 3.68)."""
+    from dercoord.writeback import snap
+
     out = dict(households)
     for column, schedule in _SNAP.items():
-        values = np.asarray(households[column], dtype=float)
-        values = np.where(np.abs(values) <= SETPOINT_TOL_KW, 0.0, values)
-        if schedule is not None:
-            target = np.asarray(households[schedule], dtype=float)
-            values = np.where(np.abs(values - target) <= SETPOINT_TOL_KW, target, values)
-        out[column] = values
+        out[column] = snap(households[column],
+                           0.0 if schedule is None else np.asarray(households[schedule], float))
     return out
 
 

@@ -7,11 +7,13 @@ net shows the controlled state of the step (the voltages of ``step["vm_pu_after"
 from __future__ import annotations
 
 import copy
-import math
 
+import numpy as np
+
+from dercoord import _core
 from dercoord.errors import InputError
 
-__all__ = ["apply_setpoints", "round_setpoints", "SETPOINT_ROUND_KW"]
+__all__ = ["apply_setpoints", "round_setpoints", "snap", "SETPOINT_ROUND_KW"]
 
 #: The solver's accuracy (kW or kvar, 1 mW): a set-point this close to zero or to its schedule
 #: is that value.
@@ -35,17 +37,18 @@ def _schedule(household: dict, key: str) -> float:
     record = household.get(device) or {}
     if field is not None:
         return float(record.get(field, 0.0))
-    # The heat pump's reactive power follows its power factor (docs/case_format.md).
-    pf = float(record.get("pf", 0.95))
-    return float(record.get("p_set_kw", 0.0)) * math.sqrt(max(0.0, 1.0 - pf * pf)) / pf
+    # The heat pump's reactive power follows its power factor (the core's arithmetic).
+    pf = float(record.get("pf", _core.heat_pump_defaults()["pf"]))
+    return float(record.get("p_set_kw", 0.0)) * _core.tan_of_power_factor(pf)
 
 
-def _snap(value: float, schedule: float, round_kw: float) -> float:
-    if abs(value) <= round_kw:
-        return 0.0
-    if abs(value - schedule) <= round_kw:
-        return schedule
-    return value
+def snap(value, schedule, round_kw: float = SETPOINT_ROUND_KW):
+    """``value`` (a number or an array) with entries within ``round_kw`` of zero set to 0 and
+    those within ``round_kw`` of ``schedule`` set to the schedule: the solver's accuracy."""
+    value = np.asarray(value, dtype=float)
+    value = np.where(np.abs(value) <= round_kw, 0.0, value)
+    out = np.where(np.abs(value - schedule) <= round_kw, schedule, value)
+    return float(out) if out.ndim == 0 else out
 
 
 def round_setpoints(case, households: dict, round_kw: float | None = SETPOINT_ROUND_KW
@@ -64,7 +67,7 @@ def round_setpoints(case, households: dict, round_kw: float | None = SETPOINT_RO
     out = {}
     for key, setpoints in households.items():
         household = by_id.get(int(key), {})
-        out[key] = {name: (_snap(float(value), _schedule(household, name), tol)
+        out[key] = {name: (snap(float(value), _schedule(household, name), tol)
                            if name in _SCHEDULE_OF and tol > 0.0 else value)
                     for name, value in setpoints.items()}
     return out
