@@ -289,9 +289,12 @@ def build_scenario(grid: str = DEFAULT_GRID, params: ScenarioParameters | None =
     pv_names, hp_names = _household_profile_names(shapes_of)
     pv_chosen, pv_shape = _pick_columns(shapes_of.profiles["renewables"], pv_names, len(loads), rng)
     hp_chosen, hp_shape = _pick_columns(shapes_of.profiles["load"], hp_names, len(loads), rng)
-    if profiles is not None:
-        pv_shape, hp_shape = _shape_on(time_index, pv_shape), _shape_on(time_index, hp_shape)
+    # Heat pumps are sized and their schedules scaled on the shape's whole year, then the
+    # schedules are taken at the study's times.
     sizes = _device_sizes(devices, params, loads, scale_hp_shape_kw(hp_shape, params))
+    if profiles is not None:
+        pv_shape = _shape_on(time_index, pv_shape)
+        sizes["hp_profile_kw"] = _shape_on(time_index, sizes["hp_profile_kw"])
     _add_devices(data, params, sizes, pv_chosen, hp_chosen)
     case = Case.from_dict(data)
     return Scenario(
