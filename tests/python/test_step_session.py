@@ -89,5 +89,5 @@ def test_session_inputs_of_the_wrong_length_name_the_array(controlled):
 
 def test_tolerances_and_cost_defaults_come_from_the_core():
     from dercoord import cost_terms, kpis
-    assert kpis.VOLTAGE_TOL_PU == _core.coordination_option_defaults()["recheck_tol_vm_pu"] == 1e-6
-    assert cost_terms.C_LOSS_EUR_PER_MWH == _core.cost_defaults()["c_loss"] == 32.0
+    assert kpis.VOLTAGE_TOL_PU == _core.defaults()["coordination"]["recheck_tol_vm_pu"] == 1e-6
+    assert cost_terms.C_LOSS_EUR_PER_MWH == _core.defaults()["costs"]["c_loss"] == 32.0

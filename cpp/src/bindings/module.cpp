@@ -7,6 +7,7 @@
 #include <tuple>
 
 #include "case_handle.hpp"
+#include "step_convert.hpp"
 #include "dercoord/case_io.hpp"
 #include "dercoord/errors.hpp"
 #include "dercoord/limits.hpp"
@@ -247,14 +248,8 @@ void bind_case_handle(py::module_& m) {
            py::arg("verify") = py::none(),
            "Solve steps x nodes injections (kW, kvar) in one call, each step warm-started "
            "from the previous one; method / verify as for power_flow.")
-      .def_property_readonly("limits", [](const CaseHandle& s) {
-        const Limits& l = s.case_.limits;
-        py::dict d;
-        d["v_min_pu"] = l.v_min_pu;
-        d["v_max_pu"] = l.v_max_pu;
-        d["loading_max_percent"] = l.loading_max_percent;
-        return d;
-      });
+      .def_property_readonly("limits",
+                             [](const CaseHandle& s) { return bindings::limits_dict(s.case_.limits); });
 }
 
 using ProblemTuple = std::tuple<std::string, std::string, std::string>;

@@ -379,21 +379,6 @@ void bind_session(py::module_& m) {
 }  // namespace
 
 void bind_step_session(py::module_& m) {
-  m.def("limit_defaults", [] {
-    const Limits l;
-    py::dict d;
-    d["v_min_pu"] = l.v_min_pu;
-    d["v_max_pu"] = l.v_max_pu;
-    d["loading_max_percent"] = l.loading_max_percent;
-    return d;
-  }, "The case's default limits (pu, percent).");
-  m.def("heat_pump_defaults", [] {
-    const HeatPump hp;
-    py::dict d;
-    d["pf"] = hp.pf;
-    d["temp_band_degc"] = hp.temp_band_degc;
-    return d;
-  }, "A heat pump's defaults in the case format (power factor, tank band degC).");
   m.def("tan_of_power_factor", &tan_of_power_factor, py::arg("pf"),
         "tan(acos(pf)): reactive per active power at power factor pf in (0, 1] (a heat pump's "
         "q = p tan).");

@@ -66,9 +66,11 @@ py::dict step_dict(const CaseHandle& h, const StepResult& r) {
 }  // namespace
 
 void bind_step_session(py::module_& m);  // session_bindings.cpp
+void bind_defaults(py::module_& m);      // defaults_bindings.cpp
 
 void bind_step(py::module_& m) {
   bind_step_session(m);
+  bind_defaults(m);
   m.def(
       "run_step",
       [](const CaseHandle& h, py::kwargs kwargs) {
@@ -99,40 +101,6 @@ void bind_step(py::module_& m) {
       "and solver_point (None unless the SOCP was solved). warm_start=<an earlier step's "
       "result or its solver_point> starts the solve there (result key \"warm_start\" says "
       "whether it was used).");
-  m.def("coordination_option_defaults", [] {
-    const CoordinationOptions o;
-    py::dict d;
-    d["tol"] = o.tol;
-    d["max_iter"] = o.max_iter;
-    d["max_cpu_time_s"] = o.max_cpu_time_s;
-    d["max_recheck_rounds"] = o.max_recheck_rounds;
-    d["slack_penalty"] = o.slack_penalty;
-    d["recheck_tol_vm_pu"] = o.recheck_tol_vm_pu;
-    d["recheck_tol_loading_percent"] = o.recheck_tol_loading_percent;
-    d["tighten_margin_vm_pu"] = o.tighten_margin_vm_pu;
-    d["tighten_margin_loading_percent"] = o.tighten_margin_loading_percent;
-    d["unmet_slack_tol"] = o.unmet_slack_tol;
-    d["gap_tol_relative"] = o.gap_tol_relative;
-    d["gap_loss_cost_factor"] = o.gap_loss_cost_factor;
-    d["print_level"] = o.print_level;
-    d["linear_solver"] = o.linear_solver;
-    d["warm_start_bound_push"] = o.warm_start_bound_push;
-    return d;
-  }, "The coordination options' defaults (the case's `coordination` object overrides them).");
-  m.def("cost_defaults", [] {
-    const CostParams c;
-    const StepInfo step;
-    py::dict d;
-    d["c_loss"] = c.c_loss;
-    d["c_pv"] = c.c_pv;
-    d["c0_ev"] = c.c0_ev;
-    d["c_hp_min"] = c.c_hp_min;
-    d["c_hp_slope"] = c.c_hp_slope;
-    d["t_max"] = step.t_max;
-    d["hp_temp_band_degc"] = HeatPump{}.temp_band_degc;
-    return d;
-  }, "The case's cost defaults (EUR/MWh), the default control period t_max (steps) and tank "
-     "band (degC).");
   m.def("cost_ev", &ev_curtailment_cost_eur_per_mwh, py::arg("soc"), py::arg("t"),
         py::arg("t_max") = StepInfo{}.t_max, py::arg("c0") = CostParams{}.c0_ev,
         "EV curtailment cost c0 (1 - SoC) / (T_max - t + 1) (EUR/MWh); SoC clipped to [0, 1], "

@@ -9,6 +9,7 @@
 #include <pybind11/pybind11.h>
 
 #include "dercoord/ipopt_socp.hpp"
+#include "dercoord/limits.hpp"
 #include "dercoord/types.hpp"
 
 namespace dercoord::bindings {
@@ -20,6 +21,9 @@ nlohmann::json options_json(const nlohmann::json& from_case, const pybind11::dic
 pybind11::array_t<double> array_of(const VectorXd& v);
 pybind11::array_t<double> array_of(const std::vector<double>& v);
 pybind11::array_t<std::uint64_t> array_of(const std::vector<std::uint64_t>& v);
+
+/// Limits as the dict Python reads (v_min_pu, v_max_pu, loading_max_percent).
+pybind11::dict limits_dict(const Limits& limits);
 
 /// A solver point as a dict of numpy arrays (None when it is empty).
 pybind11::object solver_point_dict(const PrimalDualPoint& p);

@@ -7,7 +7,8 @@ from __future__ import annotations
 
 from dercoord import _core
 
-_DEFAULTS = _core.cost_defaults()
+_DEFAULTS = {**_core.defaults()["costs"], "t_max": _core.defaults()["step"]["t_max"],
+             "hp_temp_band_degc": _core.defaults()["heat_pump"]["temp_band_degc"]}
 #: The case's defaults (EUR/MWh), read from the core.
 C_LOSS_EUR_PER_MWH = _DEFAULTS["c_loss"]
 C_PV_EUR_PER_MWH = _DEFAULTS["c_pv"]

@@ -14,7 +14,7 @@ from dercoord.scan import non_slack
 
 #: Violations below the core's re-check tolerances are the solver's tolerance, not a grid
 #: problem (the same rule as the step's after-state).
-_TOLERANCES = _core.coordination_option_defaults()
+_TOLERANCES = _core.defaults()["coordination"]
 VOLTAGE_TOL_PU = _TOLERANCES["recheck_tol_vm_pu"]
 LOADING_TOL_PERCENT = _TOLERANCES["recheck_tol_loading_percent"]
 

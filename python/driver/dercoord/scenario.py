@@ -270,7 +270,7 @@ def build_scenario(grid: str = DEFAULT_GRID, params: ScenarioParameters | None =
     source = load_simbench(grid, cache_dir=cache_dir) if net is None else net
     net = household_net(source)
     data = from_pandapower(net, name=grid)
-    data["limits"] = dict(limits or _core.limit_defaults())
+    data["limits"] = dict(limits or _core.defaults()["limits"])
     if costs:
         data["costs"] = dict(costs)
     loads = [h["id"] for h in data["households"]]

@@ -37,9 +37,9 @@ class Key:
 N = "number"
 #: Defaults come from where they live: the scenario's parameters and the core's options.
 _P = ScenarioParameters()
-_COSTS = _core.cost_defaults()
-_OPTIONS = _core.coordination_option_defaults()
-_LIMITS = _core.limit_defaults()
+_DEFAULTS = _core.defaults()
+_COSTS, _OPTIONS, _LIMITS = (_DEFAULTS["costs"], _DEFAULTS["coordination"],
+                             _DEFAULTS["limits"])
 SPEC: dict[str, dict[str, Key]] = {
     "": {
         "name": Key("string", "", "-", "the study's name (default: the grid's)"),

@@ -38,7 +38,7 @@ def _schedule(household: dict, key: str) -> float:
     if field is not None:
         return float(record.get(field, 0.0))
     # The heat pump's reactive power follows its power factor (the core's arithmetic).
-    pf = float(record.get("pf", _core.heat_pump_defaults()["pf"]))
+    pf = float(record.get("pf", _core.defaults()["heat_pump"]["pf"]))
     return float(record.get("p_set_kw", 0.0)) * _core.tan_of_power_factor(pf)
 
 
