@@ -35,12 +35,25 @@ class EvFleet:
         if self.delivered_kwh is None:
             self.delivered_kwh = np.zeros_like(self.sessions.need_kwh, dtype=float)
         self._households = np.arange(self.sessions.need_kwh.shape[1])
+        self._rows_cache: tuple = (None, None)
 
     def rows_at(self, k: int) -> np.ndarray:
         """(H,) each household's session row at step ``k``: the first one not yet departed
         (the one plugged in, or the next to come; the last row once all have left)."""
-        departed = (self.sessions.departure_step <= k).sum(axis=0)
-        return np.minimum(departed, self.sessions.need_kwh.shape[0] - 1)
+        if self._rows_cache[0] != k:
+            # Rows are in time order per household: count the sessions gone by step k, near the
+            # previous answer (a window walks forward, so this is O(H) per step, not O(rows H)).
+            departure = self.sessions.departure_step
+            rows = self._rows_cache[1] if self._rows_cache[0] is not None and \
+                self._rows_cache[0] < k else np.zeros(departure.shape[1], dtype=np.int64)
+            last = departure.shape[0] - 1
+            while True:
+                gone = (rows < last) & (departure[rows, self._households] <= k)
+                if not gone.any():
+                    break
+                rows = rows + gone
+            self._rows_cache = (k, rows)
+        return self._rows_cache[1]
 
     def _at(self, values: np.ndarray, k: int) -> np.ndarray:
         return values[self.rows_at(k), self._households]
