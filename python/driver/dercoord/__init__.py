@@ -9,7 +9,7 @@ from dercoord.errors import Error, InputError, TopologyError
 from dercoord.case import Case
 from dercoord.importers.pandapower import from_pandapower
 from dercoord.power_flow import power_flow, power_flow_batch
-from dercoord.step import run_step
+from dercoord.step import PowerFlowStatus, SolveStatus, StepSession, run_step
 from dercoord.forecast import ForecastModel
 from dercoord.scenario import DevicePlan, ScenarioParameters
 from dercoord.study import Study, StudyResult, simulate, write
@@ -26,6 +26,9 @@ __all__ = [
     "power_flow",
     "power_flow_batch",
     "run_step",
+    "PowerFlowStatus",
+    "SolveStatus",
+    "StepSession",
     "DevicePlan",
     "ForecastModel",
     "ScenarioParameters",

@@ -12,7 +12,19 @@ import os
 
 from dercoord.case import Case
 
-__all__ = ["run_step"]
+__all__ = ["run_step", "StepSession", "SolveStatus", "PowerFlowStatus"]
+
+
+def _bound(name: str):
+    from dercoord import _core
+
+    return getattr(_core, name)
+
+
+#: A case bound once and stepped with per-household arrays (see the module's doc and README).
+StepSession = _bound("StepSession")
+SolveStatus = _bound("SolveStatus")
+PowerFlowStatus = _bound("PowerFlowStatus")
 
 
 def run_step(case, warm_start=None, **options) -> dict:
