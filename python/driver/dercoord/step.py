@@ -15,16 +15,8 @@ from dercoord.case import Case
 __all__ = ["run_step", "StepSession", "SolveStatus", "PowerFlowStatus"]
 
 
-def _bound(name: str):
-    from dercoord import _core
-
-    return getattr(_core, name)
-
-
-#: A case bound once and stepped with per-household arrays (see the module's doc and README).
-StepSession = _bound("StepSession")
-SolveStatus = _bound("SolveStatus")
-PowerFlowStatus = _bound("PowerFlowStatus")
+#: StepSession: a case bound once and stepped with per-household arrays (README, "Python").
+from dercoord._core import PowerFlowStatus, SolveStatus, StepSession  # noqa: E402
 
 
 def run_step(case, warm_start=None, **options) -> dict:
