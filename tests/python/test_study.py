@@ -258,6 +258,23 @@ def test_write_replaces_an_existing_folder_whole(rural1_study, tmp_path):
     assert not list(tmp_path.glob(".out.*"))  # no temporary folder left
 
 
+def test_an_interrupted_write_leaves_the_folder_as_it_was(tmp_path):
+    from dercoord.results import write_folder
+
+    out = tmp_path / "out"
+    write_folder(out, lambda folder: [(folder / "summary.json").write_text("old") and
+                                      folder / "summary.json"])
+
+    def interrupted(folder):
+        (folder / "summary.json").write_text("new, half")
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        write_folder(out, interrupted)
+    assert (out / "summary.json").read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # nothing half-written beside
+
+
 # ------------------------------------------------------------------------- the examples
 
 

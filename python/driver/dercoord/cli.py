@@ -57,7 +57,9 @@ def _scan(args: argparse.Namespace) -> int:
         print(f"    {day.date()}  violating steps {int(row.violating_steps):3d}  "
               f"min {row.min_vm_pu:.4f} pu  max loading {row.max_loading_percent:.1f} %")
     print(f"  worst winter day (Dec-Feb): {scan.worst_day((12, 1, 2)).date()}")
-    for path in write_scan(scan, out):
+    from dercoord.results import write_folder
+
+    for path in write_folder(out, lambda folder: write_scan(scan, folder)):
         print(f"  wrote {path}")
     return 0
 

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from dercoord.errors import input_error
 from dercoord.kpis import kpi_table, window_kpis
 from dercoord.loop import LoopResult
 
@@ -134,6 +135,39 @@ def _write_run(run: LoopResult, label: str, out_dir: Path, parquet: bool) -> lis
             table.to_parquet(path, index=with_index)
             written.append(path)
     return written
+
+
+def write_folder(out_dir, fill) -> list[Path]:
+    """Run ``fill(folder) -> paths`` on a temporary folder beside ``out_dir`` and move it into
+    place at the end: the outputs appear all together or not at all. An existing ``out_dir``
+    is replaced whole (moved aside, then deleted); on any failure or interruption the
+    temporary folder is removed and ``out_dir`` is left as it was. Returns the final paths."""
+    import os
+    import shutil
+
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise input_error("output.folder", f"{out_dir} exists and is not a folder")
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    temporary = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
+    shutil.rmtree(temporary, ignore_errors=True)
+    try:
+        temporary.mkdir()
+        written = fill(temporary)
+        old = out_dir.parent / f".{out_dir.name}.old-{os.getpid()}"
+        if out_dir.exists():
+            out_dir.rename(old)
+        try:
+            temporary.rename(out_dir)
+        except BaseException:
+            if old.exists():
+                old.rename(out_dir)
+            raise
+        shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(temporary, ignore_errors=True)
+        raise
+    return [out_dir / Path(p).relative_to(temporary) for p in written]
 
 
 def format_kpi_table(uncontrolled: LoopResult, controlled: LoopResult) -> str:

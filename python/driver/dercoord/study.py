@@ -22,8 +22,6 @@ import dataclasses
 import datetime
 import hashlib
 import logging
-import os
-import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -284,36 +282,17 @@ def simulate(study: Study | None = None, *, progress: bool = True,
 def write(result: StudyResult, out_dir, *, figures: bool = True, parquet: bool = True
           ) -> list[Path]:
     """Write the result folder (docs/scenario.md, "Outputs"): CSV and Parquet tables,
-    ``summary.json``, figures. All or nothing: the files are written into a temporary folder
-    beside ``out_dir`` and moved into place at the end; an existing ``out_dir`` is replaced
-    whole (never mixed with an older run), and an interrupted write leaves it as it was."""
-    out_dir = Path(out_dir)
-    _check_out_dir(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    temporary = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
-    shutil.rmtree(temporary, ignore_errors=True)
-    try:
-        written = _write_into(result, temporary, figures, parquet)
-        _replace_folder(temporary, out_dir)
-    except BaseException:
-        shutil.rmtree(temporary, ignore_errors=True)
-        raise
-    return [out_dir / p.relative_to(temporary) for p in written]
+    ``summary.json``, figures; all together or not at all (results.write_folder): an existing
+    ``out_dir`` is replaced whole, never mixed with an older run, and an interrupted write
+    leaves it as it was."""
+    from dercoord.results import write_folder
 
-
-def _check_out_dir(out_dir: Path) -> None:
-    if out_dir.exists() and not out_dir.is_dir():
-        raise input_error("output.folder", f"{out_dir} exists and is not a folder")
-    parent = out_dir.parent if str(out_dir.parent) else Path(".")
-    existing = next((p for p in [parent, *parent.parents] if p.exists()), Path("."))
-    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
-        raise input_error("output.folder", f"cannot write into {existing}")
+    return write_folder(out_dir, lambda folder: _write_into(result, folder, figures, parquet))
 
 
 def _write_into(result: StudyResult, folder: Path, figures: bool, parquet: bool) -> list[Path]:
     from dercoord.results import write_results
 
-    folder.mkdir(parents=True)
     written = write_results(result.uncontrolled, result.controlled, folder,
                             extra=result.summary_extra(), parquet=parquet)
     if figures:
@@ -321,14 +300,6 @@ def _write_into(result: StudyResult, folder: Path, figures: bool, parquet: bool)
 
         written += write_figures(result.uncontrolled, result.controlled, folder / "figures")
     return written
-
-
-def _replace_folder(new: Path, target: Path) -> None:
-    old = target.parent / f".{target.name}.old-{os.getpid()}"
-    if target.exists():
-        target.rename(old)
-    new.rename(target)
-    shutil.rmtree(old, ignore_errors=True)
 
 
 def file_sha256(path) -> str:
