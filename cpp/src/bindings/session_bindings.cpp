@@ -12,6 +12,7 @@
 
 #include "case_handle.hpp"
 #include "dercoord/errors.hpp"
+#include "dercoord/result_json.hpp"
 #include "dercoord/step_io.hpp"
 #include "dercoord/step_session.hpp"
 #include "step_convert.hpp"
@@ -32,15 +33,10 @@ struct PyLimitBreach {
   double excess = 0.0;
 };
 
-std::string element_label(const Network& net, ViolationKind kind, Index element) {
-  if (kind != ViolationKind::Overloading) return "node";
-  return element < net.n_lines() ? "line" : "transformer";
-}
-
 std::vector<PyLimitBreach> breaches(const Network& net, const std::vector<Violation>& vs) {
   std::vector<PyLimitBreach> out;
   for (const Violation& v : vs)
-    out.push_back({to_string(v.kind), element_label(net, v.kind, v.element), v.id, v.value,
+    out.push_back({to_string(v.kind), element_kind(net, v.kind, v.element), v.id, v.value,
                    v.limit, v.excess()});
   return out;
 }
@@ -48,7 +44,7 @@ std::vector<PyLimitBreach> breaches(const Network& net, const std::vector<Violat
 std::vector<PyLimitBreach> breaches(const Network& net, const std::vector<UnmetLimit>& us) {
   std::vector<PyLimitBreach> out;
   for (const UnmetLimit& u : us)
-    out.push_back({to_string(u.kind), element_label(net, u.kind, u.element), u.id, u.value,
+    out.push_back({to_string(u.kind), element_kind(net, u.kind, u.element), u.id, u.value,
                    u.limit, u.excess()});
   return out;
 }
