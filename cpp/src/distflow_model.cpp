@@ -64,16 +64,19 @@ void add_terminal_current_terms(QcqpBuilder& sb, const SocpStructure& s, Index b
 void add_inverter_rows(QcqpBuilder& sb, Index p, Index q, double s_kva, double pf_min,
                        Index& row_disc, Index& row_hi, Index& row_lo) {
   const double s_pu = s_kva / kW_per_pu;
-  const double tan_max = std::sqrt(1.0 - pf_min * pf_min) / pf_min;
+  const double tan_max = wedge_tan(pf_min);
   row_disc = sb.row();  // (p^2 + q^2) / S^2 <= 1
   sb.product(row_disc, p, p, 1.0 / (s_pu * s_pu));
   sb.product(row_disc, q, q, 1.0 / (s_pu * s_pu));
-  row_hi = sb.row();  // (q - p tan) / S <= 0
-  sb.linear(row_hi, q, 1.0 / s_pu);
-  sb.linear(row_hi, p, -tan_max / s_pu);
-  row_lo = sb.row();  // (-q - p tan) / S <= 0
-  sb.linear(row_lo, q, -1.0 / s_pu);
-  sb.linear(row_lo, p, -tan_max / s_pu);
+  // (+-q - p tan) / (S max(1, tan)) <= 0: divided by the larger coefficient as well, so that a
+  // steep wedge (pf_min near 0) keeps coefficients of order 1 / S; unchanged for pf_min >= 0.71.
+  const double w = 1.0 / (s_pu * std::max(1.0, tan_max));
+  row_hi = sb.row();
+  sb.linear(row_hi, q, w);
+  sb.linear(row_hi, p, -tan_max * w);
+  row_lo = sb.row();
+  sb.linear(row_lo, q, -w);
+  sb.linear(row_lo, p, -tan_max * w);
 }
 
 void add_household_variables(QcqpBuilder& sb, const Household& h, HouseholdVariables& hv) {
@@ -134,6 +137,14 @@ void add_household_balance_terms(QcqpBuilder& sb, const HouseholdVariables& hv, 
 }
 
 }  // namespace
+
+double wedge_tan(double pf_min) noexcept {
+  return std::min(std::sqrt(1.0 - pf_min * pf_min) / pf_min, kMaxWedgeTan);
+}
+
+double cost_scale_eur_per_mwh(const std::vector<HouseholdCosts>& costs, const CostParams& params) {
+  return std::max(largest_cost_eur_per_mwh(costs, params), kMinCostScaleEurPerMwh);
+}
 
 bool ev_in_model(const Household& h) noexcept {
   return h.ev && h.ev->p_sched_kw > kMinDeviceHeadroomKw;
@@ -324,12 +335,14 @@ void set_bounds(std::vector<double>& lo, std::vector<double>& hi, Index k, doubl
 }
 
 /// Bounds of an inverter (EV charger or PV) whose active power may range over [0, p_max_pu].
-/// Without headroom (p_max = 0) the wedge |q| <= p tan phi pins q to 0: fix it and drop the
-/// wedges, which would otherwise leave Ipopt an empty interior.
+/// Without headroom (p_max = 0) or at unity power factor (tan phi = 0) the wedge
+/// |q| <= p tan phi pins q to 0: fix it and drop the wedges, which would otherwise leave Ipopt
+/// an empty interior (two rows q <= 0, -q <= 0; with them a unity-power-factor EV next to one
+/// with pf_min 0.01 ended only "acceptable" after 33-43 iterations).
 void set_inverter_bounds(SocpStepData& d, Index p, Index q, Index row_hi, Index row_lo,
-                         double p_max_pu, double s_pu) {
+                         double p_max_pu, double s_pu, double tan_max) {
   set_bounds(d.x_lo, d.x_hi, p, 0.0, p_max_pu);
-  if (p_max_pu > 0.0) {
+  if (p_max_pu > 0.0 && tan_max > 0.0) {
     set_bounds(d.x_lo, d.x_hi, q, -s_pu, s_pu);
   } else {
     set_bounds(d.x_lo, d.x_hi, q, 0.0, 0.0);
@@ -341,8 +354,9 @@ void set_inverter_bounds(SocpStepData& d, Index p, Index q, Index row_hi, Index 
 /// An EV charger or PV whose schedule / forecast is p_max_pu: its bounds, the cost of what it
 /// is curtailed by, cost (p_max - p), and the start at its schedule.
 void fill_inverter_step_data(SocpStepData& d, Index p, Index q, Index row_hi, Index row_lo,
-                             double p_max_pu, double s_kva, double cost_eur_per_mwh) {
-  set_inverter_bounds(d, p, q, row_hi, row_lo, p_max_pu, s_kva / kW_per_pu);
+                             double p_max_pu, double s_kva, double pf_min,
+                             double cost_eur_per_mwh) {
+  set_inverter_bounds(d, p, q, row_hi, row_lo, p_max_pu, s_kva / kW_per_pu, wedge_tan(pf_min));
   d.objective_coef[p] = -cost_eur_per_mwh;
   d.objective_constant += cost_eur_per_mwh * p_max_pu;
   d.x_start[p] = p_max_pu;
@@ -352,11 +366,13 @@ void fill_household_step_data(SocpStepData& d, const Household& h, const Househo
                               const HouseholdCosts& c) {
   if (hv.p_ev >= 0) {
     fill_inverter_step_data(d, hv.p_ev, hv.q_ev, hv.row_ev_wedge_hi, hv.row_ev_wedge_lo,
-                            h.ev->p_sched_kw / kW_per_pu, h.ev->s_kva, c.ev_eur_per_mwh);
+                            h.ev->p_sched_kw / kW_per_pu, h.ev->s_kva, h.ev->pf_min,
+                            c.ev_eur_per_mwh);
   }
   if (hv.p_pv >= 0) {
     fill_inverter_step_data(d, hv.p_pv, hv.q_pv, hv.row_pv_wedge_hi, hv.row_pv_wedge_lo,
-                            h.pv->p_fore_kw / kW_per_pu, h.pv->s_kva, c.pv_eur_per_mwh);
+                            h.pv->p_fore_kw / kW_per_pu, h.pv->s_kva, h.pv->pf_min,
+                            c.pv_eur_per_mwh);
   }
   if (h.hp) {
     const double p_max = h.hp->p_max_kw / kW_per_pu;
@@ -501,8 +517,8 @@ SocpStepData build_socp_step_data(const SocpStructure& s, const Network& net, co
     set_bounds(d.g_lo, d.g_hi, s.row_balance_p[j], -n.p_load[j], -n.p_load[j]);
     set_bounds(d.g_lo, d.g_hi, s.row_balance_q[j], -n.q_load[j], -n.q_load[j]);
   }
-  const double c_max = largest_cost_eur_per_mwh(costs, c.costs);
-  const double penalty = slack_penalty * c_max;
+  const double c_max = cost_scale_eur_per_mwh(costs, c.costs);
+  const double penalty = std::min(slack_penalty * c_max, kMaxPenaltyEurPerMwh);
   fill_branches(d, s, net.n_branches(), limits, penalty, loss_cost_eur_per_mwh);
   const double v_slack = c.network.slack.vm_pu * c.network.slack.vm_pu;
   fill_nodes(d, s, net.n_nodes(), limits, penalty, v_slack);

@@ -197,7 +197,7 @@ DistFlowModel::DistFlowModel(const Network& net, const Case& c, const SocpStruct
       costs_(household_costs(c.households, c.costs, c.step)),
       lim_(effective_limits_from(net, c.limits)),
       loss_cost_(net.n_branches(), c.costs.c_loss),
-      raised_loss_cost_(opt.gap_loss_cost_factor * largest_cost_eur_per_mwh(costs_, c.costs)) {}
+      raised_loss_cost_(opt.gap_loss_cost_factor * cost_scale_eur_per_mwh(costs_, c.costs)) {}
 
 QcqpStepData DistFlowModel::step_data() const {
   return build_socp_step_data(s_, net_, c_, costs_, lim_, opt_.slack_penalty, loss_cost_);

@@ -1,12 +1,26 @@
 #include "dercoord/model_keys.hpp"
 
+#include <string>
+
 #include "dercoord/distflow_model.hpp"
+#include "dercoord/errors.hpp"
 
 namespace dercoord {
 
 std::uint64_t socp_element_key(SocpElement kind, std::int64_t owner) noexcept {
   constexpr std::uint64_t kOwnerMask = (std::uint64_t{1} << 56) - 1;
   return (static_cast<std::uint64_t>(kind) << 56) | (static_cast<std::uint64_t>(owner) & kOwnerMask);
+}
+
+std::uint64_t household_key_owner(std::size_t position, Id id) {
+  if (position >= kMaxKeyedHouseholds) {
+    throw InputError("households", "more than " + std::to_string(kMaxKeyedHouseholds) +
+                     " households cannot be keyed for warm starts");
+  }
+  Fingerprint f;
+  f.mix(id);
+  constexpr std::uint64_t kIdMask = (std::uint64_t{1} << kHouseholdIdBits) - 1;
+  return (static_cast<std::uint64_t>(position) << kHouseholdIdBits) | (f.value() & kIdMask);
 }
 
 std::uint64_t layout_hash_of(const SocpStructure& s) {
@@ -108,7 +122,8 @@ void assign_element_keys(SocpStructure& s, const std::vector<Household>& househo
   KeyWriter w(s);
   for (std::size_t h = 0; h < households.size(); ++h) {
     for (const HouseholdIndex& e : kHouseholdIndices) {
-      w.key(s.households[h].*e.member, e.variable, e.kind, households[h].id);
+      w.key(s.households[h].*e.member, e.variable, e.kind,
+            static_cast<std::int64_t>(household_key_owner(h, households[h].id)));
     }
   }
   for (const ElementIndex& e : kBranchIndices) w.keys_of(s.*e.member, e.variable, e.kind);

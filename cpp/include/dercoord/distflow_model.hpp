@@ -118,6 +118,26 @@ SocpStructure build_socp_structure(const Network& net, const std::vector<Househo
 /// a DSO would send.
 inline constexpr double kMinDeviceHeadroomKw = 1e-6;
 
+/// Largest tan(phi_max) a wedge row is written with. The wedge |q| <= p tan phi_max differs
+/// from |q| <= p kMaxWedgeTan only where p < |q| / kMaxWedgeTan <= S / 1e4 (under 1.1 W for an
+/// 11 kVA charger), a corner an optimum reaches only when the device is curtailed to almost
+/// nothing; without the clamp a valid pf_min of 1e-300 puts 1e300 into the Jacobian and sinks
+/// the whole step (restoration failure), pf_min 1e-8 on every EV made Ipopt stop as infeasible.
+inline constexpr double kMaxWedgeTan = 1e4;
+/// tan(phi_max) of an inverter's wedge rows: sqrt(1 - pf_min^2) / pf_min, at most kMaxWedgeTan.
+double wedge_tan(double pf_min) noexcept;
+
+/// Floor of the cost scale (EUR/MWh). The case format allows every cost to be 0; the objective
+/// scale (1 / the largest device cost) and the soft-limit penalty (slack_penalty x that cost)
+/// were then infinite and zero, and Ipopt stopped "infeasible" on a feasible soft-limit
+/// problem. Any realistic tariff is many orders above the floor, where it changes nothing.
+inline constexpr double kMinCostScaleEurPerMwh = 1e-6;
+/// Cap of the soft-limit penalty: finite even when slack_penalty x the largest cost overflows.
+inline constexpr double kMaxPenaltyEurPerMwh = 1e300;
+/// The cost the objective is scaled by and the penalty is relative to: the largest device or
+/// loss cost, at least kMinCostScaleEurPerMwh.
+double cost_scale_eur_per_mwh(const std::vector<HouseholdCosts>& costs, const CostParams& params);
+
 /// Whether a device has variables in the model: an EV charging (p_sched > 1 mW), a PV
 /// producing (p_fore > 1 mW). Without headroom the device is fixed at p = q = 0 and left out.
 bool ev_in_model(const Household& h) noexcept;

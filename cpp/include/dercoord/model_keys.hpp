@@ -37,7 +37,7 @@ class Fingerprint {
 /// Kinds of model elements, for socp_element_key. Values are stored in solver points:
 /// append only.
 enum class SocpElement : std::uint8_t {
-  Pev = 1, Qev, Ppv, Qpv, HpUp, HpDn,            // household variables (owner: household id)
+  Pev = 1, Qev, Ppv, Qpv, HpUp, HpDn,            // household variables (household_key_owner)
   P, Q, L, SlackLoading,                         // branch variables (owner: branch position)
   V, SlackVlo, SlackVhi,                         // node variables (owner: internal node)
   BalanceP, BalanceQ, VBand,                     // node rows
@@ -46,6 +46,19 @@ enum class SocpElement : std::uint8_t {
 };
 /// (kind, owner) as one integer: kind in the top byte, the owner's low 56 bits below.
 std::uint64_t socp_element_key(SocpElement kind, std::int64_t owner) noexcept;
+
+/// Owner of a household's elements: its position in the case (top 28 of the 56 owner bits) and
+/// 28 bits of a hash of its id. Positions make the keys of one model collision-free whatever
+/// the ids (the owner used to be the id's low 56 bits, so ids 2^56 apart shared every key and
+/// one household's point was carried over to the other); the id hash keeps a point from being
+/// carried to another household that took the position (a household set that changed between
+/// steps: its elements then start cold, which costs iterations, never the optimum). Points
+/// written with id-based keys still fit element by element on their branch and node elements;
+/// their household elements start cold.
+inline constexpr int kHouseholdIdBits = 28;
+inline constexpr std::size_t kMaxKeyedHouseholds = std::size_t{1} << 28;
+/// Throws InputError beyond kMaxKeyedHouseholds households.
+std::uint64_t household_key_owner(std::size_t position, Id id);
 
 /// The layout of a DistFlow structure: sizes, every household's variable indices, both
 /// sparsity patterns.
