@@ -216,7 +216,7 @@ CoordinationResult coordinate_rounds(CoordinationModel& model, const Network& ne
 CoordinationResult coordinate(const Network& net, const Case& c, const CoordinationOptions& opt,
                               const PrimalDualPoint* warm_start) {
   const auto t0 = Clock::now();
-  const SocpStructure structure = build_socp_structure(net, c.households);
+  const SocpStructure structure = build_socp_structure(net, c.households, opt.cone_form);
   const double build_s = seconds_since(t0);
   CoordinationResult r = coordinate(net, c, structure, opt, warm_start);
   r.timings.model_build_s += build_s;
@@ -232,9 +232,10 @@ CoordinationResult coordinate(const Network& net, const Case& c, const SocpStruc
   const auto t_start = Clock::now();
   // Which devices have variables depends on the step (no headroom, no variable): a structure
   // from another step is used only if it fits.
-  const bool fits = socp_structure_fits(given, c.households);
+  // So does the cone form the options ask for.
+  const bool fits = socp_structure_fits(given, c.households) && given.cone_form == opt.cone_form;
   SocpStructure rebuilt;
-  if (!fits) rebuilt = build_socp_structure(net, c.households);
+  if (!fits) rebuilt = build_socp_structure(net, c.households, opt.cone_form);
   const SocpStructure& s = fits ? given : rebuilt;
   const double rebuild_s = seconds_since(t_start);
   DistFlowModel model(net, c, s, opt);

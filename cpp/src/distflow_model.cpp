@@ -255,9 +255,17 @@ void add_branch_rows(QcqpBuilder& sb, SocpStructure& s, const BranchPu& br, Inde
   sb.linear(rv, s.var_Q[b], 2.0 * s.x_pu[b]);
   sb.linear(rv, s.var_l[b], -(s.r_pu[b] * s.r_pu[b] + s.x_pu[b] * s.x_pu[b]));
   const Index rc = s.row_cone[b] = sb.row();
-  sb.product(rc, s.var_P[b], s.var_P[b], 1.0 / l_rating);
-  sb.product(rc, s.var_Q[b], s.var_Q[b], 1.0 / l_rating);
-  sb.product(rc, s.var_l[b], s.var_v[br.from], -a / l_rating);
+  s.var_v_from[b] = s.var_v[br.from];
+  if (s.cone_form == ConeForm::QuadraticOverLinear) {
+    // (P^2 / (a v) + Q^2 / (a v) - l) / l_rating: each term convex for v > 0.
+    sb.quad_over_linear(rc, s.var_P[b], s.var_v[br.from], 1.0 / (a * l_rating));
+    sb.quad_over_linear(rc, s.var_Q[b], s.var_v[br.from], 1.0 / (a * l_rating));
+    sb.linear(rc, s.var_l[b], -1.0 / l_rating);
+  } else {
+    sb.product(rc, s.var_P[b], s.var_P[b], 1.0 / l_rating);
+    sb.product(rc, s.var_Q[b], s.var_Q[b], 1.0 / l_rating);
+    sb.product(rc, s.var_l[b], s.var_v[br.from], -a / l_rating);
+  }
   s.loading_from[b] = from_terminal_current(s, br, b);
   s.loading_to[b] = to_terminal_current(s, br, b);
   for (TerminalCurrent* t : {&s.loading_from[b], &s.loading_to[b]}) {
@@ -275,6 +283,7 @@ void add_all_branch_rows(QcqpBuilder& sb, SocpStructure& s, const Network& net) 
   s.loading_to.resize(n_br);
   s.l_rating_sq_pu.resize(n_br);
   s.v_from_factor.resize(n_br);
+  s.var_v_from.resize(n_br);
   for (Index b = 0; b < n_br; ++b) add_branch_rows(sb, s, net.branches()[b], b);
 }
 
@@ -293,9 +302,11 @@ void add_voltage_band_rows(QcqpBuilder& sb, SocpStructure& s, Index n_nodes) {
 
 }  // namespace
 
-SocpStructure build_socp_structure(const Network& net, const std::vector<Household>& households) {
+SocpStructure build_socp_structure(const Network& net, const std::vector<Household>& households,
+                                   ConeForm cone_form) {
   net.require_radial("the coordination model (its branch-flow SOCP is exact only on radial networks)");
   SocpStructure s;
+  s.cone_form = cone_form;
   QcqpBuilder sb(s);
   add_variables(sb, s, net, households);
   s.r_pu.resize(net.n_branches());

@@ -132,14 +132,22 @@ std::vector<double> relaxation_gaps(const SocpStructure& s, const Network& net,
 /// goes to zero has a real gap. (Measured at tol 1e-8 on the SimBench snapshots: exact cones
 /// leave scaled gaps 1e-5..1e-4 with multipliers 1e-3..1e-1; at tol 1e-11 the same gaps are
 /// below 1e-6.)
-bool raise_loss_weights_if_inexact(const SocpStructure& s, const std::vector<double>& gaps,
+bool raise_loss_weights_if_inexact(const SocpStructure& s, const std::vector<double>& x,
+                                   const std::vector<double>& gaps,
                                    const std::vector<double>& lambda, double tol_relative,
                                    double raised_cost, std::vector<double>& loss_cost,
                                    int& n_inexact) {
   n_inexact = 0;
   for (std::size_t b = 0; b < gaps.size(); ++b) {
     const double scaled_gap = gaps[b] / s.l_rating_sq_pu[b];
-    const double multiplier = std::abs(lambda[s.row_cone[b]]);
+    double multiplier = std::abs(lambda[s.row_cone[b]]);
+    if (s.cone_form == ConeForm::QuadraticOverLinear) {
+      // The quadratic-over-linear row is the product row divided by a v_from (> 0), so its
+      // multiplier is the product row's times a v_from (stationarity at an active cone):
+      // dividing by a v_from gives the product row's multiplier, and the test below stays the
+      // one measured on the product form (slack of the product row against its multiplier).
+      multiplier /= s.v_from_factor[b] * std::max(x[s.var_v_from[b]], 1e-12);
+    }
     if (scaled_gap > tol_relative && scaled_gap > multiplier) ++n_inexact;
   }
   const bool already = std::all_of(loss_cost.begin(), loss_cost.end(),
@@ -233,7 +241,7 @@ void DistFlowModel::state(const std::vector<double>& x, VectorXd& vm_pu,
 
 bool DistFlowModel::raise_loss_weights(const std::vector<double>& x,
                                        const std::vector<double>& lambda, int& n_inexact) {
-  return raise_loss_weights_if_inexact(s_, relaxation_gaps(s_, net_, x), lambda,
+  return raise_loss_weights_if_inexact(s_, x, relaxation_gaps(s_, net_, x), lambda,
                                        opt_.gap_tol_relative, raised_loss_cost_, loss_cost_,
                                        n_inexact);
 }

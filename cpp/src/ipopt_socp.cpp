@@ -101,14 +101,14 @@ bool SocpTnlp::eval_jac_g(Index, const Number* x, bool, Index, Index nele_jac, I
   return true;
 }
 
-bool SocpTnlp::eval_h(Index, const Number*, bool, Number, Index, const Number* lambda, bool,
+bool SocpTnlp::eval_h(Index, const Number* x, bool, Number, Index, const Number* lambda, bool,
                       Index nele_hess, Index* iRow, Index* jCol, Number* values) {
   if (values == nullptr) {
     std::copy(s_.hess_row.begin(), s_.hess_row.begin() + nele_hess, iRow);
     std::copy(s_.hess_col.begin(), s_.hess_col.begin() + nele_hess, jCol);
   } else {
     // The objective is linear: obj_factor has nothing to multiply.
-    socp_hessian_values(s_, lambda, values);
+    socp_hessian_values(s_, x, lambda, values);
   }
   return true;
 }

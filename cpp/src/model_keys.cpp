@@ -126,7 +126,10 @@ void assign_element_keys(SocpStructure& s, const std::vector<Household>& househo
             static_cast<std::int64_t>(household_key_owner(h, households[h].id)));
     }
   }
-  for (const ElementIndex& e : kBranchIndices) w.keys_of(s.*e.member, e.variable, e.kind);
+  for (const ElementIndex& e : kBranchIndices) {
+    const bool qol_cone = e.kind == SocpElement::Cone && s.cone_form == ConeForm::QuadraticOverLinear;
+    w.keys_of(s.*e.member, e.variable, qol_cone ? SocpElement::ConeQuadOverLin : e.kind);
+  }
   for (Index b = 0; b < static_cast<Index>(s.loading_from.size()); ++b) {
     w.key(s.loading_from[b].row, false, SocpElement::LoadingFrom, b);
     w.key(s.loading_to[b].row, false, SocpElement::LoadingTo, b);

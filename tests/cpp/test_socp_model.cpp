@@ -141,7 +141,7 @@ TEST(SocpModel, HessianMatchesFiniteDifferencesOfTheLagrangianGradient) {
   const std::vector<double> x = random_vector(rng, m.s.n_vars, -0.5, 1.5);
   const std::vector<double> lambda = random_vector(rng, m.s.n_cons, -2.0, 2.0);
   std::vector<double> vals(m.s.nnz_hessian());
-  socp_hessian_values(m.s, lambda.data(), vals.data());
+  socp_hessian_values(m.s, x.data(), lambda.data(), vals.data());
   std::vector<double> hess(static_cast<std::size_t>(m.s.n_vars) * m.s.n_vars, 0.0);
   for (Index k = 0; k < m.s.nnz_hessian(); ++k) {
     hess[m.s.hess_row[k] * m.s.n_vars + m.s.hess_col[k]] = vals[k];

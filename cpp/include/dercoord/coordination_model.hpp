@@ -14,6 +14,7 @@
 /// A model object lives for one `coordinate` call and owns what the rounds change in it (the
 /// limits it enforces, its loss weights); the solver's structure and the case stay the
 /// caller's and must outlive it.
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -23,6 +24,18 @@
 #include "dercoord/types.hpp"
 
 namespace dercoord {
+
+/// How a relaxation writes its cone rows (DistFlow: row (15), distflow_model.hpp). Both forms
+/// describe the same set for v_i > 0 (the voltage band keeps v near 1 pu) and have the same
+/// optimum; they differ in what Ipopt sees (docs/coordination.md, "Cone form").
+enum class ConeForm : std::uint8_t {
+  /// (P^2 + Q^2 - a l v_i) / l_rating <= 0: products of two variables with a constant Hessian,
+  /// but not a convex function of (P, Q, l, v): to Ipopt the program is non-convex.
+  Product,
+  /// ((P^2 + Q^2) / (a v_i) - l) / l_rating <= 0: quadratic over linear, convex for v_i > 0,
+  /// so every inequality is a convex function <= 0.
+  QuadraticOverLinear,
+};
 
 struct CoordinationOptions {
   double tol = 1e-10;               ///< Ipopt tol (scaled objective, see distflow_model.cpp)
@@ -44,6 +57,10 @@ struct CoordinationOptions {
   /// DistFlow only: re-check rounds weigh the losses of inexact branches with this multiple of
   /// the largest device cost (see coordination.hpp).
   double gap_loss_cost_factor = 2.0;
+  /// DistFlow only: the cone row's form. Product by default: the convex form reaches the same
+  /// optimum in fewer iterations on the IEEE feeder and long chains but more on semiurb4
+  /// (docs/coordination.md, "Cone form").
+  ConeForm cone_form = ConeForm::Product;
   int print_level = 0;              ///< Ipopt print_level
   /// "ldl" (default: SuiteSparse LDL' behind Ipopt's MA27 hook, no lock; a failed solve is
   /// retried with MUMPS) or "mumps" (Debian's MUMPS; solves serialised by a process-wide lock).

@@ -34,7 +34,8 @@
 ///        sum_k Q_jk - Q_ij + x l - sum q_pv - sum q_ev + sum tan_hp (p_up - p_dn)
 ///                                                   = -q_load_j - sum tan_hp p_set
 ///   (14) voltage drop: v_j - a v_i + 2 (r P + x Q) - (r^2 + x^2) l = 0
-///   (15) cone (the relaxation), divided by l_rating: (P^2 + Q^2 - a l v_i) / l_rating <= 0
+///   (15) cone (the relaxation), divided by l_rating (ConeForm): (P^2 + Q^2 - a l v_i) / l_rating
+///        <= 0, or the convex ((P^2 + Q^2) / (a v_i) - l) / l_rating <= 0
 ///   (16) v_min^2 <= v_j + s_lo_j - s_hi_j <= v_max^2 (one range row; same optimum as the
 ///        paper's two rows v + s_lo >= v_min^2, v - s_hi <= v_max^2)
 ///   (17) loading at both terminals, as a fraction of the rating squared:
@@ -52,8 +53,8 @@
 /// Objective (1) in EUR/h (costs EUR/MWh x powers MW): c_loss sum r l + sum_j (c_ev (p_ev_sched -
 ///   p_ev) + c_pv (p_pv_fore - p_pv) + c_up p_up + c_dn p_dn) + penalty (sum s_lo + s_hi + s_l).
 ///
-/// Every constraint is linear terms plus products of two variables with constant coefficients,
-/// so the model is stored as such terms once per network + household set (`SocpStructure`, a
+/// Every constraint is linear terms plus products of two variables with constant coefficients
+/// or quadratic-over-linear terms (the cone), so the model is stored as such terms once per network + household set (`SocpStructure`, a
 /// `QcqpStructure` with the indices of what each variable and row stands for); the Jacobian and
 /// the Hessian of the Lagrangian follow exactly from them. What changes per step (bounds,
 /// schedules, costs, tightened limits) is `SocpStepData`.
@@ -106,11 +107,14 @@ struct SocpStructure : QcqpStructure {
   std::vector<double> r_pu, x_pu;      ///< per branch: series impedance (the power flow's pi model)
   std::vector<double> l_rating_sq_pu;  ///< per branch: (rating / current base)^2 at 100 %
   std::vector<double> v_from_factor;   ///< per branch: a = 1 / |ratio|^2
+  std::vector<Index> var_v_from;       ///< per branch: v of its from node
+  ConeForm cone_form = ConeForm::Product;  ///< how row (15) is written (coordination_model.hpp)
   std::vector<TerminalCurrent> loading_from, loading_to;  ///< per branch, rows (17)
 };
 
 /// Build the structure. Throws InputError if a household's node is unknown.
-SocpStructure build_socp_structure(const Network& net, const std::vector<Household>& households);
+SocpStructure build_socp_structure(const Network& net, const std::vector<Household>& households,
+                                   ConeForm cone_form = ConeForm::Product);
 
 /// Headroom (kW) at or below which a device is left out of the model. A box [0, 1e-12 kW]
 /// (seen in random tests) is numerically no box for an interior point: its barrier terms reach
@@ -198,7 +202,8 @@ std::vector<double> relaxation_gaps(const SocpStructure& s, const Network& net,
 /// If some branch is inexact and the loss weights are still below `raised_cost`, raise them on
 /// every branch to it; returns whether it did. `n_inexact`: the inexact branches (the
 /// definition is in distflow_solution.cpp).
-bool raise_loss_weights_if_inexact(const SocpStructure& s, const std::vector<double>& gaps,
+bool raise_loss_weights_if_inexact(const SocpStructure& s, const std::vector<double>& x,
+                                   const std::vector<double>& gaps,
                                    const std::vector<double>& lambda, double tol_relative,
                                    double raised_cost, std::vector<double>& loss_cost,
                                    int& n_inexact);

@@ -43,6 +43,10 @@ enum class SocpElement : std::uint8_t {
   BalanceP, BalanceQ, VBand,                     // node rows
   VoltageDrop, Cone, LoadingFrom, LoadingTo,     // branch rows
   EvDisc, EvWedgeHi, EvWedgeLo, PvDisc, PvWedgeHi, PvWedgeLo,  // household rows
+  /// The cone row in ConeForm::QuadraticOverLinear (Cone is the product form): its multiplier
+  /// has another scale (a v_from times the product row's), so one form's multiplier is never
+  /// carried to the other.
+  ConeQuadOverLin,
 };
 /// (kind, owner) as one integer: kind in the top byte, the owner's low 56 bits below.
 std::uint64_t socp_element_key(SocpElement kind, std::int64_t owner) noexcept;

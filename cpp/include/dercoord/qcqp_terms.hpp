@@ -1,6 +1,7 @@
 #pragma once
 /// A QCQP stored as terms: every constraint row is a sum of constant-coefficient linear terms
-/// c x[k] and products c x[i] x[j]; the objective is linear. From the terms follow, exactly
+/// c x[k], products c x[i] x[j] and quadratic-over-linear terms c x[i]^2 / x[j]; the objective
+/// is linear. From the terms follow, exactly
 /// and once per structure, the Jacobian pattern with its constant part and the lower-triangle
 /// Hessian pattern of the Lagrangian; evaluating a row, the Jacobian or the Hessian is then a
 /// pass over flat arrays.
@@ -32,6 +33,17 @@ struct ProductTerm {
   double coef = 0.0;
 };
 
+/// Quadratic over linear, coef * x[num]^2 / x[den], in constraint `row`: convex for coef >= 0
+/// and x[den] > 0 (the perspective of coef x^2). Written so that a convex cone
+/// (x^2 + y^2) / z - w <= 0 is a sum of such terms and a linear one, which Ipopt then sees as
+/// a convex row (a product form x^2 + y^2 - w z <= 0 is not convex).
+struct QuadOverLinTerm {
+  Index row = 0;
+  Index num = 0;
+  Index den = 0;
+  double coef = 0.0;
+};
+
 /// Sizes, terms, derivative patterns and the identity of a model's layout (what a solver
 /// point must match to be reused). Built once per model; immutable after.
 struct QcqpStructure {
@@ -40,6 +52,7 @@ struct QcqpStructure {
 
   std::vector<LinearTerm> linear_terms;
   std::vector<ProductTerm> product_terms;
+  std::vector<QuadOverLinTerm> quad_over_lin_terms;
 
   /// Jacobian in triplet form: value[k] = jac_const[k] + sum over jac_products with entry k of
   /// coef * x[var]. Rows and columns are unique pairs.
@@ -61,6 +74,15 @@ struct QcqpStructure {
     double coef = 0.0;
   };
   std::vector<HessianTerm> hess_terms;
+
+  /// Where each quadratic-over-linear term writes (same order as quad_over_lin_terms): its two
+  /// Jacobian entries and three Hessian entries. Their values depend on x (not constant-
+  /// coefficient like the product terms), so they are evaluated term by term.
+  struct QuadOverLinEntries {
+    Index jac_num = 0, jac_den = 0;
+    Index hess_num_num = 0, hess_num_den = 0, hess_den_den = 0;
+  };
+  std::vector<QuadOverLinEntries> quad_over_lin_entries;
 
   /// Fingerprint of the layout (sizes, variable indices, Jacobian and Hessian patterns): a
   /// solver point (ipopt_socp.hpp, PrimalDualPoint) with the same value fits as it is.
@@ -87,6 +109,9 @@ class QcqpBuilder {
   void product(Index row, Index i, Index j, double coef) {
     s_.product_terms.push_back({row, i, j, coef});
   }
+  void quad_over_linear(Index row, Index num, Index den, double coef) {
+    s_.quad_over_lin_terms.push_back({row, num, den, coef});
+  }
   void finish_patterns();
 
  private:
@@ -110,7 +135,8 @@ double socp_objective(const QcqpStepData& d, const double* x);
 void socp_objective_gradient(const QcqpStructure& s, const QcqpStepData& d, double* grad);
 void socp_constraints(const QcqpStructure& s, const double* x, double* g);
 void socp_jacobian_values(const QcqpStructure& s, const double* x, double* values);
-/// Hessian of obj_factor * f + sum lambda_k g_k (f is linear, so obj_factor drops out).
-void socp_hessian_values(const QcqpStructure& s, const double* lambda, double* values);
+/// Hessian of obj_factor * f + sum lambda_k g_k at x (f is linear, so obj_factor drops out).
+void socp_hessian_values(const QcqpStructure& s, const double* x, const double* lambda,
+                         double* values);
 
 }  // namespace dercoord
