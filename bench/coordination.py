@@ -11,7 +11,9 @@ positive-sequence via dercoord.importers.pandapower.balanced_equivalent, the sam
 pandapower's runopp on an active-power-only version of the SimBench problem where practical
 (controllable EV / HP loads, same limits; its own AC OPF, not the same model: a reference for
 the order of magnitude only). Writes the table to bench/results/<machine>/<date>-coordination.md.
-Usage: python bench/coordination.py [--repeat N] [--no-runopp]
+Also prints Clarabel's iteration count and dercoord's solve time per Ipopt iteration;
+synthetic long feeders (chain-2000, chain-10000; see chain_feeder) run when named in --grids.
+Usage: python bench/coordination.py [--repeat N] [--no-runopp] [--grids G ...]
 """
 from __future__ import annotations
 
@@ -35,10 +37,46 @@ from dercoord import _core  # noqa: E402
 from machine import describe_machine  # noqa: E402  (bench/machine.py)
 
 GRIDS = ["1-LV-rural2--2-sw", "1-LV-rural3--2-sw", "1-LV-semiurb4--2-sw", "ieee-eu-lv"]
+# Synthetic long feeders ("chain-N", any N >= 200): not in the default list (CVXPY's first
+# solve alone takes tens of seconds at 10,000 nodes); pass them with --grids.
+SYNTHETIC = ["chain-2000", "chain-10000"]
 PAPER_OPT_S = 4.0
 # What a user would run: Clarabel at its own defaults (the tests' reference solves tighter).
 CLARABEL_DEFAULTS = {"tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8, "tol_feas": 1e-8,
                      "equilibrate_enable": True}
+
+
+def chain_feeder(n_nodes: int, seed: int = 3) -> dict:
+    """A 0.4 kV chain of n_nodes - 1 equal cable sections (0.08 + j0.04 ohm in total, 1500 A),
+    slack at 1.0 pu, ~100 households spread evenly along it (0.5-2 kW, every other one with a
+    3.68 kW EV): the far end sags to ~0.915 pu against v_min 0.95, so the EVs are curtailed.
+    The same electrical feeder whatever n_nodes: only the number of injection-free sections
+    between households grows (what a long-feeder model has to cope with)."""
+    rng = np.random.default_rng(seed)
+    every = max(1, n_nodes // 100)
+    households = []
+    for k, node in enumerate(range(every, n_nodes, every)):
+        households.append({
+            "id": k, "node": node, "p_load_kw": float(rng.uniform(0.5, 2.0)), "q_load_kvar": 0.1,
+            "ev": {"s_kva": 11.0, "p_sched_kw": 3.68 if k % 2 == 0 else 0.0,
+                   "soc": float(rng.uniform(0.0, 1.0)), "pf_min": 0.9}})
+    return {
+        "format": "dercoord-case", "version": 1, "name": f"chain {n_nodes}",
+        "nodes": [{"id": i, "vn_kv": 0.4} for i in range(n_nodes)],
+        "slack": {"node": 0, "vm_pu": 1.0},
+        "lines": [{"id": i, "from_node": i, "to_node": i + 1, "r_ohm": 0.08 / (n_nodes - 1),
+                   "x_ohm": 0.04 / (n_nodes - 1), "i_max_a": 1500.0} for i in range(n_nodes - 1)],
+        "households": households,
+        "limits": {"v_min_pu": 0.95, "v_max_pu": 1.05, "loading_max_percent": 100.0},
+    }
+
+
+def grid_case(code: str) -> dict:
+    if code == "ieee-eu-lv":
+        return cases.ieee_winter_evening()
+    if code.startswith("chain-"):
+        return chain_feeder(int(code.split("-", 1)[1]))
+    return cases.winter_evening(code)
 
 
 def runopp_s(code: str, case: dict, repeat: int) -> float | None:
@@ -108,7 +146,7 @@ def session_step_s(handle, case: dict, repeat: int) -> tuple[float, float]:
 
 
 def bench_grid(code: str, repeat: int, with_runopp: bool) -> dict:
-    case = cases.ieee_winter_evening() if code == "ieee-eu-lv" else cases.winter_evening(code)
+    case = grid_case(code)
     handle = _core.CaseHandle.from_json(json.dumps(case))
     solve_s, e2e_s, iters = [], [], 0
     for _ in range(repeat):
@@ -118,22 +156,29 @@ def bench_grid(code: str, repeat: int, with_runopp: bool) -> dict:
         solve_s.append(r["timings_s"]["solve"])
         iters = r["iterations"]
     session_e2e_s, session_solve_s = session_step_s(handle, case, repeat)
-    t = time.perf_counter()
-    ref = ReferenceSocp(case)
-    ref.solve(case, **CLARABEL_DEFAULTS)
-    cvx_first = time.perf_counter() - t
-    cvx_resolve = []
-    for _ in range(repeat):
+    cvx_first, clarabel_iterations, cvx_resolve = float("nan"), "-", [float("nan")]
+    try:
         t = time.perf_counter()
+        ref = ReferenceSocp(case)
         ref.solve(case, **CLARABEL_DEFAULTS)
-        cvx_resolve.append(time.perf_counter() - t)
+        cvx_first = time.perf_counter() - t
+        clarabel_iterations = ref.problem.solver_stats.num_iters
+        cvx_resolve = []
+        for _ in range(repeat):
+            t = time.perf_counter()
+            ref.solve(case, **CLARABEL_DEFAULTS)
+            cvx_resolve.append(time.perf_counter() - t)
+    except MemoryError as e:  # CVXPY's canonicalisation of a 10,000-node chain needs ~26 GiB
+        print(f"  CVXPY on {code}: not run ({type(e).__name__})")
     return {
         "grid": code, "nodes": handle.n_nodes, "households": handle.n_households,
         "status": r["status"], "rounds": len(r["rounds"]), "iterations": iters,
+        "clarabel_iterations": clarabel_iterations,
         "solve_s": statistics.median(solve_s), "e2e_s": statistics.median(e2e_s),
         "session_e2e_s": session_e2e_s, "session_solve_s": session_solve_s,
         "cvx_first_s": cvx_first, "cvx_dpp_s": statistics.median(cvx_resolve),
-        "runopp_s": runopp_s(code, case, repeat) if with_runopp and code != "ieee-eu-lv" else None,
+        "runopp_s": (runopp_s(code, case, repeat)
+                     if with_runopp and code.startswith("1-LV-") else None),
     }
 
 
@@ -151,18 +196,20 @@ def main() -> None:
              "session: StepSession.step (structure kept, typed result); 'not solve' is the "
              "share of the step's wall time outside Ipopt.",
              "",
-             "| grid | nodes | hh | Ipopt it | rounds | solve ms | e2e ms | not solve | "
-             "session ms | not solve | cvx first ms | cvx DPP ms | runopp ms | cvx first/e2e | "
-             "DPP/e2e | DPP/session | 4 s/e2e |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| grid | nodes | hh | Ipopt it | Clarabel it | rounds | solve ms | solve ms / it | "
+             "e2e ms | not solve | session ms | not solve | cvx first ms | cvx DPP ms | runopp ms | "
+             "cvx first/e2e | DPP/e2e | DPP/session | 4 s/e2e |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     print(lines[0])
     for code in args.grids:
         b = bench_grid(code, args.repeat, not args.no_runopp)
         ro = f"{1e3 * b['runopp_s']:.0f}" if b["runopp_s"] else "-"
         not_solve = 1.0 - b["solve_s"] / b["e2e_s"]
         session_not_solve = 1.0 - b["session_solve_s"] / b["session_e2e_s"]
+        per_it = 1e3 * b["solve_s"] / max(1, b["iterations"])
         row = (f"| {b['grid']} | {b['nodes']} | {b['households']} | {b['iterations']} | "
-               f"{b['rounds']} | {1e3 * b['solve_s']:.1f} | {1e3 * b['e2e_s']:.1f} | "
+               f"{b['clarabel_iterations']} | {b['rounds']} | {1e3 * b['solve_s']:.1f} | "
+               f"{per_it:.2f} | {1e3 * b['e2e_s']:.1f} | "
                f"{100 * not_solve:.0f} % | {1e3 * b['session_e2e_s']:.1f} | "
                f"{100 * session_not_solve:.0f} % | "
                f"{1e3 * b['cvx_first_s']:.1f} | {1e3 * b['cvx_dpp_s']:.1f} | {ro} | "

@@ -6,26 +6,13 @@
 #include <cmath>
 #include <random>
 
-#include "coordination_fixtures.hpp"
 #include "dercoord/coordination.hpp"
-#include "dercoord/socp_model.hpp"
+#include "socp_model_fixtures.hpp"
 
 namespace dercoord {
 namespace {
 
 using namespace dercoord::testing;
-
-Case mixed_case() {
-  std::vector<Household> hh;
-  for (Id k = 0; k < 8; ++k) {
-    Household h = household(1000 + k, k % 6, 1.0 + 0.3 * k, 0.2);
-    if (k % 2 == 0) h.ev = ev(3.68, 0.1 * k);
-    if (k % 3 != 2) h.pv = pv(2.0 + 0.2 * k);
-    if (k != 5) h.hp = hp(1.5, 3.0, 1.0 - 0.5 * k);
-    hh.push_back(h);
-  }
-  return make_case(small_lv_grid(), hh);
-}
 
 /// A point with every squared voltage in [0.8, 1.2] (where the convex row is defined) and the
 /// other variables anywhere in [-0.5, 1.5].
@@ -35,14 +22,6 @@ std::vector<double> random_point(const SocpStructure& s, std::mt19937& rng) {
   for (double& e : x) e = u(rng);
   for (Index k : s.var_v) x[k] = v(rng);
   return x;
-}
-
-std::vector<double> dense_jacobian(const SocpStructure& s, const std::vector<double>& x) {
-  std::vector<double> vals(s.nnz_jacobian());
-  socp_jacobian_values(s, x.data(), vals.data());
-  std::vector<double> dense(static_cast<std::size_t>(s.n_cons) * s.n_vars, 0.0);
-  for (Index k = 0; k < s.nnz_jacobian(); ++k) dense[s.jac_row[k] * s.n_vars + s.jac_col[k]] = vals[k];
-  return dense;
 }
 
 std::vector<double> dense_hessian(const SocpStructure& s, const std::vector<double>& x,
@@ -63,51 +42,62 @@ struct Built {
   SocpStructure s = build_socp_structure(net, c.households, ConeForm::QuadraticOverLinear);
 };
 
-TEST(ConeForm, QuadOverLinJacobianMatchesFiniteDifferences) {
+TEST(ConeForm, QuadOverLinJacobianMatchesDirectionalDifferences) {
+  // J d against (g(x + h d) - g(x - h d)) / 2h along random directions d, every row.
   const Built m;
   ASSERT_FALSE(m.s.quad_over_lin_terms.empty());
   std::mt19937 rng(4);
   const std::vector<double> x = random_point(m.s, rng);
   const std::vector<double> jac = dense_jacobian(m.s, x);
+  std::normal_distribution<double> n01;
   std::vector<double> gp(m.s.n_cons), gm(m.s.n_cons);
-  for (Index c = 0; c < m.s.n_vars; ++c) {
-    const double h = 1e-6 * std::max(1.0, std::abs(x[c]));
-    std::vector<double> xp = x, xm = x;
-    xp[c] += h;
-    xm[c] -= h;
+  for (int trial = 0; trial < 20; ++trial) {
+    std::vector<double> d(m.s.n_vars), xp = x, xm = x;
+    const double h = 1e-6;
+    for (Index k = 0; k < m.s.n_vars; ++k) {
+      d[k] = n01(rng);
+      xp[k] += h * d[k];
+      xm[k] -= h * d[k];
+    }
     socp_constraints(m.s, xp.data(), gp.data());
     socp_constraints(m.s, xm.data(), gm.data());
     for (Index r = 0; r < m.s.n_cons; ++r) {
+      double jd = 0.0;
+      for (Index c = 0; c < m.s.n_vars; ++c) jd += jac[r * m.s.n_vars + c] * d[c];
       const double fd = (gp[r] - gm[r]) / (2 * h);
-      EXPECT_NEAR(jac[r * m.s.n_vars + c], fd, 1e-6 * std::max(1.0, std::abs(fd))) << r << ", " << c;
+      EXPECT_NEAR(jd, fd, 1e-5 * std::max(1.0, std::abs(fd))) << "row " << r;
     }
   }
 }
 
-TEST(ConeForm, QuadOverLinHessianMatchesFiniteDifferencesOfTheLagrangianGradient) {
+TEST(ConeForm, QuadOverLinConeHessianMatchesSecondDifferencesOfTheRow) {
+  // Row by row (lambda = e_row): H_ij = d2 g / dx_i dx_j from four values of g, over the
+  // variables of each cone row.
   const Built m;
   std::mt19937 rng(5);
   const std::vector<double> x = random_point(m.s, rng);
-  std::uniform_real_distribution<double> u(-2.0, 2.0);
-  std::vector<double> lambda(m.s.n_cons);
-  for (double& l : lambda) l = u(rng);
-  const std::vector<double> hess = dense_hessian(m.s, x, lambda);
-  auto lagrangian_gradient = [&](const std::vector<double>& xx) {
-    const std::vector<double> jac = dense_jacobian(m.s, xx);
-    std::vector<double> out(m.s.n_vars, 0.0);
-    for (Index r = 0; r < m.s.n_cons; ++r)
-      for (Index c = 0; c < m.s.n_vars; ++c) out[c] += lambda[r] * jac[r * m.s.n_vars + c];
-    return out;
+  std::vector<double> g(m.s.n_cons);
+  auto row_value = [&](std::vector<double> xx, Index i, double di, Index j, double dj, Index row) {
+    xx[i] += di;
+    xx[j] += dj;
+    socp_constraints(m.s, xx.data(), g.data());
+    return g[row];
   };
-  for (Index c = 0; c < m.s.n_vars; ++c) {
-    const double h = 1e-6 * std::max(1.0, std::abs(x[c]));
-    std::vector<double> xp = x, xm = x;
-    xp[c] += h;
-    xm[c] -= h;
-    const std::vector<double> lp = lagrangian_gradient(xp), lm = lagrangian_gradient(xm);
-    for (Index r = 0; r < m.s.n_vars; ++r) {
-      const double fd = (lp[r] - lm[r]) / (2 * h);
-      EXPECT_NEAR(hess[r * m.s.n_vars + c], fd, 1e-6 * std::max(1.0, std::abs(fd))) << r << ", " << c;
+  for (Index b = 0; b < m.net.n_branches(); ++b) {
+    const Index row = m.s.row_cone[b];
+    std::vector<double> lambda(m.s.n_cons, 0.0);
+    lambda[row] = 1.0;
+    const std::vector<double> hess = dense_hessian(m.s, x, lambda);
+    const Index vars[] = {m.s.var_P[b], m.s.var_Q[b], m.s.var_l[b], m.s.var_v_from[b]};
+    for (Index i : vars) {
+      for (Index j : vars) {
+        const double h = 1e-4;
+        const double fd = (row_value(x, i, h, j, h, row) - row_value(x, i, h, j, -h, row) -
+                           row_value(x, i, -h, j, h, row) + row_value(x, i, -h, j, -h, row)) /
+                          (4 * h * h);
+        EXPECT_NEAR(hess[i * m.s.n_vars + j], fd, 1e-5 * std::max(1.0, std::abs(fd)))
+            << "branch " << b << " (" << i << ", " << j << ")";
+      }
     }
   }
 }

@@ -122,5 +122,35 @@ TEST(ExtremeInputs, HouseholdIdsAgreeingInTheirLow56BitsGetDistinctKeys) {
   (void)d;
 }
 
+TEST(ExtremeInputs, APointWithIdBasedHouseholdKeysStillCarriesItsGridElements) {
+  Household a = household(7, 1, 30.0, 0.0);
+  a.ev = ev(3.68, 0.5);
+  const Case c = make_case(two_bus_feeder(0.1, 0.05, 100.0), {a});
+  const Network net = Network::build(c.network);
+  const SocpStructure s = build_socp_structure(net, c.households);
+  const SocpStepData d =
+      build_socp_step_data(s, net, c, household_costs(c.households, c.costs, c.step),
+                           effective_limits_from(net, c.limits), 1e5);
+  // A point as saved before household keys were position-based: owner = the id.
+  PrimalDualPoint p;
+  p.layout = s.layout_hash;
+  p.grid = s.grid_hash;
+  p.var_keys = s.var_keys;
+  p.row_keys = s.row_keys;
+  p.var_keys[s.households[0].p_ev] = socp_element_key(SocpElement::Pev, a.id);
+  p.var_keys[s.households[0].q_ev] = socp_element_key(SocpElement::Qev, a.id);
+  p.x.assign(s.n_vars, 0.5);
+  p.z_lo.assign(s.n_vars, 2.0);
+  p.z_hi.assign(s.n_vars, 2.0);
+  p.lambda.assign(s.n_cons, 0.25);
+  std::string problem;
+  const PrimalDualPoint q = point_in_layout(p, s, d, problem);
+  ASSERT_TRUE(problem.empty()) << problem;
+  EXPECT_DOUBLE_EQ(q.x[s.var_v[1]], 0.5);  // grid elements carried over
+  EXPECT_DOUBLE_EQ(q.x[s.var_P[0]], 0.5);
+  EXPECT_DOUBLE_EQ(q.x[s.households[0].p_ev], d.x_start[s.households[0].p_ev]);  // cold
+  EXPECT_DOUBLE_EQ(q.z_lo[s.households[0].p_ev], 1.0);
+}
+
 }  // namespace
 }  // namespace dercoord

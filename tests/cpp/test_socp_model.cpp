@@ -6,25 +6,12 @@
 #include <random>
 #include <set>
 
-#include "coordination_fixtures.hpp"
-#include "dercoord/socp_model.hpp"
+#include "socp_model_fixtures.hpp"
 
 namespace dercoord {
 namespace {
 
 using namespace dercoord::testing;
-
-Case mixed_case() {
-  std::vector<Household> hh;
-  for (Id k = 0; k < 8; ++k) {
-    Household h = household(1000 + k, k % 6, 1.0 + 0.3 * k, 0.2);
-    if (k % 2 == 0) h.ev = ev(3.68, 0.1 * k);
-    if (k % 3 != 2) h.pv = pv(2.0 + 0.2 * k);
-    if (k != 5) h.hp = hp(1.5, 3.0, 1.0 - 0.5 * k);
-    hh.push_back(h);
-  }
-  return make_case(small_lv_grid(), hh);
-}
 
 struct Model {
   Case c;
@@ -47,15 +34,6 @@ std::vector<double> random_vector(std::mt19937& rng, Index n, double lo, double 
   std::vector<double> x(n);
   for (double& v : x) v = u(rng);
   return x;
-}
-
-/// Dense Jacobian from the sparse triplets.
-std::vector<double> dense_jacobian(const SocpStructure& s, const std::vector<double>& x) {
-  std::vector<double> vals(s.nnz_jacobian());
-  socp_jacobian_values(s, x.data(), vals.data());
-  std::vector<double> dense(static_cast<std::size_t>(s.n_cons) * s.n_vars, 0.0);
-  for (Index k = 0; k < s.nnz_jacobian(); ++k) dense[s.jac_row[k] * s.n_vars + s.jac_col[k]] = vals[k];
-  return dense;
 }
 
 void expect_close(double analytic, double numeric, const char* what, Index r, Index c) {

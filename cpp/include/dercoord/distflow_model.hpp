@@ -54,10 +54,11 @@
 ///   p_ev) + c_pv (p_pv_fore - p_pv) + c_up p_up + c_dn p_dn) + penalty (sum s_lo + s_hi + s_l).
 ///
 /// Every constraint is linear terms plus products of two variables with constant coefficients
-/// or quadratic-over-linear terms (the cone), so the model is stored as such terms once per network + household set (`SocpStructure`, a
-/// `QcqpStructure` with the indices of what each variable and row stands for); the Jacobian and
-/// the Hessian of the Lagrangian follow exactly from them. What changes per step (bounds,
-/// schedules, costs, tightened limits) is `SocpStepData`.
+/// or quadratic-over-linear terms (the convex cone), so the model is stored as such terms once
+/// per network + household set (`SocpStructure`, a `QcqpStructure` with the indices of what
+/// each variable and row stands for); the Jacobian and the Hessian of the Lagrangian follow
+/// exactly from them. What changes per step (bounds, schedules, costs, tightened limits) is
+/// `SocpStepData`.
 #include <cstdint>
 #include <string>
 #include <vector>
