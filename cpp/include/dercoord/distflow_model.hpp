@@ -34,7 +34,8 @@
 ///        sum_k Q_jk - Q_ij + x l - sum q_pv - sum q_ev + sum tan_hp (p_up - p_dn)
 ///                                                   = -q_load_j - sum tan_hp p_set
 ///   (14) voltage drop: v_j - a v_i + 2 (r P + x Q) - (r^2 + x^2) l = 0
-///   (15) cone (the relaxation), divided by l_rating: (P^2 + Q^2 - a l v_i) / l_rating <= 0
+///   (15) cone (the relaxation), divided by l_rating (ConeForm): (P^2 + Q^2 - a l v_i) / l_rating
+///        <= 0, or the convex ((P^2 + Q^2) / (a v_i) - l) / l_rating <= 0
 ///   (16) v_min^2 <= v_j + s_lo_j - s_hi_j <= v_max^2 (one range row; same optimum as the
 ///        paper's two rows v + s_lo >= v_min^2, v - s_hi <= v_max^2)
 ///   (17) loading at both terminals, as a fraction of the rating squared:
@@ -52,11 +53,12 @@
 /// Objective (1) in EUR/h (costs EUR/MWh x powers MW): c_loss sum r l + sum_j (c_ev (p_ev_sched -
 ///   p_ev) + c_pv (p_pv_fore - p_pv) + c_up p_up + c_dn p_dn) + penalty (sum s_lo + s_hi + s_l).
 ///
-/// Every constraint is linear terms plus products of two variables with constant coefficients,
-/// so the model is stored as such terms once per network + household set (`SocpStructure`, a
-/// `QcqpStructure` with the indices of what each variable and row stands for); the Jacobian and
-/// the Hessian of the Lagrangian follow exactly from them. What changes per step (bounds,
-/// schedules, costs, tightened limits) is `SocpStepData`.
+/// Every constraint is linear terms plus products of two variables with constant coefficients
+/// or quadratic-over-linear terms (the convex cone), so the model is stored as such terms once
+/// per network + household set (`SocpStructure`, a `QcqpStructure` with the indices of what
+/// each variable and row stands for); the Jacobian and the Hessian of the Lagrangian follow
+/// exactly from them. What changes per step (bounds, schedules, costs, tightened limits) is
+/// `SocpStepData`.
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -106,17 +108,40 @@ struct SocpStructure : QcqpStructure {
   std::vector<double> r_pu, x_pu;      ///< per branch: series impedance (the power flow's pi model)
   std::vector<double> l_rating_sq_pu;  ///< per branch: (rating / current base)^2 at 100 %
   std::vector<double> v_from_factor;   ///< per branch: a = 1 / |ratio|^2
+  std::vector<Index> var_v_from;       ///< per branch: v of its from node
+  ConeForm cone_form = ConeForm::Product;  ///< how row (15) is written (coordination_model.hpp)
   std::vector<TerminalCurrent> loading_from, loading_to;  ///< per branch, rows (17)
 };
 
 /// Build the structure. Throws InputError if a household's node is unknown.
-SocpStructure build_socp_structure(const Network& net, const std::vector<Household>& households);
+SocpStructure build_socp_structure(const Network& net, const std::vector<Household>& households,
+                                   ConeForm cone_form = ConeForm::Product);
 
 /// Headroom (kW) at or below which a device is left out of the model. A box [0, 1e-12 kW]
 /// (seen in random tests) is numerically no box for an interior point: its barrier terms reach
 /// 1e30 and Ipopt needed 76-126 iterations instead of ~20. 1 mW is far below any set-point
 /// a DSO would send.
 inline constexpr double kMinDeviceHeadroomKw = 1e-6;
+
+/// Largest tan(phi_max) a wedge row is written with. The wedge |q| <= p tan phi_max differs
+/// from |q| <= p kMaxWedgeTan only where p < |q| / kMaxWedgeTan <= S / 1e4 (under 1.1 W for an
+/// 11 kVA charger), a corner an optimum reaches only when the device is curtailed to almost
+/// nothing; without the clamp a valid pf_min of 1e-300 puts 1e300 into the Jacobian and sinks
+/// the whole step (restoration failure), pf_min 1e-8 on every EV made Ipopt stop as infeasible.
+inline constexpr double kMaxWedgeTan = 1e4;
+/// tan(phi_max) of an inverter's wedge rows: sqrt(1 - pf_min^2) / pf_min, at most kMaxWedgeTan.
+double wedge_tan(double pf_min) noexcept;
+
+/// Floor of the cost scale (EUR/MWh). The case format allows every cost to be 0; the objective
+/// scale (1 / the largest device cost) and the soft-limit penalty (slack_penalty x that cost)
+/// were then infinite and zero, and Ipopt stopped "infeasible" on a feasible soft-limit
+/// problem. Any realistic tariff is many orders above the floor, where it changes nothing.
+inline constexpr double kMinCostScaleEurPerMwh = 1e-6;
+/// Cap of the soft-limit penalty: finite even when slack_penalty x the largest cost overflows.
+inline constexpr double kMaxPenaltyEurPerMwh = 1e300;
+/// The cost the objective is scaled by and the penalty is relative to: the largest device or
+/// loss cost, at least kMinCostScaleEurPerMwh.
+double cost_scale_eur_per_mwh(const std::vector<HouseholdCosts>& costs, const CostParams& params);
 
 /// Whether a device has variables in the model: an EV charging (p_sched > 1 mW), a PV
 /// producing (p_fore > 1 mW). Without headroom the device is fixed at p = q = 0 and left out.
@@ -178,7 +203,8 @@ std::vector<double> relaxation_gaps(const SocpStructure& s, const Network& net,
 /// If some branch is inexact and the loss weights are still below `raised_cost`, raise them on
 /// every branch to it; returns whether it did. `n_inexact`: the inexact branches (the
 /// definition is in distflow_solution.cpp).
-bool raise_loss_weights_if_inexact(const SocpStructure& s, const std::vector<double>& gaps,
+bool raise_loss_weights_if_inexact(const SocpStructure& s, const std::vector<double>& x,
+                                   const std::vector<double>& gaps,
                                    const std::vector<double>& lambda, double tol_relative,
                                    double raised_cost, std::vector<double>& loss_cost,
                                    int& n_inexact);
