@@ -1,6 +1,13 @@
 #include "dercoord/case_io.hpp"
 
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <algorithm>
 #include <cerrno>
+#include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -243,6 +250,10 @@ ValidatedCase read_validated_case_file(const std::string& path) {
   return read_validated_case(read_json_file(path));
 }
 
+ValidatedCase read_validated_case_file(const std::string& path, std::size_t max_bytes) {
+  return read_validated_case(read_json_file(path, max_bytes));
+}
+
 std::vector<CaseProblem> case_problems(const std::string& text, const std::string& source) {
   ProblemSink sink(ProblemSink::Mode::Collect);
   json doc;
@@ -260,16 +271,130 @@ json parse_case_json(const std::string& text, const std::string& source) {
   return parse_json(text, source);
 }
 
-json read_json_file(const std::string& path) {
+std::size_t default_max_input_bytes() {
+  const char* env = std::getenv(kMaxInputEnv);
+  if (env == nullptr || *env == '\0') return kDefaultMaxInputMib << 20;
+  return max_input_mib_to_bytes(env, kMaxInputEnv);
+}
+
+std::size_t max_input_mib_to_bytes(const std::string& text, const std::string& what) {
+  // Digits only: no sign, no space, no hex (strtoull would take " 0x10").
+  const bool digits = !text.empty() && text.size() <= 9 &&
+                      std::all_of(text.begin(), text.end(), [](char ch) { return ch >= '0' && ch <= '9'; });
+  const unsigned long long mib = digits ? std::strtoull(text.c_str(), nullptr, 10) : 0;
+  if (mib < 1 || mib > kMaxInputMibLimit)
+    throw InputError(what, "expected a whole number of MiB in [1, " + std::to_string(kMaxInputMibLimit) +
+                               "], got '" + text + "'");
+  return static_cast<std::size_t>(mib) << 20;
+}
+
+namespace {
+
+/// A JSON syntax check that builds nothing: a stream that cannot be a JSON document is refused
+/// after its first bytes, not after reading all of it (/dev/zero, /dev/urandom never end).
+struct SyntaxOnly : nlohmann::json_sax<json> {
+  std::size_t error_at = 0;
+  bool failed = false;
+  bool null() override { return true; }
+  bool boolean(bool) override { return true; }
+  bool number_integer(number_integer_t) override { return true; }
+  bool number_unsigned(number_unsigned_t) override { return true; }
+  bool number_float(number_float_t, const string_t&) override { return true; }
+  bool string(string_t&) override { return true; }
+  bool binary(binary_t&) override { return true; }
+  bool start_object(std::size_t) override { return true; }
+  bool key(string_t&) override { return true; }
+  bool end_object() override { return true; }
+  bool start_array(std::size_t) override { return true; }
+  bool end_array() override { return true; }
+  bool parse_error(std::size_t position, const std::string&, const nlohmann::detail::exception&) override {
+    failed = true;
+    error_at = position;
+    return false;
+  }
+};
+
+const char* json_type_of_first_byte(char ch) {
+  switch (ch) {
+    case '[': return "array";
+    case '"': return "string";
+    case 't': case 'f': return "boolean";
+    case 'n': return "null";
+    default: return (ch == '-' || (ch >= '0' && ch <= '9')) ? "number" : nullptr;
+  }
+}
+
+/// Checks on the first chunk of a document that has not ended: its first non-blank byte must
+/// start an object, and its bytes so far must be JSON (an error before their end is final).
+void check_prefix(const std::string& prefix, const std::string& path) {
+  const auto first = prefix.find_first_not_of(" \t\r\n");
+  if (first == std::string::npos) return;  // blanks so far
+  if (prefix[first] != '{') {
+    if (const char* type = json_type_of_first_byte(prefix[first]))
+      throw InputError("<root>", std::string("expected an object, got ") + type);
+    char hex[8];
+    std::snprintf(hex, sizeof hex, "0x%02x", static_cast<unsigned>(static_cast<unsigned char>(prefix[first])));
+    throw InputError(path, "not a JSON document: byte " + std::string(hex) + " at offset " +
+                               std::to_string(first) + " cannot start one (a case starts with '{')");
+  }
+  SyntaxOnly sax;
+  json::sax_parse(prefix, &sax, json::input_format_t::json, false);
+  // The error at the end of the prefix is only where the prefix was cut.
+  if (sax.failed && sax.error_at < prefix.size()) {
+    parse_json(prefix, path);  // throws the message the whole text would give (same position)
+  }
+}
+
+std::string too_large(std::size_t max_bytes) {
+  return "larger than the input size cap of " + std::to_string(max_bytes >> 20) + " MiB (raise it with --max-input-mib or " +
+         kMaxInputEnv + ")";
+}
+
+}  // namespace
+
+std::string read_text_file(const std::string& path, std::size_t max_bytes) {
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec)) throw InputError(path, "cannot open file: is a directory");
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw InputError(path, std::string("cannot open file: ") + std::strerror(errno));
-  std::ostringstream text;
-  text << in.rdbuf();
-  if (in.bad()) throw InputError(path, "cannot read file");
-  return parse_json(text.str(), path);
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) throw InputError(path, std::string("cannot open file: ") + std::strerror(errno));
+  struct Closer {
+    int fd;
+    ~Closer() { ::close(fd); }
+  } closer{fd};
+  struct stat st {};
+  std::string text;
+  if (::fstat(fd, &st) == 0 && S_ISREG(st.st_mode)) {
+    if (static_cast<unsigned long long>(st.st_size) > max_bytes) throw InputError(path, too_large(max_bytes));
+    text.reserve(static_cast<std::size_t>(st.st_size));
+  }
+  constexpr std::size_t kChunk = 1 << 16;
+  bool prefix_checked = false;
+  for (;;) {
+    const std::size_t old = text.size();
+    text.resize(old + kChunk);
+    const ssize_t n = ::read(fd, text.data() + old, kChunk);
+    if (n < 0 && errno == EINTR) {
+      text.resize(old);
+      continue;
+    }
+    if (n < 0) throw InputError(path, std::string("cannot read file: ") + std::strerror(errno));
+    text.resize(old + static_cast<std::size_t>(n));
+    if (n == 0) break;
+    if (text.size() > max_bytes) throw InputError(path, too_large(max_bytes));
+    if (!prefix_checked && text.size() >= kChunk) {
+      check_prefix(text, path);
+      prefix_checked = true;
+    }
+  }
+  text.shrink_to_fit();
+  return text;
 }
+
+json read_json_file(const std::string& path, std::size_t max_bytes) {
+  return parse_json(read_text_file(path, max_bytes), path);
+}
+
+json read_json_file(const std::string& path) { return read_json_file(path, default_max_input_bytes()); }
 
 json read_coordination_options_raw(const json& case_json) {
   if (!case_json.is_object()) return json::object();

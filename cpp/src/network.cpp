@@ -1,6 +1,7 @@
 #include "dercoord/network.hpp"
 
 #include <cmath>
+#include <cstdio>
 #include <deque>
 #include <unordered_map>
 
@@ -18,8 +19,32 @@ std::string element_path(const char* table, std::size_t pos) {
 bool finite_non_negative(double v) { return std::isfinite(v) && v >= 0.0; }
 bool finite_positive(double v) { return std::isfinite(v) && v > 0.0; }
 
+std::string number_text(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%g", v);
+  return buf;
+}
+
+/// The physical range of a value that passed its sign check (docs/case_format.md, "Value
+/// ranges"): outside it the per-unit system means nothing (1e-300 kV, a tap ratio of 1e-300)
+/// and the power flow would overflow.
+void require_range(ProblemSink& sink, bool sign_ok, double v, double lo, double hi,
+                   const std::string& path, const char* unit) {
+  if (!sign_ok) return;
+  sink.require(v >= lo && v <= hi, path,
+               "must be within [" + number_text(lo) + ", " + number_text(hi) + "] " + unit +
+                   ", got " + number_text(v));
+}
+
+constexpr double kVnMinKv = 0.01, kVnMaxKv = 1000.0;
+constexpr double kImpedanceMaxOhm = 1e6, kShuntMaxUs = 1e6;
+constexpr double kCurrentMinA = 1e-3, kCurrentMaxA = 1e6;
+constexpr double kSnMinKva = 0.1, kSnMaxKva = 1e7;
+constexpr double kTapMin = 0.5, kTapMax = 2.0;
+
 void validate_node(const Node& n, const std::string& path, ProblemSink& sink) {
-  sink.require(finite_positive(n.vn_kv), path + ".vn_kv", "must be finite and > 0");
+  const bool ok = sink.require(finite_positive(n.vn_kv), path + ".vn_kv", "must be finite and > 0");
+  require_range(sink, ok, n.vn_kv, kVnMinKv, kVnMaxKv, path + ".vn_kv", "kV");
 }
 
 void validate_line(const Line& l, const std::string& path, ProblemSink& sink) {
@@ -28,17 +53,26 @@ void validate_line(const Line& l, const std::string& path, ProblemSink& sink) {
   if (r_ok && x_ok)
     sink.require(l.r_ohm > 0.0 || l.x_ohm > 0.0, path + ".r_ohm",
                  "r_ohm and x_ohm are both 0 (a zero-impedance branch): fuse the two nodes instead");
-  sink.require(finite_non_negative(l.g_us), path + ".g_us", "must be finite and >= 0");
-  sink.require(finite_non_negative(l.b_us), path + ".b_us", "must be finite and >= 0");
-  sink.require(finite_positive(l.i_max_a), path + ".i_max_a", "must be finite and > 0");
+  require_range(sink, r_ok, l.r_ohm, 0.0, kImpedanceMaxOhm, path + ".r_ohm", "ohm");
+  require_range(sink, x_ok, l.x_ohm, 0.0, kImpedanceMaxOhm, path + ".x_ohm", "ohm");
+  const bool g_ok = sink.require(finite_non_negative(l.g_us), path + ".g_us", "must be finite and >= 0");
+  require_range(sink, g_ok, l.g_us, 0.0, kShuntMaxUs, path + ".g_us", "uS");
+  const bool b_ok = sink.require(finite_non_negative(l.b_us), path + ".b_us", "must be finite and >= 0");
+  require_range(sink, b_ok, l.b_us, 0.0, kShuntMaxUs, path + ".b_us", "uS");
+  const bool i_ok = sink.require(finite_positive(l.i_max_a), path + ".i_max_a", "must be finite and > 0");
+  require_range(sink, i_ok, l.i_max_a, kCurrentMinA, kCurrentMaxA, path + ".i_max_a", "A");
   sink.require(l.from_node != l.to_node, path + ".to_node", "equals from_node (a self-loop)");
 }
 
 void validate_transformer(const Transformer& t, const std::string& path, ProblemSink& sink) {
-  sink.require(finite_positive(t.sn_kva), path + ".sn_kva", "must be finite and > 0");
-  sink.require(finite_positive(t.vn_hv_kv), path + ".vn_hv_kv", "must be finite and > 0");
-  sink.require(finite_positive(t.vn_lv_kv), path + ".vn_lv_kv", "must be finite and > 0");
+  const bool sn_ok = sink.require(finite_positive(t.sn_kva), path + ".sn_kva", "must be finite and > 0");
+  require_range(sink, sn_ok, t.sn_kva, kSnMinKva, kSnMaxKva, path + ".sn_kva", "kVA");
+  const bool hv_ok = sink.require(finite_positive(t.vn_hv_kv), path + ".vn_hv_kv", "must be finite and > 0");
+  require_range(sink, hv_ok, t.vn_hv_kv, kVnMinKv, kVnMaxKv, path + ".vn_hv_kv", "kV");
+  const bool lv_ok = sink.require(finite_positive(t.vn_lv_kv), path + ".vn_lv_kv", "must be finite and > 0");
+  require_range(sink, lv_ok, t.vn_lv_kv, kVnMinKv, kVnMaxKv, path + ".vn_lv_kv", "kV");
   const bool vk_ok = sink.require(finite_positive(t.vk_percent), path + ".vk_percent", "must be finite and > 0");
+  require_range(sink, vk_ok, t.vk_percent, 0.0, 100.0, path + ".vk_percent", "percent");
   const bool vkr_ok =
       sink.require(finite_non_negative(t.vkr_percent), path + ".vkr_percent", "must be finite and >= 0");
   if (vk_ok && vkr_ok)
@@ -46,7 +80,8 @@ void validate_transformer(const Transformer& t, const std::string& path, Problem
   sink.require(finite_non_negative(t.pfe_kw), path + ".pfe_kw", "must be finite and >= 0");
   sink.require(finite_non_negative(t.i0_percent), path + ".i0_percent", "must be finite and >= 0");
   sink.require(std::isfinite(t.shift_deg), path + ".shift_deg", "must be finite");
-  sink.require(finite_positive(t.tap_ratio), path + ".tap_ratio", "must be finite and > 0");
+  const bool tap_ok = sink.require(finite_positive(t.tap_ratio), path + ".tap_ratio", "must be finite and > 0");
+  require_range(sink, tap_ok, t.tap_ratio, kTapMin, kTapMax, path + ".tap_ratio", "(HV/LV ratio over nominal)");
   sink.require(t.hv_node != t.lv_node, path + ".lv_node", "equals hv_node (a self-loop)");
 }
 
@@ -189,7 +224,8 @@ std::optional<Index> find_node(const NodeIndex& pos, Id id, const std::string& p
 }
 
 void validate_slack(const Slack& s, ProblemSink& sink) {
-  sink.require(std::isfinite(s.vm_pu) && s.vm_pu > 0.0, "slack.vm_pu", "must be finite and > 0");
+  const bool vm_ok = sink.require(std::isfinite(s.vm_pu) && s.vm_pu > 0.0, "slack.vm_pu", "must be finite and > 0");
+  require_range(sink, vm_ok, s.vm_pu, 0.5, 2.0, "slack.vm_pu", "pu");
   sink.require(std::isfinite(s.va_deg), "slack.va_deg", "must be finite");
 }
 

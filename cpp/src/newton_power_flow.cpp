@@ -186,6 +186,10 @@ struct NewtonSolver::Impl {
       const Complex ds = v_pu[i] * std::conj(current_pu[i]) - s_pu[i];
       rhs[theta_of(i)] = ds.real();
       rhs[theta_of(i) + 1] = ds.imag();
+      // std::max drops a NaN (NaN < x is false): a mismatch that is not finite is infinite,
+      // so it can never pass the convergence test.
+      if (!std::isfinite(ds.real()) || !std::isfinite(ds.imag()))
+        worst = std::numeric_limits<double>::infinity();
       worst = std::max({worst, std::abs(ds.real()), std::abs(ds.imag())});
     }
     return worst;
@@ -235,6 +239,7 @@ struct NewtonSolver::Impl {
       const double d_theta = rhs[theta_of(i)], d_vm = rhs[theta_of(i) + 1];
       va[i] -= d_theta;
       vm[i] -= d_vm;
+      if (!std::isfinite(d_theta) || !std::isfinite(d_vm)) change = std::numeric_limits<double>::infinity();
       change = std::max({change, std::abs(d_theta), std::abs(d_vm)});
       v_pu[i] = std::polar(vm[i], va[i]);
     }
@@ -399,6 +404,7 @@ PowerFlowResult solve_power_flow_newton(const Network& net,
   r.method_used = PowerFlowMethod::Newton;
   r.method_reason = "newton: requested";
   fill_result(net, two_ports(net), solver, v_pu, s_pu, r);
+  detail::demote_if_not_finite(r);
   return r;
 }
 
@@ -431,6 +437,8 @@ PowerFlowBatchResult solve_power_flow_batch_newton(const Network& net,
       continue;
     }
     fill_batch_row(net, ports, solver, v_pu, s_pu, t, r);
+    detail::demote_row_if_not_finite(t, r);
+    if (r.status[t] != PowerFlowStatus::Converged) v_pu = solver.flat_start_pu();
   }
   return r;
 }

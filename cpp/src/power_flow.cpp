@@ -202,6 +202,7 @@ PowerFlowResult solve_power_flow(const Network& net, const Eigen::Ref<const Vect
   slack -= w.s_pu[0];
   r.p_slack_kw = slack.real() * 1000.0 * kBaseMva;
   r.q_slack_kvar = slack.imag() * 1000.0 * kBaseMva;
+  detail::demote_if_not_finite(r);
   return r;
 }
 
@@ -253,6 +254,8 @@ PowerFlowBatchResult solve_power_flow_batch(const Network& net,
     r.iterations[t] = outcome.iterations;
     if (outcome.status == PowerFlowStatus::Converged) {
       write_step(net, w, r, t);
+      detail::demote_row_if_not_finite(t, r);
+      if (r.status[t] != PowerFlowStatus::Converged) flat_start(net, w);
     } else {
       detail::mark_step_not_converged(t, r);
       flat_start(net, w);

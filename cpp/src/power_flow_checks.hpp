@@ -74,6 +74,33 @@ inline void mark_step_not_converged(Eigen::Index t, PowerFlowBatchResult& r) {
   r.losses_kw[t] = r.p_slack_kw[t] = nan;
 }
 
+/// No engine returns `converged` with a number that is not finite: a result whose voltages,
+/// flows, losses or slack power hold NaN / inf (a per-unit system that overflowed, e.g. a
+/// 1e-300 tap ratio built in code) is `diverged` instead.
+inline bool all_finite(const PowerFlowResult& r) {
+  for (const VectorXd* v : {&r.vm_pu, &r.va_deg, &r.i_from_a, &r.i_to_a, &r.loading_percent,
+                            &r.p_from_kw, &r.q_from_kvar, &r.p_to_kw, &r.q_to_kvar})
+    if (!v->allFinite()) return false;
+  return std::isfinite(r.losses_kw) && std::isfinite(r.losses_kvar) &&
+         std::isfinite(r.p_slack_kw) && std::isfinite(r.q_slack_kvar);
+}
+
+inline void demote_if_not_finite(PowerFlowResult& r) {
+  if (r.converged() && !all_finite(r)) r.status = PowerFlowStatus::Diverged;
+}
+
+/// Row t of a batch: a converged step with a non-finite number becomes a diverged one (NaN row).
+inline void demote_row_if_not_finite(Eigen::Index t, PowerFlowBatchResult& r) {
+  if (r.status[t] != PowerFlowStatus::Converged) return;
+  bool ok = std::isfinite(r.losses_kw[t]) && std::isfinite(r.p_slack_kw[t]);
+  for (const RowMatrixXd* m : {&r.vm_pu, &r.va_deg, &r.loading_percent, &r.i_from_a, &r.i_to_a,
+                               &r.p_from_kw, &r.q_from_kvar})
+    ok = ok && m->row(t).allFinite();
+  if (ok) return;
+  r.status[t] = PowerFlowStatus::Diverged;
+  mark_step_not_converged(t, r);
+}
+
 /// One branch at a solution, in the element's own orientation (from_node / hv_node first).
 struct BranchEnds {
   double i_from_a, i_to_a, loading_percent;

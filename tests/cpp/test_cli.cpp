@@ -1,8 +1,10 @@
 // Tests of dercoord_cli: the hand-computed two-bus feeder, exit codes, stderr, output files.
 #include <gtest/gtest.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <chrono>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -358,4 +360,155 @@ TEST_F(CliTest, MalformedSolverPointFileIsBadInput) {
   const CliRun syntax = run({c, "--warm-start", point.string()});
   EXPECT_EQ(syntax.code, 1);
   expect_one_error_line(syntax, point.string());
+}
+
+// ---------------------------------------------------------------------------------------------
+// Output paths (docs/bad_input.md, "Command line"): a regular file is replaced atomically, a
+// symlink is followed (its target replaced, the link kept), what is not a regular file is
+// written through; an output that is the case, the warm start or the other output is a usage
+// error before anything runs.
+
+TEST_F(CliTest, OutputThroughASymlinkReplacesItsTargetAndKeepsTheLink) {
+  const fs::path target = dir_ / "result.json", link = dir_ / "link.json";
+  std::ofstream(target) << "old";
+  fs::create_symlink(target, link);
+  const CliRun r = run({"--power-flow", kThreeBus, "-o", link.string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(fs::is_symlink(link)) << "the link was replaced by a regular file";
+  EXPECT_EQ(read_text(target), run({"--power-flow", kThreeBus}).out);
+  // A dangling link: its target is created.
+  fs::remove(target);
+  ASSERT_EQ(run({"--power-flow", kThreeBus, "-o", link.string()}).code, 0);
+  EXPECT_TRUE(fs::is_symlink(link));
+  EXPECT_TRUE(fs::is_regular_file(target));
+}
+
+TEST_F(CliTest, OutputToAFifoOrStdoutIsWrittenThroughNotReplaced) {
+  const fs::path fifo = dir_ / "fifo";
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  const std::string cmd = "cat " + quote(fifo.string()) + " > " + quote((dir_ / "got.json").string()) + " &";
+  ASSERT_EQ(std::system(cmd.c_str()), 0);
+  const CliRun r = run({"--power-flow", kThreeBus, "-o", fifo.string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(fs::status(fifo).type(), fs::file_type::fifo) << "the FIFO was replaced by a file";
+  for (int i = 0; i < 100 && read_text(dir_ / "got.json").empty(); ++i) ::usleep(20000);
+  EXPECT_EQ(read_text(dir_ / "got.json"), run({"--power-flow", kThreeBus}).out);
+  // /dev/stdout and /proc/self/fd/1 (links to the pipe or file the shell opened).
+  for (const char* out : {"/dev/stdout", "/proc/self/fd/1"}) {
+    const CliRun s = run({"--power-flow", kThreeBus, "-o", out});
+    ASSERT_EQ(s.code, 0) << out << ": " << s.err;
+    EXPECT_EQ(s.out, run({"--power-flow", kThreeBus}).out) << out;
+  }
+  const CliRun null = run({"--power-flow", kThreeBus, "-o", "/dev/null"});
+  EXPECT_EQ(null.code, 0) << null.err;
+  EXPECT_EQ(fs::status("/dev/null").type(), fs::file_type::character);
+}
+
+TEST_F(CliTest, AnOutputThatIsAnInputOrTheOtherOutputIsAUsageError) {
+  const fs::path c = dir_ / "case.json";
+  fs::copy_file(kData + "/cases/two_bus_ev_overload/case.json", c);
+  const std::string original = read_text(c);
+  const fs::path alias = dir_ / "alias.json", hard = dir_ / "hard.json";
+  fs::create_symlink(c, alias);
+  fs::create_hard_link(c, hard);
+  const std::string point = (dir_ / "point.json").string();
+  for (const std::string& out : {c.string(), alias.string(), hard.string(),
+                                 (dir_ / "." / "case.json").string()}) {
+    SCOPED_TRACE(out);
+    const CliRun o = run({c.string(), "-o", out});
+    EXPECT_EQ(o.code, 2);
+    expect_one_error_line(o, "is the case file");
+    const CliRun s = run({c.string(), "--save-point", out});
+    EXPECT_EQ(s.code, 2);
+    expect_one_error_line(s, "is the case file");
+  }
+  EXPECT_EQ(read_text(c), original);
+  const CliRun both = run({c.string(), "-o", point, "--save-point", point});
+  EXPECT_EQ(both.code, 2);
+  expect_one_error_line(both, "name the same file");
+  EXPECT_FALSE(fs::exists(point));
+  const CliRun warm = run({c.string(), "-o", point, "--warm-start", point});
+  EXPECT_EQ(warm.code, 2);
+  expect_one_error_line(warm, "is the --warm-start file");
+  // Reading and saving the solver point in one file is the intended use.
+  EXPECT_EQ(run({c.string(), "--warm-start", point, "--save-point", point}).code, 0);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Unbounded input: a size cap and an early end for streams that cannot be a case.
+
+TEST_F(CliTest, EndlessInputIsRefusedAtOnce) {
+  for (const char* dev : {"/dev/zero", "/dev/urandom"}) {
+    SCOPED_TRACE(dev);
+    const auto t0 = std::chrono::steady_clock::now();
+    const CliRun r = run({dev});
+    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    EXPECT_EQ(r.code, 1);
+    expect_one_error_line(r, dev);
+    EXPECT_LT(s, 5.0);
+    const CliRun w = run({kTwoBus, "--warm-start", dev});
+    EXPECT_EQ(w.code, 1);
+    expect_one_error_line(w, dev);
+  }
+  // An endless stream that starts like JSON but not like a case, and a valid-looking one.
+  const CliRun array = run({"/dev/stdin"}, "/dev/zero");  // cat /dev/zero | ...
+  EXPECT_EQ(array.code, 1);
+}
+
+TEST_F(CliTest, InputsLargerThanTheCapAreRefusedNamingTheCap) {
+  // A valid case padded to 2 MiB with blanks: refused under a 1 MiB cap, read under the default.
+  std::string text = read_text(kThreeBus);
+  text.insert(text.size() - 2, std::string(2 << 20, ' '));
+  const fs::path big = dir_ / "big.json";
+  std::ofstream(big) << text;
+  const CliRun r = run({"--power-flow", big.string(), "--max-input-mib", "1"});
+  EXPECT_EQ(r.code, 1);
+  expect_one_error_line(r, big.string() + ": larger than the input size cap of 1 MiB");
+  EXPECT_EQ(run({"--power-flow", big.string()}).code, 0);
+  // The same through a pipe (no size known in advance) and through the environment.
+  const CliRun piped = run({"--power-flow", "/dev/stdin", "--max-input-mib=1"}, big.string());
+  EXPECT_EQ(piped.code, 1);
+  expect_one_error_line(piped, "larger than the input size cap of 1 MiB");
+  ASSERT_EQ(::setenv("DERCOORD_MAX_INPUT_MIB", "1", 1), 0);
+  const CliRun env = run({"--power-flow", big.string()});
+  ASSERT_EQ(::setenv("DERCOORD_MAX_INPUT_MIB", "x1", 1), 0);
+  const CliRun bad_env = run({"--power-flow", kThreeBus});
+  ::unsetenv("DERCOORD_MAX_INPUT_MIB");
+  EXPECT_EQ(env.code, 1);
+  expect_one_error_line(env, "larger than the input size cap of 1 MiB (raise it with --max-input-mib");
+  EXPECT_EQ(bad_env.code, 2);
+  expect_one_error_line(bad_env, "DERCOORD_MAX_INPUT_MIB: expected a whole number of MiB");
+  for (const char* v : {"0", "-1", " 5", "0x10", "1.5", ""}) {
+    const CliRun u = run({"--power-flow", kThreeBus, "--max-input-mib", v});
+    EXPECT_EQ(u.code, 2) << v;
+  }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Command-line values: decimal numbers only, each option once, one mode.
+
+TEST_F(CliTest, NumbersMustBePlainDecimalsAndOptionsAppearOnce) {
+  for (const auto& args : std::vector<std::vector<std::string>>{
+           {"--c-loss", "0x10"}, {"--loading-max", " 5"}, {"--loading-max", "5 "},
+           {"--tol", "1e-3x"}, {"--v-max", "infinity"}, {"--v-max", "nan"}, {"--max-iter", " 3"},
+           {"--max-iter", "+3"}, {"--max-rounds", "0x1"}, {"--c-pv", "."}, {"--c-pv", "1e"},
+           {"-o", "a.json", "-o", "b.json"}, {"-o", "a.json", "--output=b.json"},
+           {"--tol", "1e-6", "--tol", "1e-7"}, {"--power-flow", "--step"},
+           {"--step", "--power-flow"}, {"--power-flow", "--save-point", "p.json"},
+           {"--power-flow", "--max-rounds", "2"}}) {
+    std::vector<std::string> a = args;
+    a.push_back(kTwoBus);
+    const CliRun r = run(a);
+    EXPECT_EQ(r.code, 2) << args[0] << " " << args[1];
+    expect_one_error_line(r, "");
+  }
+  EXPECT_FALSE(fs::exists("a.json"));
+  for (const auto& args : std::vector<std::vector<std::string>>{
+           {"--c-loss", "10"}, {"--c-loss", "1.5e1"}, {"--c-loss", ".5"}, {"--c-loss", "5."},
+           {"--v-max", "+1.1"}, {"--max-iter", "30"}}) {
+    std::vector<std::string> a = {"--power-flow"};
+    a.insert(a.end(), args.begin(), args.end());
+    a.push_back(kTwoBus);
+    EXPECT_EQ(run(a).code, 0) << args[0] << " " << args[1];
+  }
 }

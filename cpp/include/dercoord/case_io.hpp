@@ -47,8 +47,26 @@ ValidatedCase read_validated_case(const nlohmann::json& j);
 /// Parse JSON text and read it; syntax errors are InputError(source, "parse error at line L,
 /// column C: ...").
 ValidatedCase parse_validated_case(const std::string& text, const std::string& source = "<input>");
-/// Read a case file; errors of the file itself (open, syntax) name the path.
+/// Read a case file; errors of the file itself (open, size, syntax) name the path.
 ValidatedCase read_validated_case_file(const std::string& path);
+ValidatedCase read_validated_case_file(const std::string& path, std::size_t max_bytes);
+
+/// The input size cap (docs/bad_input.md, "Input size"): files larger than this are refused
+/// before they are parsed; the environment variable DERCOORD_MAX_INPUT_MIB (whole MiB,
+/// 1..kMaxInputMibLimit) raises or lowers the default of 256 MiB.
+inline constexpr std::size_t kDefaultMaxInputMib = 256;
+inline constexpr std::size_t kMaxInputMibLimit = 1 << 20;  // 1 TiB
+inline constexpr const char* kMaxInputEnv = "DERCOORD_MAX_INPUT_MIB";
+/// The cap in bytes: DERCOORD_MAX_INPUT_MIB if set (InputError naming it if not a whole
+/// number of MiB in range), else 256 MiB.
+std::size_t default_max_input_bytes();
+/// `text` (MiB, digits only) in bytes; InputError(what, ...) if not a whole number in range.
+std::size_t max_input_mib_to_bytes(const std::string& text, const std::string& what);
+/// The bytes of the file at `path`, at most `max_bytes` (InputError(path, "larger than the
+/// input size cap ...") beyond; files, pipes and devices alike). A stream that has not ended
+/// after its first 64 KiB is checked as it comes: a first byte that cannot start an object,
+/// or a JSON syntax error, ends the read there (so /dev/zero is refused at once).
+std::string read_text_file(const std::string& path, std::size_t max_bytes);
 
 /// Every problem of the case in `text`, in the order the readers meet them; empty when the case
 /// is valid. The first is the error parse_validated_case(text, source) throws. Reading stops
@@ -69,6 +87,8 @@ nlohmann::json parse_case_json(const std::string& text, const std::string& sourc
 /// parse_case_json with the path as its source. Throws InputError(path, ...) if the file cannot
 /// be opened or read (a directory included).
 nlohmann::json read_json_file(const std::string& path);
+/// Same, with an explicit size cap (bytes) instead of default_max_input_bytes().
+nlohmann::json read_json_file(const std::string& path, std::size_t max_bytes);
 
 /// The `coordination` object of a case document, or an empty object when the case has none.
 /// Throws InputError("coordination", ...) when present but not an object.

@@ -50,7 +50,7 @@ constexpr const char* kUsage =
     "                    [--verify] [--v-min PU] [--v-max PU] [--loading-max PERCENT]\n"
     "                    [--solver-tol X] [--max-rounds N] [--linear-solver NAME]\n"
     "                    [--c-loss EUR_PER_MWH] [--c-pv EUR_PER_MWH] [--c0-ev EUR_PER_MWH]\n"
-    "                    [--warm-start FILE] [--save-point FILE]\n"
+    "                    [--warm-start FILE] [--save-point FILE] [--max-input-mib N]\n"
     "                    [--power-flow | --step] [--help] [--version]\n"
     "\n"
     "Runs one real-time step of a dercoord case: the power flow with every household at its\n"
@@ -60,7 +60,10 @@ constexpr const char* kUsage =
     "(/dev/stdin, <(...)): it is read once.\n"
     "\n"
     "options:\n"
-    "  -o, --output FILE      write the result to FILE (atomically) instead of stdout\n"
+    "  -o, --output FILE      write the result to FILE instead of stdout: a regular file (or\n"
+    "                         the target of a symlink) is replaced atomically, a device or\n"
+    "                         FIFO (/dev/stdout, /dev/null) is written through; FILE must not\n"
+    "                         be the case, the --warm-start or the --save-point file\n"
     "  --tol PU               convergence tolerance, overrides power_flow.tol_pu\n"
     "  --max-iter N           iteration cap, overrides power_flow.max_iter\n"
     "  --method NAME          auto | sweep | newton, overrides power_flow.method (auto: the\n"
@@ -82,7 +85,10 @@ constexpr const char* kUsage =
     "                         \"warm_start\" says which); a malformed one is bad input\n"
     "  --save-point FILE      write the solver point of this step to FILE (only when the SOCP\n"
     "                         was solved; otherwise FILE is left as it was)\n"
-    "  --power-flow           only the power flow and the limit check (no coordination)\n"
+    "  --max-input-mib N      refuse a case or --warm-start file larger than N MiB (default\n"
+    "                         256, or the environment variable DERCOORD_MAX_INPUT_MIB)\n"
+    "  --power-flow           only the power flow and the limit check (no coordination;\n"
+    "                         not with --step nor the coordination options)\n"
     "  --step                 the real-time step (the default; solver options come from the\n"
     "                         case's \"coordination\" object)\n"
     "  -h, --help             show this help and exit\n"
@@ -123,16 +129,42 @@ struct CliOptions {
   bool help = false;
   bool version = false;
   bool step = true;  // the real-time step; --power-flow runs the power flow alone
+  std::optional<std::size_t> max_input_bytes;  // --max-input-mib
 };
 
 // ---------------------------------------------------------------------------------------------
 // Argument parsing: "--opt VALUE" and "--opt=VALUE"; a lone "--" ends the options.
 
+/// A decimal number as JSON writes it (optional sign, digits, fraction, exponent): strtod alone
+/// would also take " 5", "0x10", "inf" and "nan".
+bool is_decimal_number(const std::string& t) {
+  std::size_t i = 0;
+  const auto digits = [&] {
+    const std::size_t start = i;
+    while (i < t.size() && t[i] >= '0' && t[i] <= '9') ++i;
+    return i > start;
+  };
+  if (i < t.size() && (t[i] == '-' || t[i] == '+')) ++i;
+  const bool int_part = digits();
+  bool frac_part = false;
+  if (i < t.size() && t[i] == '.') {
+    ++i;
+    frac_part = digits();
+  }
+  if (!int_part && !frac_part) return false;
+  if (i < t.size() && (t[i] == 'e' || t[i] == 'E')) {
+    ++i;
+    if (i < t.size() && (t[i] == '-' || t[i] == '+')) ++i;
+    if (!digits()) return false;
+  }
+  return i == t.size();
+}
+
 double parse_real(const std::string& option, const std::string& text) {
   errno = 0;
   char* end = nullptr;
   const double x = std::strtod(text.c_str(), &end);
-  if (text.empty() || *end != '\0' || errno == ERANGE || !std::isfinite(x))
+  if (!is_decimal_number(text) || *end != '\0' || errno == ERANGE || !std::isfinite(x))
     throw UsageError(option + ": expected a finite number, got '" + text + "'");
   return x;
 }
@@ -140,8 +172,10 @@ double parse_real(const std::string& option, const std::string& text) {
 int parse_integer(const std::string& option, const std::string& text, long lo) {
   errno = 0;
   char* end = nullptr;
-  const long x = std::strtol(text.c_str(), &end, 10);
-  if (text.empty() || *end != '\0' || errno == ERANGE || x < lo || x > 1000000000L)
+  const bool digits_only = !text.empty() && text.size() <= 10 &&
+                           text.find_first_not_of("0123456789") == std::string::npos;
+  const long x = digits_only ? std::strtol(text.c_str(), &end, 10) : -1;
+  if (!digits_only || *end != '\0' || errno == ERANGE || x < lo || x > 1000000000L)
     throw UsageError(option + ": expected " + (lo > 0 ? "a positive" : "a non-negative") +
                      " integer, got '" + text + "'");
   return static_cast<int>(x);
@@ -176,6 +210,13 @@ bool set_valued_option(const std::string& name, const std::string& value, CliOpt
   else if (name == "--c0-ev") o.c0_ev = parse_real(name, value);
   else if (name == "--warm-start") o.warm_start_path = value;
   else if (name == "--save-point") o.save_point_path = value;
+  else if (name == "--max-input-mib") {
+    try {
+      o.max_input_bytes = dercoord::max_input_mib_to_bytes(value, name);
+    } catch (const dercoord::InputError& e) {
+      throw UsageError(e.what());
+    }
+  }
   else return false;
   return true;
 }
@@ -183,15 +224,27 @@ bool set_valued_option(const std::string& name, const std::string& value, CliOpt
 bool is_valued_option(const std::string& name) {
   for (const char* v : {"-o", "--output", "--tol", "--max-iter", "--method", "--v-min", "--v-max",
                         "--loading-max", "--solver-tol", "--max-rounds", "--linear-solver",
-                        "--c-loss", "--c-pv", "--c0-ev", "--warm-start", "--save-point"})
+                        "--c-loss", "--c-pv", "--c0-ev", "--warm-start", "--save-point",
+                        "--max-input-mib"})
     if (name == v) return true;
   return false;
 }
+
+/// The option's one spelling ("--output" for "-o").
+std::string canonical_option(const std::string& name) { return name == "-o" ? "--output" : name; }
 
 CliOptions parse_args(const std::vector<std::string>& args) {
   CliOptions o;
   std::vector<std::string> positional;
   bool options_done = false;
+  bool step_given = false, power_flow_given = false;
+  std::vector<std::string> seen;  // valued options given so far: each at most once
+  const auto once = [&seen](const std::string& name) {
+    const std::string c = canonical_option(name);
+    for (const std::string& s : seen)
+      if (s == c) throw UsageError(name + ": given more than once");
+    seen.push_back(c);
+  };
   for (std::size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
     if (options_done || a.empty() || a[0] != '-' || a == "-") {
@@ -204,21 +257,33 @@ CliOptions parse_args(const std::vector<std::string>& args) {
       o.version = true;
     } else if (a == "--step") {
       o.step = true;
+      step_given = true;
     } else if (a == "--power-flow") {
       o.step = false;
+      power_flow_given = true;
     } else if (a == "--verify") {
       o.verify = true;
     } else if (const auto eq = a.find('='); eq != std::string::npos && a.rfind("--", 0) == 0) {
-      if (!set_valued_option(a.substr(0, eq), a.substr(eq + 1), o))
-        throw UsageError("unknown option '" + a.substr(0, eq) + "'");
+      if (!is_valued_option(a.substr(0, eq))) throw UsageError("unknown option '" + a.substr(0, eq) + "'");
+      once(a.substr(0, eq));
+      set_valued_option(a.substr(0, eq), a.substr(eq + 1), o);
     } else if (is_valued_option(a)) {
       if (i + 1 >= args.size()) throw UsageError(a + ": missing value");
+      once(a);
       set_valued_option(a, args[++i], o);
     } else {
       throw UsageError("unknown option '" + a + "'");
     }
   }
   if (o.help || o.version) return o;
+  if (step_given && power_flow_given) throw UsageError("--power-flow and --step exclude each other");
+  if (power_flow_given) {
+    // The step's options would be ignored by --power-flow: refuse them rather than drop them.
+    for (const char* opt : {"--warm-start", "--save-point", "--solver-tol", "--max-rounds",
+                            "--linear-solver"})
+      for (const std::string& s : seen)
+        if (s == opt) throw UsageError(std::string(opt) + ": not with --power-flow (it is a step option)");
+  }
   if (positional.empty()) throw UsageError("missing the case file (see --help)");
   if (positional.size() > 1) throw UsageError("expected one case file, got " + std::to_string(positional.size()));
   o.case_path = positional.front();
@@ -242,12 +307,84 @@ bool write_all(int fd, const std::string& text) {
   return true;
 }
 
-void write_file_atomically(const std::string& path, const std::string& text) {
+/// Where a result goes. A regular file is replaced atomically (a temporary in its directory,
+/// renamed over it); a symlink is followed and its final target replaced, the link kept; what
+/// is not a regular file (a device, a FIFO, /dev/stdout, /proc/self/fd/N) is written through.
+struct OutputTarget {
+  std::string given;       ///< the path on the command line (for messages)
+  std::string file;        ///< the file to replace (through: the path to open)
+  bool through = false;    ///< write into the existing object instead of replacing it
+  bool exists = false;
+  bool regular = false;    ///< `file` exists and is a regular file
+  dev_t dev = 0;
+  ino_t ino = 0;
+};
+
+bool in_special_tree(const std::string& p) { return p.rfind("/dev/", 0) == 0 || p.rfind("/proc/", 0) == 0; }
+
+OutputTarget resolve_output(const std::string& option, const std::string& path) {
+  OutputTarget t;
+  t.given = path;
+  std::string cur = path;
+  for (int hops = 0;; ++hops) {
+    if (hops > 40) throw OutputError(option + " " + path + ": too many levels of symbolic links");
+    struct stat ls {};
+    if (::lstat(cur.c_str(), &ls) != 0) {
+      if (errno != ENOENT) throw OutputError(option + " " + path + ": " + std::strerror(errno));
+      t.file = cur;  // a new file (or the missing target of a link): created by the rename
+      return t;
+    }
+    if (S_ISLNK(ls.st_mode)) {
+      // /dev/stdout and /proc/self/fd/N are links to open files and pipes: write through them.
+      if (in_special_tree(cur)) break;
+      std::error_code ec;
+      const std::filesystem::path target = std::filesystem::read_symlink(cur, ec);
+      if (ec) throw OutputError(option + " " + path + ": " + ec.message());
+      const std::filesystem::path base = std::filesystem::path(cur).parent_path();
+      cur = target.is_absolute() || base.empty() ? target.string() : (base / target).string();
+      continue;
+    }
+    if (S_ISDIR(ls.st_mode)) throw OutputError(option + " " + path + ": is a directory");
+    t.file = cur;
+    t.exists = true;
+    t.regular = S_ISREG(ls.st_mode);
+    t.through = !t.regular;
+    t.dev = ls.st_dev;
+    t.ino = ls.st_ino;
+    return t;
+  }
+  struct stat st {};
+  t.file = path;
+  t.through = true;
+  if (::stat(path.c_str(), &st) == 0) {
+    t.exists = true;
+    t.regular = S_ISREG(st.st_mode);
+    t.dev = st.st_dev;
+    t.ino = st.st_ino;
+  }
+  return t;
+}
+
+void write_through(const OutputTarget& t, const std::string& text) {
+  const int fd = ::open(t.file.c_str(), O_WRONLY | O_CLOEXEC | (t.regular ? O_TRUNC : 0));
+  if (fd < 0) throw OutputError(t.given + ": cannot open for writing: " + std::strerror(errno));
+  bool ok = write_all(fd, text);
+  const int err = errno;
+  ok = ::close(fd) == 0 && ok;
+  if (!ok) throw OutputError(t.given + ": cannot write: " + std::strerror(err));
+}
+
+void write_file_atomically(const OutputTarget& out, const std::string& text) {
+  if (out.through) {
+    write_through(out, text);
+    return;
+  }
+  const std::string& path = out.file;
   const std::filesystem::path target(path);
   const std::filesystem::path dir = target.has_parent_path() ? target.parent_path() : ".";
   std::string tmp = (dir / ("." + target.filename().string() + ".tmp-XXXXXX")).string();
   const int fd = ::mkstemp(tmp.data());
-  if (fd < 0) throw OutputError(path + ": cannot create a temporary file: " + std::strerror(errno));
+  if (fd < 0) throw OutputError(out.given + ": cannot create a temporary file: " + std::strerror(errno));
   // mkstemp creates the file 0600; give the result the mode a plain open() would give it.
   const mode_t mask = ::umask(0);
   ::umask(mask);
@@ -256,17 +393,68 @@ void write_file_atomically(const std::string& path, const std::string& text) {
   if (ok && std::rename(tmp.c_str(), path.c_str()) == 0) return;
   const int err = errno;
   ::unlink(tmp.c_str());
-  throw OutputError(path + ": cannot write: " + std::strerror(err));
+  throw OutputError(out.given + ": cannot write: " + std::strerror(err));
 }
 
-void emit(const nlohmann::json& result, const std::optional<std::string>& output_path) {
+void emit(const nlohmann::json& result, const std::optional<OutputTarget>& output) {
   const std::string text = result.dump(2) + "\n";
-  if (output_path) {
-    write_file_atomically(*output_path, text);
+  if (output) {
+    write_file_atomically(*output, text);
     return;
   }
   std::cout << text << std::flush;
   if (!std::cout) throw OutputError("cannot write to stdout");
+}
+
+/// The regular file at `path` (links followed), if there is one.
+std::optional<std::pair<dev_t, ino_t>> regular_file_id(const std::string& path) {
+  struct stat st {};
+  if (::stat(path.c_str(), &st) != 0 || !S_ISREG(st.st_mode)) return std::nullopt;
+  return std::make_pair(st.st_dev, st.st_ino);
+}
+
+/// Whether two outputs would land in the same file: the same regular file (device and inode),
+/// or the same new file (the same absolute path).
+bool same_file(const OutputTarget& a, const OutputTarget& b) {
+  if (a.regular && b.regular) return a.dev == b.dev && a.ino == b.ino;
+  if (a.exists || b.exists || a.through || b.through) return false;
+  std::error_code ec1, ec2;
+  return std::filesystem::weakly_canonical(a.file, ec1) == std::filesystem::weakly_canonical(b.file, ec2) &&
+         !ec1 && !ec2;
+}
+
+bool is_file(const OutputTarget& out, const std::optional<std::pair<dev_t, ino_t>>& id) {
+  return id && out.regular && out.dev == id->first && out.ino == id->second;
+}
+
+/// The outputs of the run, checked before anything runs: neither may be the case (nor -o the
+/// --warm-start file: the next step would read a result as its solver point), and -o and
+/// --save-point must be two files. Usage errors (exit 2).
+struct Outputs {
+  std::optional<OutputTarget> result, save_point;
+};
+
+Outputs resolve_outputs(const CliOptions& o) {
+  Outputs out;
+  const auto case_id = regular_file_id(o.case_path);
+  const auto check = [&](const char* option, const std::string& path) {
+    OutputTarget t = resolve_output(option, path);
+    if (is_file(t, case_id))
+      throw UsageError(std::string(option) + " " + path + ": is the case file " + o.case_path +
+                       " (the output would replace the case)");
+    return t;
+  };
+  if (o.output_path) out.result = check("-o", *o.output_path);
+  if (o.save_point_path) out.save_point = check("--save-point", *o.save_point_path);
+  if (out.result && o.warm_start_path) {
+    OutputTarget warm = resolve_output("--warm-start", *o.warm_start_path);
+    if (is_file(*out.result, regular_file_id(*o.warm_start_path)) || same_file(*out.result, warm))
+      throw UsageError("-o " + *o.output_path + ": is the --warm-start file " + *o.warm_start_path);
+  }
+  if (out.result && out.save_point && same_file(*out.result, *out.save_point))
+    throw UsageError("-o " + *o.output_path + " and --save-point " + *o.save_point_path +
+                     " name the same file");
+  return out;
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -274,9 +462,9 @@ void emit(const nlohmann::json& result, const std::optional<std::string>& output
 
 /// Read the case, validate it and build its network, once. Errors in the file's content carry
 /// only the JSON path; the file name is added so the line on stderr says where to look.
-dercoord::ValidatedCase load_case(const std::string& path) {
+dercoord::ValidatedCase load_case(const std::string& path, std::size_t max_bytes) {
   try {
-    return dercoord::read_validated_case_file(path);
+    return dercoord::read_validated_case_file(path, max_bytes);
   } catch (const dercoord::InputError& e) {
     if (e.path() == path) throw BadInput(e.what());  // already names the file (open, syntax)
     throw BadInput(path + ": " + e.what());
@@ -364,10 +552,11 @@ dercoord::CoordinationOptions coordination_options(const std::string& path,
 }
 
 /// The solver point of an earlier step; nullopt if the file does not exist (a cold start).
-std::optional<dercoord::PrimalDualPoint> load_solver_point(const std::string& path) {
+std::optional<dercoord::PrimalDualPoint> load_solver_point(const std::string& path,
+                                                          std::size_t max_bytes) {
   if (!std::filesystem::exists(path)) return std::nullopt;
   try {
-    return dercoord::solver_point_from_json(dercoord::read_json_file(path));
+    return dercoord::solver_point_from_json(dercoord::read_json_file(path, max_bytes));
   } catch (const dercoord::InputError& e) {
     if (e.path() == path) throw BadInput(e.what());
     throw BadInput(path + ": " + e.what());
@@ -376,13 +565,13 @@ std::optional<dercoord::PrimalDualPoint> load_solver_point(const std::string& pa
 
 /// The real-time step: power flow, coordination when a limit is violated, re-check.
 nlohmann::json run_step_case(const dercoord::ValidatedCase& loaded, const CliOptions& o,
-                             bool& converged) {
+                             const Outputs& outputs, std::size_t max_bytes, bool& converged) {
   const dercoord::Case& c = loaded.case_data;
   const dercoord::Network& net = loaded.network;
   dercoord::StepOptions opt;
   opt.coordination = coordination_options(o.case_path, loaded.coordination_raw, o.coordination);
   std::optional<dercoord::PrimalDualPoint> warm;
-  if (o.warm_start_path) warm = load_solver_point(*o.warm_start_path);
+  if (o.warm_start_path) warm = load_solver_point(*o.warm_start_path, max_bytes);
   if (warm) opt.warm_start = std::move(*warm);
   const dercoord::StepResult r = dercoord::run_step(net, c, opt);
   converged = r.before.status == dercoord::PowerFlowStatus::Converged;
@@ -391,8 +580,8 @@ nlohmann::json run_step_case(const dercoord::ValidatedCase& loaded, const CliOpt
   if (o.warm_start_path && !warm && r.coordinated) {
     out["warm_start"] = "not used: " + *o.warm_start_path + " does not exist";
   }
-  if (o.save_point_path && !r.coordination.solver_point.empty()) {
-    write_file_atomically(*o.save_point_path,
+  if (outputs.save_point && !r.coordination.solver_point.empty()) {
+    write_file_atomically(*outputs.save_point,
                           dercoord::solver_point_to_json(r.coordination.solver_point).dump() + "\n");
   }
   return out;
@@ -413,12 +602,19 @@ int run(const std::vector<std::string>& args) {
     std::cout << "dercoord_cli " << DERCOORD_VERSION << '\n';
     return kExitOk;
   }
-  dercoord::ValidatedCase loaded = load_case(o.case_path);
+  const Outputs outputs = resolve_outputs(o);
+  std::size_t max_bytes = 0;
+  try {
+    max_bytes = o.max_input_bytes ? *o.max_input_bytes : dercoord::default_max_input_bytes();
+  } catch (const dercoord::InputError& e) {
+    throw UsageError(e.what());
+  }
+  dercoord::ValidatedCase loaded = load_case(o.case_path, max_bytes);
   apply_overrides(o, loaded.case_data);
   bool converged = false;
-  emit(o.step ? run_step_case(loaded, o, converged)
+  emit(o.step ? run_step_case(loaded, o, outputs, max_bytes, converged)
               : run_case(loaded.case_data, loaded.network, converged),
-       o.output_path);
+       outputs.result);
   return converged ? kExitOk : kExitNotConverged;
 }
 

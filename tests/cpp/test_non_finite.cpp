@@ -1,0 +1,103 @@
+// No engine returns `converged` with a number that is not finite, and the case's values are
+// held to the ranges in which the per-unit system means something (docs/case_format.md,
+// "Value ranges"). Before: a tap ratio or vn_kv of 1e-300 / 1e200 passed and Newton reported
+// `converged` after 0 iterations with NaN voltages.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+
+#include "dercoord/errors.hpp"
+#include "dercoord/network.hpp"
+#include "dercoord/newton_power_flow.hpp"
+#include "dercoord/power_flow.hpp"
+
+using namespace dercoord;
+
+namespace {
+
+NetworkData feeder_with_transformer() {
+  NetworkData d;
+  d.nodes = {{1, 20.0, ""}, {2, 0.4, ""}, {3, 0.4, ""}};
+  d.lines = {{0, 2, 3, 0.0642, 0.0251, 0.0, 0.84, 142.0, ""}};
+  Transformer t;
+  t.id = 0;
+  t.hv_node = 1;
+  t.lv_node = 2;
+  t.sn_kva = 250.0;
+  t.vn_hv_kv = 20.0;
+  t.vn_lv_kv = 0.4;
+  t.vk_percent = 4.0;
+  t.vkr_percent = 1.2;
+  d.transformers = {t};
+  d.slack = {1, 1.0, 0.0};
+  return d;
+}
+
+std::string build_error(const NetworkData& d) {
+  try {
+    Network::build(d);
+  } catch (const InputError& e) {
+    return e.path() + ": " + e.reason();
+  }
+  return "accepted";
+}
+
+}  // namespace
+
+TEST(ValueRanges, TapRatioAndNominalVoltagesOutsideThePhysicalRangeAreRejected) {
+  NetworkData d = feeder_with_transformer();
+  d.transformers[0].tap_ratio = 1e-300;
+  EXPECT_NE(build_error(d).find("transformers[0].tap_ratio: must be within [0.5, 2]"), std::string::npos)
+      << build_error(d);
+  d.transformers[0].tap_ratio = 2.5;
+  EXPECT_NE(build_error(d).find("transformers[0].tap_ratio"), std::string::npos);
+  d = feeder_with_transformer();
+  d.nodes[1].vn_kv = d.nodes[2].vn_kv = d.transformers[0].vn_lv_kv = 1e-300;
+  EXPECT_NE(build_error(d).find("nodes[1].vn_kv: must be within [0.01, 1000] kV"), std::string::npos)
+      << build_error(d);
+  d = feeder_with_transformer();
+  d.nodes[0].vn_kv = d.transformers[0].vn_hv_kv = 1e200;
+  EXPECT_NE(build_error(d).find("nodes[0].vn_kv: must be within [0.01, 1000] kV"), std::string::npos);
+  d = feeder_with_transformer();
+  d.lines[0].x_ohm = 1e7;
+  EXPECT_NE(build_error(d).find("lines[0].x_ohm: must be within [0, 1e+06] ohm"), std::string::npos);
+  d = feeder_with_transformer();
+  d.slack.vm_pu = 1e200;
+  EXPECT_NE(build_error(d).find("slack.vm_pu"), std::string::npos);
+  // The limits themselves are valid.
+  d = feeder_with_transformer();
+  d.nodes[0].vn_kv = d.transformers[0].vn_hv_kv = 1000.0;
+  d.transformers[0].tap_ratio = 0.5;
+  EXPECT_EQ(build_error(d), "accepted");
+}
+
+TEST(NonFinite, ANanMismatchNeverPassesTheNewtonConvergenceTest) {
+  const Network net = Network::build(feeder_with_transformer());
+  NewtonSolver solver(net);
+  VectorXc s_pu = VectorXc::Zero(net.n_nodes());
+  s_pu[2] = Complex(std::numeric_limits<double>::quiet_NaN(), 0.0);
+  VectorXc v_pu = solver.flat_start_pu();
+  PowerFlowOptions opt;
+  const NewtonOutcome out = solver.solve(s_pu, v_pu, opt);
+  EXPECT_NE(out.status, PowerFlowStatus::Converged) << "a NaN mismatch was taken for 0";
+}
+
+TEST(NonFinite, EveryEngineOnTheRangeLimitsGivesFiniteNumbersWhenConverged) {
+  // The extremes of the accepted ranges at once: converged results are finite, else not converged.
+  NetworkData d = feeder_with_transformer();
+  d.transformers[0].tap_ratio = 0.5;
+  d.lines[0].r_ohm = 1e-300;
+  d.lines[0].x_ohm = 1e-300;
+  const Network net = Network::build(d);
+  VectorXd p = VectorXd::Zero(3), q = VectorXd::Zero(3);
+  p[2] = -5.0;
+  for (const PowerFlowMethod m : {PowerFlowMethod::Sweep, PowerFlowMethod::Newton, PowerFlowMethod::Auto}) {
+    PowerFlowOptions opt;
+    opt.method = m;
+    const PowerFlowResult r = solve_power_flow_auto(net, p, q, opt);
+    if (!r.converged()) continue;
+    EXPECT_TRUE(r.vm_pu.allFinite() && r.va_deg.allFinite() && r.loading_percent.allFinite() &&
+                std::isfinite(r.losses_kw));
+  }
+}
