@@ -111,6 +111,23 @@ json unmet_json(const Network& net, const std::vector<UnmetLimit>& us) {
   return out;
 }
 
+json after_unmet_json(const std::vector<AfterUnmet>& us) {
+  json out = json::array();
+  for (const AfterUnmet& u : us) {
+    if (!u.has_violation) {
+      out.push_back({{"kind", "power_flow_not_converged"}, {"element", nullptr}, {"id", nullptr},
+                     {"value", nullptr}, {"limit", nullptr}, {"excess", nullptr},
+                     {"cause", to_string(u.cause)}});
+      continue;
+    }
+    const Violation& v = u.violation;
+    out.push_back({{"kind", to_string(v.kind)}, {"element", u.element}, {"id", v.id},
+                   {"value", v.value}, {"limit", v.limit}, {"excess", v.excess()},
+                   {"cause", to_string(u.cause)}});
+  }
+  return out;
+}
+
 json grid_state_json(const Network& net, const GridState& g) {
   const bool ok = g.status == PowerFlowStatus::Converged;
   return {{"power_flow_status", to_string(g.status)},
@@ -234,6 +251,8 @@ json step_result_to_json(const Network& net, const Case& c, const StepResult& r)
           {"relaxation_gap_max_pu", number(cr.relaxation_gap_max_pu)},
           {"relaxation_gap_branch", gap_branch},
           {"unmet_limits", unmet_json(net, cr.unmet_limits)},
+          {"feasible", r.feasible},
+          {"after_unmet", after_unmet_json(r.after_unmet)},
           {"households", households},
           {"before", grid_state_json(net, r.before)},
           {"after", grid_state_json(net, r.after)},

@@ -40,7 +40,49 @@ std::string warm_start_outcome(const CoordinationResult& cr) {
   return "not used: " + why;
 }
 
+/// StepResult::feasible and after_unmet from the after-state and where it came from.
+void classify_after_state(const Network& net, StepResult& r) {
+  r.after_unmet.clear();
+  if (r.after.status != PowerFlowStatus::Converged) {
+    AfterUnmet u;
+    u.cause = UnmetCause::PowerFlowNotConverged;
+    r.after_unmet.push_back(u);
+  }
+  const CoordinationResult& cr = r.coordination;
+  const bool usable = r.coordinated && !cr.rounds.empty() && solve_usable(cr.status);
+  for (const Violation& v : r.after.violations) {
+    AfterUnmet u;
+    u.has_violation = true;
+    u.violation = v;
+    u.element = v.kind != ViolationKind::Overloading ? "node"
+                : v.element < net.n_lines()          ? "line"
+                                                     : "transformer";
+    if (!r.coordinated) {
+      u.cause = UnmetCause::NotControlled;
+    } else if (!usable) {
+      u.cause = UnmetCause::SolverFailure;
+    } else {
+      u.cause = UnmetCause::RoundsExhausted;
+      for (const UnmetLimit& m : cr.unmet_limits)
+        if (m.kind == v.kind && m.element == v.element) u.cause = UnmetCause::SoftLimitSlack;
+    }
+    r.after_unmet.push_back(std::move(u));
+  }
+  r.feasible = r.after_unmet.empty();
+}
+
 }  // namespace
+
+std::string to_string(UnmetCause c) {
+  switch (c) {
+    case UnmetCause::SoftLimitSlack: return "soft_limit_slack";
+    case UnmetCause::RoundsExhausted: return "rounds_exhausted";
+    case UnmetCause::SolverFailure: return "solver_failure";
+    case UnmetCause::PowerFlowNotConverged: return "power_flow_not_converged";
+    case UnmetCause::NotControlled: return "not_controlled";
+  }
+  return "unknown";
+}
 
 namespace detail {
 
@@ -66,6 +108,7 @@ StepResult run_step_on(const Network& net, const Case& c, const StepOptions& opt
   if (!needs_control || !opt.control) {
     r.after = r.before;
     r.power_flow_after = r.power_flow_before;
+    classify_after_state(net, r);
     r.timings.total_s = seconds_since(t_start);
     return r;
   }
@@ -96,6 +139,7 @@ StepResult run_step_on(const Network& net, const Case& c, const StepOptions& opt
   r.timings.model_build_s = r.coordination.timings.model_build_s;
   r.timings.solve_s = r.coordination.timings.solve_s;
   r.timings.recheck_s = r.coordination.timings.recheck_s;
+  classify_after_state(net, r);
   r.timings.total_s = seconds_since(t_start);
   return r;
 }

@@ -4,10 +4,13 @@
 #include <cmath>
 #include <functional>
 #include <map>
+#include <unordered_map>
+#include <utility>
 
 #include "dercoord/errors.hpp"
 #include "dercoord/ipopt_socp.hpp"
 #include "dercoord/json_fields.hpp"
+#include "dercoord/model_keys.hpp"
 
 namespace dercoord {
 
@@ -122,7 +125,52 @@ PrimalDualPoint solver_point_from_json(const json& j, const std::string& path) {
   p.lambda = read_number_array(j, "lambda", path);
   p.var_keys = read_key_array(j, "var_keys", path);
   p.row_keys = read_key_array(j, "row_keys", path);
+  for (const auto& item : j.items())
+    if (!is_solver_point_key(item.key())) throw InputError(path + "." + item.key(), "unknown field");
+  check_solver_point(p, path);
   return p;
+}
+
+bool is_solver_point_key(const std::string& key) {
+  for (const char* k : {"format", "layout", "grid", "x", "z_lo", "z_hi", "lambda", "var_keys", "row_keys"})
+    if (key == k) return true;
+  return false;
+}
+
+namespace {
+
+/// A model key's kind (its top byte) must be one of SocpElement's.
+bool known_kind(std::uint64_t key) {
+  const std::uint64_t kind = key >> 56;
+  return kind >= static_cast<std::uint64_t>(SocpElement::Pev) &&
+         kind <= static_cast<std::uint64_t>(SocpElement::PvWedgeLo);
+}
+
+void check_keys(const std::vector<std::uint64_t>& keys, std::size_t expected_size,
+                const char* sized_like, const std::string& path) {
+  if (keys.size() != expected_size)
+    throw InputError(path, "has " + std::to_string(keys.size()) + " entries, " + sized_like + " has " +
+                               std::to_string(expected_size) + " (one key per entry)");
+  std::unordered_map<std::uint64_t, std::size_t> first;
+  first.reserve(keys.size());
+  for (std::size_t k = 0; k < keys.size(); ++k) {
+    const std::string at = path + "[" + std::to_string(k) + "]";
+    if (!known_kind(keys[k])) throw InputError(at, "is not a model key (unknown element kind)");
+    const auto [it, fresh] = first.emplace(keys[k], k);
+    if (!fresh) throw InputError(at, "duplicate key (also [" + std::to_string(it->second) + "])");
+  }
+}
+
+}  // namespace
+
+void check_solver_point(const PrimalDualPoint& p, const std::string& path) {
+  for (const auto& [name, v] : {std::pair<const char*, const std::vector<double>*>{"z_lo", &p.z_lo},
+                                {"z_hi", &p.z_hi}})
+    if (v->size() != p.x.size())
+      throw InputError(path + "." + name, "has " + std::to_string(v->size()) + " entries, x has " +
+                                              std::to_string(p.x.size()));
+  check_keys(p.var_keys, p.x.size(), "x", path + ".var_keys");
+  check_keys(p.row_keys, p.lambda.size(), "lambda", path + ".row_keys");
 }
 
 CoordinationOptions read_coordination_options(const json& obj, const std::string& path) {

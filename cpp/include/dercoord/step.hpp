@@ -7,6 +7,7 @@
 ///    and return its set-points with the grid state before and after.
 /// `run_step` is the one-off form; `StepSession` (step_session.hpp) binds a case once and
 /// steps it with new inputs, keeping the model structure and the solver point.
+#include <string>
 #include <vector>
 
 #include "dercoord/coordination.hpp"
@@ -42,6 +43,24 @@ struct StepTimings {
   double total_s = 0.0;
 };
 
+/// Why a limit is still violated in the after-state (StepResult::after_unmet).
+enum class UnmetCause : std::uint8_t {
+  SoftLimitSlack,         ///< the SOCP itself could not meet it (its soft-limit slack is active)
+  RoundsExhausted,        ///< the relaxation / re-check rounds ran out before it was met
+  SolverFailure,          ///< no usable solve: the schedules stand
+  PowerFlowNotConverged,  ///< the after power flow did not converge: no state to check
+  NotControlled,          ///< StepOptions::control was false: the schedules stand
+};
+std::string to_string(UnmetCause c);
+
+/// One limit the after-state does not meet, and why.
+struct AfterUnmet {
+  UnmetCause cause = UnmetCause::RoundsExhausted;
+  bool has_violation = false;  ///< false for PowerFlowNotConverged (no element, no value)
+  Violation violation;
+  std::string element;         ///< node | line | transformer ("" without a violation)
+};
+
 struct StepResult {
   bool coordinated = false;                    ///< whether the SOCP was solved
   std::vector<HouseholdSetpoint> setpoints;    ///< per household: what to implement
@@ -56,6 +75,13 @@ struct StepResult {
   /// coordination), "used", or "not used: <why>" (another layout, or the warm solve failed
   /// and the cold start answered).
   std::string warm_start = "none";
+  /// Whether the step reached a feasible state: the after power flow converged and violates
+  /// no limit (beyond the re-check tolerances when coordinated). False whenever after_unmet
+  /// is not empty: a step result never looks clean while its after-state is violated.
+  bool feasible = false;
+  /// Every violation left in the after-state with its cause (one PowerFlowNotConverged entry
+  /// when the after power flow did not converge); empty exactly when `feasible`.
+  std::vector<AfterUnmet> after_unmet;
   /// Instrumentation: power flows this step solved (1 at the schedules + 1 per re-check
   /// round) and coordination-model structures it built (0 when a kept one fitted).
   int power_flow_solves = 0;

@@ -29,6 +29,13 @@ nlohmann::json solver_point_to_json(const PrimalDualPoint& p);
 /// non-numeric entry (whether the point fits a model is decided later, by warm_start_problem).
 PrimalDualPoint solver_point_from_json(const nlohmann::json& j,
                                        const std::string& path = "warm_start");
+/// The keys a solver point object may have (format, layout, grid, x, z_lo, z_hi, lambda,
+/// var_keys, row_keys); any other is refused ("unknown field"), as in cases.
+bool is_solver_point_key(const std::string& key);
+/// The point's own consistency, for every reader of solver points (JSON and Python): z_lo /
+/// z_hi / var_keys sized like x, row_keys like lambda, every key of a known element kind and
+/// none twice. Throws InputError("<path>.<key>[i]", ...).
+void check_solver_point(const PrimalDualPoint& p, const std::string& path);
 
 /// Parse the `coordination` object. Throws InputError("<path>.<key>", ...) for unknown keys
 /// ("unknown field"), wrong types and out-of-range values.

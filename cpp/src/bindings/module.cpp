@@ -67,19 +67,41 @@ py::array_t<Id> id_array(const std::vector<Id>& ids) {
   return a;
 }
 
+/// The Python type of `v`, for messages.
+std::string type_name(const py::handle& v) { return py::str(py::type::of(v).attr("__name__")); }
+
 /// The case's power-flow options with the call's overrides (None keeps the case's value).
+/// Each argument's type is checked here: pybind11's own casts fail with an opaque
+/// "RuntimeError: Unable to cast ..." that names no argument.
 PowerFlowOptions pf_options(const CaseHandle& h, py::object tol_pu, py::object max_iter,
                             py::object method, py::object verify) {
   PowerFlowOptions opt = h.case_.power_flow;
-  if (!tol_pu.is_none()) opt.tol_pu = tol_pu.cast<double>();
-  if (!max_iter.is_none()) {
-    // An explicit check: pybind11's cast of 1.5 to int fails with an opaque RuntimeError.
-    if (!py::isinstance<py::int_>(max_iter))
-      throw InputError("power_flow.max_iter", "must be an integer");
-    opt.max_iter = max_iter.cast<int>();
+  if (!tol_pu.is_none()) {
+    const bool real = (py::isinstance<py::float_>(tol_pu) || py::isinstance<py::int_>(tol_pu)) &&
+                      !py::isinstance<py::bool_>(tol_pu);
+    if (!real) throw InputError("power_flow.tol_pu", "must be a number, got " + type_name(tol_pu));
+    opt.tol_pu = tol_pu.cast<double>();
   }
-  if (!method.is_none()) opt.method = parse_power_flow_method(method.cast<std::string>(), "method");
-  if (!verify.is_none()) opt.verify = verify.cast<bool>();
+  if (!max_iter.is_none()) {
+    if (!py::isinstance<py::int_>(max_iter) || py::isinstance<py::bool_>(max_iter))
+      throw InputError("power_flow.max_iter", "must be an integer, got " + type_name(max_iter));
+    int overflow = 0;
+    const long long v = PyLong_AsLongLongAndOverflow(max_iter.ptr(), &overflow);
+    if (overflow != 0 || v < 1 || v > 1000000000LL)
+      throw InputError("power_flow.max_iter", "must be in [1, 1000000000], got " +
+                                                  std::string(py::str(max_iter)));
+    opt.max_iter = static_cast<int>(v);
+  }
+  if (!method.is_none()) {
+    if (!py::isinstance<py::str>(method))
+      throw InputError("power_flow.method", "must be a string (auto, sweep or newton), got " + type_name(method));
+    opt.method = parse_power_flow_method(method.cast<std::string>(), "power_flow.method");
+  }
+  if (!verify.is_none()) {
+    if (!py::isinstance<py::bool_>(verify))
+      throw InputError("power_flow.verify", "must be True or False, got " + type_name(verify));
+    opt.verify = verify.cast<bool>();
+  }
   return opt;
 }
 

@@ -225,6 +225,26 @@ void bind_step_result(py::module_& m) {
       .def_readonly("unmet_limits", &PyStepResult::unmet_limits,
                     "Soft limits the SOCP could not meet (its slack is active).")
       .def_readonly("remaining_violations", &PyStepResult::remaining_violations)
+      .def_property_readonly("feasible", [](const PyStepResult& s) { return s.r.feasible; },
+                             "Whether the after-state converged and violates no limit (False "
+                             "whenever after_unmet is not empty).")
+      .def_property_readonly("after_unmet", [](const PyStepResult& s) {
+        py::list out;
+        for (const AfterUnmet& u : s.r.after_unmet) {
+          py::dict d;
+          d["kind"] = u.has_violation ? to_string(u.violation.kind) : std::string("power_flow_not_converged");
+          d["element"] = u.has_violation ? py::object(py::str(u.element)) : py::object(py::none());
+          d["id"] = u.has_violation ? py::object(py::int_(u.violation.id)) : py::object(py::none());
+          d["value"] = u.has_violation ? py::object(py::float_(u.violation.value)) : py::object(py::none());
+          d["limit"] = u.has_violation ? py::object(py::float_(u.violation.limit)) : py::object(py::none());
+          d["excess"] = u.has_violation ? py::object(py::float_(u.violation.excess())) : py::object(py::none());
+          d["cause"] = to_string(u.cause);
+          out.append(d);
+        }
+        return out;
+      }, "Every limit the after-state still violates, with its cause: soft_limit_slack, "
+         "rounds_exhausted, solver_failure, power_flow_not_converged or not_controlled (the "
+         "same entries as the step JSON's after_unmet).")
       .def_readonly("rounds", &PyStepResult::rounds)
       .def_property_readonly("warm_start", [](const PyStepResult& s) { return s.r.warm_start; })
       .def_property_readonly("power_flow_solves",

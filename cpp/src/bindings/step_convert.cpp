@@ -109,6 +109,10 @@ PrimalDualPoint warm_start_from_python(const py::object& value) {
   }
   py::dict d = value.cast<py::dict>();
   if (d.contains("solver_point")) return warm_start_from_python(d["solver_point"]);
+  for (const auto& item : d) {
+    const std::string key = py::str(item.first);
+    if (!is_solver_point_key(key)) throw InputError("warm_start." + key, "unknown field");
+  }
   if (!d.contains("format") || py::str(d["format"]).cast<std::string>() != kSolverPointFormat) {
     throw InputError("warm_start.format", std::string("must be \"") + kSolverPointFormat + "\"");
   }
@@ -127,6 +131,7 @@ PrimalDualPoint warm_start_from_python(const py::object& value) {
   p.lambda = finite_vector(d, "lambda");
   p.var_keys = key_vector(d, "var_keys");
   p.row_keys = key_vector(d, "row_keys");
+  check_solver_point(p, "warm_start");
   return p;
 }
 
