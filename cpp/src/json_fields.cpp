@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstring>
 #include <limits>
+#include <memory>
 #include <set>
 
 namespace dercoord {
@@ -137,6 +138,20 @@ namespace {
 
 class DuplicateKeyCheck {
  public:
+  /// The checker the parser copies shares its state with `*this`, so the path of the value
+  /// being read is known when the parser throws (a lone surrogate names its field).
+  DuplicateKeyCheck() : frames_ptr_(std::make_shared<std::vector<Frame>>()) {}
+
+  /// The JSON path of the value the parser is reading: the current key of the innermost
+  /// object, or the next element of the innermost array ("" at the root).
+  std::string path_of_current_value() const {
+    const auto& frames = *frames_ptr_;
+    if (frames.empty()) return "";
+    const Frame& f = frames.back();
+    const std::string top = path_of_top();
+    return f.is_array ? element_path(top, f.index) : (f.key.empty() ? top : child_path(top, f.key));
+  }
+
   bool operator()(int /*depth*/, json::parse_event_t event, json& parsed) {
     using E = json::parse_event_t;
     switch (event) {
@@ -186,7 +201,8 @@ class DuplicateKeyCheck {
     return path;
   }
 
-  std::vector<Frame> frames_;
+  std::shared_ptr<std::vector<Frame>> frames_ptr_;
+  std::vector<Frame>& frames_ = *frames_ptr_;
 };
 
 /// "[json.exception.parse_error.101] parse error at line 1, ..." -> "parse error at line 1, ...".
@@ -213,11 +229,26 @@ std::string overflow_message(const std::string& text, const std::string& reason)
 }  // namespace
 
 json parse_json(const std::string& text, const std::string& source) {
+  // RFC 8259: no byte order mark. nlohmann would skip it; Python's json refuses it; one rule.
+  if (text.rfind("\xEF\xBB\xBF", 0) == 0)
+    throw InputError(source, "parse error at line 1, column 1: a UTF-8 byte order mark is not "
+                             "allowed (save the file as UTF-8 without BOM)");
+  const DuplicateKeyCheck check;
   try {
-    return json::parse(text, DuplicateKeyCheck{});
+    return json::parse(text, check);
   } catch (const json::parse_error& e) {
+    const std::string message = without_exception_tag(e.what());
+    // A \uD800 escape without its pair is not Unicode: name the field, as Python does for a
+    // lone surrogate in a dict (dercoord.case).
+    if (message.find("surrogate") != std::string::npos) {
+      const std::string path = check.path_of_current_value();
+      const auto colon = message.find(": ");
+      throw InputError(path.empty() ? "<root>" : path,
+                       std::string(kLoneSurrogateReason) + " (" +
+                           (colon == std::string::npos ? message : message.substr(0, colon)) + ")");
+    }
     // NaN / Infinity literals land here too: JSON has no such literal.
-    throw InputError(source, without_exception_tag(e.what()));
+    throw InputError(source, message);
   } catch (const json::out_of_range& e) {
     throw InputError(source, overflow_message(text, without_exception_tag(e.what())));
   }

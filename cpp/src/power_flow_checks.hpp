@@ -35,6 +35,14 @@ void require_finite_injections(const Network& net, const Vec& p, const Vec& q) {
   }
 }
 
+/// Memory of one step of a batch result (docs/bad_input.md, "Python API"): vm, va per node,
+/// five arrays per branch, losses, slack power and the verify |dV| (8 bytes each), iterations,
+/// status and method; a batch above kMaxBatchResultBytes is refused before it allocates.
+inline double batch_result_bytes_per_step(const Network& net) {
+  return 8.0 * (2.0 * static_cast<double>(net.n_nodes()) + 5.0 * static_cast<double>(net.n_branches()) + 3.0) + 6.0;
+}
+inline constexpr std::size_t kMaxBatchResultBytes = std::size_t{4} << 30;  // 4 GiB
+
 inline void require_batch_shapes(const Network& net, const Eigen::Ref<const RowMatrixXd>& p,
                                  const Eigen::Ref<const RowMatrixXd>& q) {
   const Index n = net.n_nodes();
@@ -44,6 +52,14 @@ inline void require_batch_shapes(const Network& net, const Eigen::Ref<const RowM
                                      ", " + std::to_string(p.cols()) + ") and (" +
                                      std::to_string(q.rows()) + ", " + std::to_string(q.cols()) +
                                      ")");
+  const double bytes = batch_result_bytes_per_step(net) * static_cast<double>(p.rows());
+  if (bytes > static_cast<double>(kMaxBatchResultBytes))
+    throw InputError("p_inj_kw", std::to_string(p.rows()) + " steps of " + std::to_string(n) +
+                                     " nodes and " + std::to_string(net.n_branches()) +
+                                     " branches need " + std::to_string(static_cast<long long>(bytes / (1 << 20))) +
+                                     " MiB of results, above the batch limit of " +
+                                     std::to_string(kMaxBatchResultBytes >> 20) +
+                                     " MiB: solve the steps in chunks");
   if (!p.allFinite()) throw InputError("p_inj_kw", "contains NaN or inf");
   if (!q.allFinite()) throw InputError("q_inj_kvar", "contains NaN or inf");
 }

@@ -101,3 +101,20 @@ TEST(NonFinite, EveryEngineOnTheRangeLimitsGivesFiniteNumbersWhenConverged) {
                 std::isfinite(r.losses_kw));
   }
 }
+
+TEST(BatchMemory, ABatchWhoseResultsExceedTheLimitIsRefusedBeforeItAllocates) {
+  const Network net = Network::build(feeder_with_transformer());
+  // 3 nodes, 2 branches: 8 * (6 + 10 + 3) + 6 = 158 bytes a step; 4 GiB / 158 ~ 27e6 steps.
+  const Eigen::Index steps = 40'000'000;
+  // Zero-stride views of one row: the inputs cost nothing, the results would cost 6 GiB.
+  const RowMatrixXd row = RowMatrixXd::Zero(1, 3);
+  const Eigen::Map<const RowMatrixXd, 0, Eigen::OuterStride<>> p(row.data(), steps, 3,
+                                                                 Eigen::OuterStride<>(0));
+  try {
+    solve_power_flow_batch_auto(net, p, p, PowerFlowOptions{});
+    FAIL() << "accepted";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.path(), "p_inj_kw");
+    EXPECT_NE(e.reason().find("solve the steps in chunks"), std::string::npos) << e.reason();
+  }
+}

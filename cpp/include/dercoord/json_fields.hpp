@@ -27,6 +27,11 @@ inline constexpr std::size_t kMaxJsonNesting = 64;
 /// names its line and column too, a duplicate key is InputError("<json path>", "duplicate key").
 nlohmann::json parse_json(const std::string& text, const std::string& source);
 
+/// The reason for a string that is not valid Unicode (a lone UTF-16 surrogate), from the C++
+/// reader (a \uD800 escape) and from Python's case dicts alike; the path names the field.
+inline constexpr const char* kLoneSurrogateReason =
+    "invalid string: a lone surrogate (U+D800..U+DFFF) is not valid Unicode";
+
 /// "a.b" (or "b" at the root).
 std::string child_path(const std::string& parent, const std::string& key);
 /// "a[3]".

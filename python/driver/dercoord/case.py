@@ -39,8 +39,8 @@ from typing import Any, Iterator, List, Tuple, Union
 from dercoord import _core
 from dercoord.errors import InputError
 
-__all__ = ["CASE_FORMAT", "CASE_VERSION", "Case", "case_problems", "case_schema", "parse_case_text",
-           "validate_case_dict"]
+__all__ = ["CASE_FORMAT", "CASE_VERSION", "Case", "FrozenDict", "FrozenList", "case_problems",
+           "case_schema", "parse_case_text", "validate_case_dict"]
 
 CASE_FORMAT = "dercoord-case"
 CASE_VERSION = 1
@@ -145,27 +145,106 @@ def parse_case_text(text: str, source: str = "<input>") -> "Case":
     return Case._of_checked(_checked_text(text, source))
 
 
+_READ_ONLY = ("Case.data is read-only (the case's C++ network and its results are built from "
+              "it): make a changed case with case.with_changes(key=value, ...) or "
+              "Case.from_dict(d) of a copy (copy.deepcopy(case.data) is a plain, mutable dict)")
+
+
+def _refuse(self, *args, **kwargs):
+    raise TypeError(_READ_ONLY)
+
+
+class FrozenDict(dict):
+    """A ``dict`` that refuses every change (``TypeError``); ``Case.data`` and its objects.
+
+    Reading works as for a dict (it is one: ``json.dumps``, ``dict(...)``, ``==``, jsonschema);
+    ``copy.deepcopy`` gives plain, mutable dicts and lists, ``copy.copy`` / ``dict(...)`` a
+    plain top level with read-only values.
+    """
+
+    __slots__ = ()
+    __setitem__ = __delitem__ = __ior__ = _refuse
+    clear = pop = popitem = setdefault = update = _refuse
+
+    def __copy__(self):
+        return dict(self)
+
+    def __deepcopy__(self, memo):
+        return _thawed(self)
+
+    def __reduce__(self):
+        return (dict, (_thawed(self),))
+
+
+class FrozenList(list):
+    """A ``list`` that refuses every change (``TypeError``); the arrays of ``Case.data``."""
+
+    __slots__ = ()
+    __setitem__ = __delitem__ = __iadd__ = __imul__ = _refuse
+    append = extend = insert = pop = remove = clear = sort = reverse = _refuse
+
+    def __copy__(self):
+        return list(self)
+
+    def __deepcopy__(self, memo):
+        return _thawed(self)
+
+    def __reduce__(self):
+        return (list, (_thawed(self),))
+
+
+def _frozen(value: Any) -> Any:
+    """A deep, read-only copy of a JSON document (objects and arrays; scalars are immutable)."""
+    if isinstance(value, dict):
+        return FrozenDict((k, _frozen(v)) for k, v in value.items())
+    if isinstance(value, (list, tuple)):
+        return FrozenList(_frozen(v) for v in value)
+    return value
+
+
+def _thawed(value: Any) -> Any:
+    """A deep, plain (mutable) copy of a document."""
+    if isinstance(value, dict):
+        return {k: _thawed(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_thawed(v) for v in value]
+    return value
+
+
 class Case:
     """A validated case document (docs/case_format.md).
 
     Build it with ``Case.from_dict(d)`` (validates and copies `d`), ``Case.load(path)`` or
     ``parse_case_text(text)``. ``data`` is the document itself, as written (defaults are not
-    filled in); treat it as read-only: ``handle`` is built from it once. To change a case, copy
-    ``data``, edit the copy and make a new ``Case``.
+    filled in), and read-only in fact (``FrozenDict`` / ``FrozenList``: a change raises
+    ``TypeError``): ``handle`` and every result built from the case use it, so a changed
+    document must be a new ``Case``: ``case.with_changes(limits={...})`` or
+    ``Case.from_dict(d)`` of an edited ``copy.deepcopy(case.data)``.
     """
 
     __slots__ = ("_data", "_handle")
 
     def __init__(self, data: dict):
         validate_case_dict(data)
-        self._data = copy.deepcopy(data)
+        self._data = _frozen(data)
         self._handle = None
 
     @classmethod
     def _of_checked(cls, data: dict) -> "Case":
         case = cls.__new__(cls)
-        case._data, case._handle = data, None
+        case._data, case._handle = _frozen(data), None
         return case
+
+    def with_changes(self, **top_level) -> "Case":
+        """A new, validated case: this document with the given top-level keys replaced (a value
+        of None removes the key), e.g. ``case.with_changes(limits={"v_max_pu": 1.08})``."""
+        d = _thawed(self._data)
+        for key, value in top_level.items():
+            if value is None:
+                d.pop(key, None)
+            else:
+                d[key] = _thawed(value)
+        return Case.from_dict(d)
 
     @classmethod
     def from_dict(cls, d: dict) -> "Case":
@@ -184,7 +263,7 @@ class Case:
 
     @property
     def data(self) -> dict:
-        """The case document (a dict)."""
+        """The case document: a read-only dict (``FrozenDict``; see the class docstring)."""
         return self._data
 
     def to_json(self) -> str:

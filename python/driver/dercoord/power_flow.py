@@ -109,12 +109,39 @@ def as_case(case) -> Case:
     raise TypeError(f"expected a dercoord.case.Case or a case dict, got {type(case).__name__}")
 
 
+def _refuse_elements(where: str, name: str, values) -> None:
+    """Lists, tuples and object arrays: the elements' own types (numpy would make ``True`` 1.0
+    and ``"1.5"`` 1.5 without a word)."""
+    for x in np.asarray(values, dtype=object).ravel():
+        if isinstance(x, (bool, np.bool_)):
+            raise InputError(f"{where}: {name} holds a boolean ({x!r}); pass numbers (kW / kvar)")
+        if isinstance(x, (str, bytes)):
+            raise ValueError(f"{where}: {name} holds text ({x!r}); pass numbers (kW / kvar)")
+        if isinstance(x, (complex, np.complexfloating)):
+            raise InputError(f"{where}: {name} is complex; pass active power (kW) and reactive "
+                             f"power (kvar) as two real arrays")
+
+
 def _real_array(where: str, name: str, values) -> np.ndarray:
-    """float64, C-contiguous; complex input is refused (casting would drop the imaginary part)."""
+    """float64, C-contiguous. Refused: complex (casting would drop the imaginary part), masked
+    entries (np.asarray would drop the mask), booleans (InputError), text (ValueError)."""
+    if isinstance(values, np.ma.MaskedArray):
+        if np.ma.getmaskarray(values).any():
+            raise InputError(f"{where}: {name} is a masked array with masked entries; fill them "
+                             f"(.filled(value)) or drop those steps: the mask would be ignored")
+        values = values.filled()
+    if not isinstance(values, np.ndarray) or values.dtype == object:
+        _refuse_elements(where, name, values)
     array = np.asarray(values)
     if np.iscomplexobj(array):
         raise InputError(f"{where}: {name} is complex; pass active power (kW) and reactive "
                          f"power (kvar) as two real arrays")
+    if array.dtype.kind == "b":
+        raise InputError(f"{where}: {name} is a boolean array; pass numbers (kW / kvar)")
+    if array.dtype.kind in "USV":
+        raise ValueError(f"{where}: {name} holds text (dtype {array.dtype}); pass numbers (kW / kvar)")
+    if array.dtype.kind in "mM":
+        raise InputError(f"{where}: {name} holds times (dtype {array.dtype}); pass numbers (kW / kvar)")
     return np.ascontiguousarray(array, dtype=np.float64)
 
 
