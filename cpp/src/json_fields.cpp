@@ -132,37 +132,57 @@ void Fields::check_key(const std::string& key, const json& value,
 
 // ---------------------------------------------------------------------------------------------
 // Parsing. nlohmann keeps the last of duplicate keys silently; a document with two `r_ohm` is
-// ambiguous, so a parser callback tracks the JSON path and rejects them.
+// ambiguous, so the SAX handler below tracks the JSON path and rejects them.
 
 namespace {
 
-class DuplicateKeyCheck {
+/// nlohmann's DOM builder behind a SAX handler that tracks the JSON path, refuses duplicate
+/// keys and deep nesting while the document is parsed. (Not a parser callback: nlohmann's
+/// callback parser scans the parent container at every object end, which is quadratic in the
+/// length of an array of objects: 93 s for a 132 MB case.)
+class CheckedDomBuilder {
  public:
-  /// The checker the parser copies shares its state with `*this`, so the path of the value
-  /// being read is known when the parser throws (a lone surrogate names its field).
-  DuplicateKeyCheck() : frames_ptr_(std::make_shared<std::vector<Frame>>()) {}
+  explicit CheckedDomBuilder(json& result) : dom_(result, true) {}
 
   /// The JSON path of the value the parser is reading: the current key of the innermost
   /// object, or the next element of the innermost array ("" at the root).
   std::string path_of_current_value() const {
-    const auto& frames = *frames_ptr_;
-    if (frames.empty()) return "";
-    const Frame& f = frames.back();
+    if (frames_.empty()) return "";
+    const Frame& f = frames_.back();
     const std::string top = path_of_top();
     return f.is_array ? element_path(top, f.index) : (f.key.empty() ? top : child_path(top, f.key));
   }
 
-  bool operator()(int /*depth*/, json::parse_event_t event, json& parsed) {
-    using E = json::parse_event_t;
-    switch (event) {
-      case E::object_start: enter(false); break;
-      case E::array_start: enter(true); break;
-      case E::object_end:
-      case E::array_end: frames_.pop_back(); break;
-      case E::key: on_key(parsed.get<std::string>()); break;
-      case E::value: next_element(); break;
-    }
-    return true;  // keep everything: this callback only checks
+  bool null() { return value(dom_.null()); }
+  bool boolean(bool v) { return value(dom_.boolean(v)); }
+  bool number_integer(json::number_integer_t v) { return value(dom_.number_integer(v)); }
+  bool number_unsigned(json::number_unsigned_t v) { return value(dom_.number_unsigned(v)); }
+  bool number_float(json::number_float_t v, const json::string_t& s) { return value(dom_.number_float(v, s)); }
+  bool string(json::string_t& v) { return value(dom_.string(v)); }
+  bool binary(json::binary_t& v) { return value(dom_.binary(v)); }
+  bool start_object(std::size_t n) {
+    enter(false);
+    return dom_.start_object(n);
+  }
+  bool key(json::string_t& k) {
+    on_key(k);
+    return dom_.key(k);
+  }
+  bool end_object() {
+    frames_.pop_back();
+    return dom_.end_object();
+  }
+  bool start_array(std::size_t n) {
+    enter(true);
+    return dom_.start_array(n);
+  }
+  bool end_array() {
+    frames_.pop_back();
+    return dom_.end_array();
+  }
+  template <class Exception>
+  bool parse_error(std::size_t position, const std::string& token, const Exception& ex) {
+    return dom_.parse_error(position, token, ex);  // throws ex
   }
 
  private:
@@ -173,6 +193,10 @@ class DuplicateKeyCheck {
     std::set<std::string> keys;
   };
 
+  bool value(bool ok) {
+    next_element();
+    return ok;
+  }
   void next_element() {
     if (!frames_.empty() && frames_.back().is_array) ++frames_.back().index;
   }
@@ -201,8 +225,8 @@ class DuplicateKeyCheck {
     return path;
   }
 
-  std::shared_ptr<std::vector<Frame>> frames_ptr_;
-  std::vector<Frame>& frames_ = *frames_ptr_;
+  nlohmann::detail::json_sax_dom_parser<json> dom_;
+  std::vector<Frame> frames_;
 };
 
 /// "[json.exception.parse_error.101] parse error at line 1, ..." -> "parse error at line 1, ...".
@@ -233,9 +257,11 @@ json parse_json(const std::string& text, const std::string& source) {
   if (text.rfind("\xEF\xBB\xBF", 0) == 0)
     throw InputError(source, "parse error at line 1, column 1: a UTF-8 byte order mark is not "
                              "allowed (save the file as UTF-8 without BOM)");
-  const DuplicateKeyCheck check;
+  json result;
+  CheckedDomBuilder check(result);
   try {
-    return json::parse(text, check);
+    json::sax_parse(text, &check);
+    return result;
   } catch (const json::parse_error& e) {
     const std::string message = without_exception_tag(e.what());
     // A \uD800 escape without its pair is not Unicode: name the field, as Python does for a
