@@ -5,6 +5,10 @@ violated, its power-flow re-check rounds; the result is the dict of the step JSO
 (docs/coordination.md, "Step result"), with household keys as the case's own household ids
 (ints) and the node / branch vectors as numpy arrays in case order. Set-points are in kW / kvar.
 A coordinated step also returns its ``"solver_point"``, the warm start of the next step.
+``"feasible"`` says whether the after-state converged and violates no limit; ``"after_unmet"``
+lists every limit it still violates with its ``"cause"`` (``soft_limit_slack``,
+``rounds_exhausted``, ``solver_failure``, ``power_flow_not_converged``, ``not_controlled``;
+docs/bad_input.md, section 11). ``"unmet_limits"`` keeps the SOCP's own unmet soft limits.
 """
 from __future__ import annotations
 
