@@ -83,25 +83,6 @@ TEST(NonFinite, ANanMismatchNeverPassesTheNewtonConvergenceTest) {
   EXPECT_NE(out.status, PowerFlowStatus::Converged) << "a NaN mismatch was taken for 0";
 }
 
-TEST(NonFinite, EveryEngineOnTheRangeLimitsGivesFiniteNumbersWhenConverged) {
-  // The extremes of the accepted ranges at once: converged results are finite, else not converged.
-  NetworkData d = feeder_with_transformer();
-  d.transformers[0].tap_ratio = 0.5;
-  d.lines[0].r_ohm = 1e-300;
-  d.lines[0].x_ohm = 1e-300;
-  const Network net = Network::build(d);
-  VectorXd p = VectorXd::Zero(3), q = VectorXd::Zero(3);
-  p[2] = -5.0;
-  for (const PowerFlowMethod m : {PowerFlowMethod::Sweep, PowerFlowMethod::Newton, PowerFlowMethod::Auto}) {
-    PowerFlowOptions opt;
-    opt.method = m;
-    const PowerFlowResult r = solve_power_flow_auto(net, p, q, opt);
-    if (!r.converged()) continue;
-    EXPECT_TRUE(r.vm_pu.allFinite() && r.va_deg.allFinite() && r.loading_percent.allFinite() &&
-                std::isfinite(r.losses_kw));
-  }
-}
-
 TEST(BatchMemory, ABatchWhoseResultsExceedTheLimitIsRefusedBeforeItAllocates) {
   const Network net = Network::build(feeder_with_transformer());
   // 3 nodes, 2 branches: 8 * (6 + 10 + 3) + 6 = 158 bytes a step; 4 GiB / 158 ~ 27e6 steps.

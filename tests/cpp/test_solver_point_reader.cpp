@@ -32,9 +32,8 @@ std::string error_of(const json& j) {
 
 }  // namespace
 
-TEST(SolverPointReader, ReadsAValidPoint) { EXPECT_EQ(error_of(valid_point()), "accepted"); }
-
 TEST(SolverPointReader, RefusesUnknownFieldsDuplicateAndGarbageKeysAndSizeMismatches) {
+  ASSERT_EQ(error_of(valid_point()), "accepted");
   json j = valid_point();
   j["x_typo"] = json::array();
   EXPECT_EQ(error_of(j), "warm_start.x_typo: unknown field");
