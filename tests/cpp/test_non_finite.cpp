@@ -11,26 +11,18 @@
 #include "dercoord/network.hpp"
 #include "dercoord/newton_power_flow.hpp"
 #include "dercoord/power_flow.hpp"
+#include "network_fixtures.hpp"
 
 using namespace dercoord;
 
 namespace {
 
+/// network_fixtures' 20 / 0.4 kV transformer feeder with a cable behind it: nodes[0] MV,
+/// nodes[1] and nodes[2] LV, lines[0], transformers[0].
 NetworkData feeder_with_transformer() {
-  NetworkData d;
-  d.nodes = {{1, 20.0, ""}, {2, 0.4, ""}, {3, 0.4, ""}};
-  d.lines = {{0, 2, 3, 0.0642, 0.0251, 0.0, 0.84, 142.0, ""}};
-  Transformer t;
-  t.id = 0;
-  t.hv_node = 1;
-  t.lv_node = 2;
-  t.sn_kva = 250.0;
-  t.vn_hv_kv = 20.0;
-  t.vn_lv_kv = 0.4;
-  t.vk_percent = 4.0;
-  t.vkr_percent = 1.2;
-  d.transformers = {t};
-  d.slack = {1, 1.0, 0.0};
+  NetworkData d = test::transformer_feeder();
+  d.nodes.push_back({300, 0.4, ""});
+  d.lines = {{0, 200, 300, 0.0642, 0.0251, 0.0, 0.84, 142.0, ""}};
   return d;
 }
 

@@ -168,3 +168,17 @@ def test_warm_start_dicts_with_unknown_or_duplicate_keys_are_refused():
     with pytest.raises(InputError, match="duplicate key") as info:
         _core.run_step(case.handle, warm_start={**point, "var_keys": keys})
     assert info.value.path == "warm_start.var_keys[1]"
+
+
+def test_case_load_stops_at_the_size_cap_and_at_endless_input(tmp_path, monkeypatch):
+    with pytest.raises(InputError, match="not a JSON document") as info:
+        Case.load("/dev/zero")
+    assert info.value.path == "/dev/zero"
+    text = (DATA / "cases" / "three_bus" / "case.json").read_text()
+    big = tmp_path / "big.json"
+    big.write_text(text[:-2] + " " * (2 << 20) + text[-2:])
+    assert Case.load(big).data == json.loads(text)
+    monkeypatch.setenv("DERCOORD_MAX_INPUT_MIB", "1")
+    with pytest.raises(InputError, match="larger than the input size cap of 1 MiB") as info:
+        Case.load(big)
+    assert info.value.path == str(big)

@@ -299,6 +299,20 @@ void bind_case_problems(py::module_& m) {
       "Every problem of the case in JSON `text` as [(path, reason, kind)], kind \"input\" "
       "(InputError) or \"topology\" (TopologyError), in the order the reader meets them; empty "
       "when the case is valid. Syntax errors name `source`.");
+  m.def(
+      "read_input_file",
+      [](const std::string& path) {
+        std::string text;
+        {
+          py::gil_scoped_release release;
+          text = read_text_file(path, default_max_input_bytes());
+        }
+        return py::bytes(text);
+      },
+      py::arg("path"),
+      "The bytes of a case (or solver point) file as dercoord_cli reads them: at most the input "
+      "size cap (256 MiB, or DERCOORD_MAX_INPUT_MIB), a stream that cannot be a case refused "
+      "after its first 64 KiB; InputError naming the path otherwise.");
 }
 
 }  // namespace

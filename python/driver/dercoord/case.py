@@ -154,7 +154,24 @@ def _refuse(self, *args, **kwargs):
     raise TypeError(_READ_ONLY)
 
 
-class FrozenDict(dict):
+class _Frozen:
+    """Copies of a frozen container: ``copy.copy`` a plain top level, ``copy.deepcopy`` and
+    pickling plain (mutable) containers all the way down."""
+
+    __slots__ = ()
+    _plain: type = object
+
+    def __copy__(self):
+        return self._plain(self)
+
+    def __deepcopy__(self, memo):
+        return _thawed(self)
+
+    def __reduce__(self):
+        return (self._plain, (_thawed(self),))
+
+
+class FrozenDict(_Frozen, dict):
     """A ``dict`` that refuses every change (``TypeError``); ``Case.data`` and its objects.
 
     Reading works as for a dict (it is one: ``json.dumps``, ``dict(...)``, ``==``, jsonschema);
@@ -163,34 +180,18 @@ class FrozenDict(dict):
     """
 
     __slots__ = ()
+    _plain = dict
     __setitem__ = __delitem__ = __ior__ = _refuse
     clear = pop = popitem = setdefault = update = _refuse
 
-    def __copy__(self):
-        return dict(self)
 
-    def __deepcopy__(self, memo):
-        return _thawed(self)
-
-    def __reduce__(self):
-        return (dict, (_thawed(self),))
-
-
-class FrozenList(list):
+class FrozenList(_Frozen, list):
     """A ``list`` that refuses every change (``TypeError``); the arrays of ``Case.data``."""
 
     __slots__ = ()
+    _plain = list
     __setitem__ = __delitem__ = __iadd__ = __imul__ = _refuse
     append = extend = insert = pop = remove = clear = sort = reverse = _refuse
-
-    def __copy__(self):
-        return list(self)
-
-    def __deepcopy__(self, memo):
-        return _thawed(self)
-
-    def __reduce__(self):
-        return (list, (_thawed(self),))
 
 
 def _frozen(value: Any) -> Any:
@@ -256,9 +257,11 @@ class Case:
         """Read a case file; errors name the file (open, syntax) or the field path."""
         source = os.fspath(path)
         try:
-            raw = Path(source).read_bytes()
-        except OSError as e:
-            raise _input_error([(source, f"cannot open file: {e.strerror or e}")]) from None
+            # The C++ reader's file read: the input size cap, and /dev/zero refused at once.
+            raw = _core.read_input_file(source)
+        except InputError as e:
+            text, prefix = str(e), f"{e.path}: "
+            raise _input_error([(e.path, text[len(prefix):] if text.startswith(prefix) else text)]) from None
         return cls._of_checked(_checked_text(raw, source))
 
     @property
