@@ -35,6 +35,14 @@ void require_finite_injections(const Network& net, const Vec& p, const Vec& q) {
   }
 }
 
+/// Memory of one step of a batch result (docs/bad_input.md, "Python API"): vm, va per node,
+/// five arrays per branch, losses, slack power and the verify |dV| (8 bytes each), iterations,
+/// status and method; a batch above kMaxBatchResultBytes is refused before it allocates.
+inline double batch_result_bytes_per_step(const Network& net) {
+  return 8.0 * (2.0 * static_cast<double>(net.n_nodes()) + 5.0 * static_cast<double>(net.n_branches()) + 3.0) + 6.0;
+}
+inline constexpr std::size_t kMaxBatchResultBytes = std::size_t{4} << 30;  // 4 GiB
+
 inline void require_batch_shapes(const Network& net, const Eigen::Ref<const RowMatrixXd>& p,
                                  const Eigen::Ref<const RowMatrixXd>& q) {
   const Index n = net.n_nodes();
@@ -44,6 +52,14 @@ inline void require_batch_shapes(const Network& net, const Eigen::Ref<const RowM
                                      ", " + std::to_string(p.cols()) + ") and (" +
                                      std::to_string(q.rows()) + ", " + std::to_string(q.cols()) +
                                      ")");
+  const double bytes = batch_result_bytes_per_step(net) * static_cast<double>(p.rows());
+  if (bytes > static_cast<double>(kMaxBatchResultBytes))
+    throw InputError("p_inj_kw", std::to_string(p.rows()) + " steps of " + std::to_string(n) +
+                                     " nodes and " + std::to_string(net.n_branches()) +
+                                     " branches need " + std::to_string(static_cast<long long>(bytes / (1 << 20))) +
+                                     " MiB of results, above the batch limit of " +
+                                     std::to_string(kMaxBatchResultBytes >> 20) +
+                                     " MiB: solve the steps in chunks");
   if (!p.allFinite()) throw InputError("p_inj_kw", "contains NaN or inf");
   if (!q.allFinite()) throw InputError("q_inj_kvar", "contains NaN or inf");
 }
@@ -72,6 +88,33 @@ inline void mark_step_not_converged(Eigen::Index t, PowerFlowBatchResult& r) {
                          &r.p_from_kw, &r.q_from_kvar})
     m->row(t).setConstant(nan);
   r.losses_kw[t] = r.p_slack_kw[t] = nan;
+}
+
+/// No engine returns `converged` with a number that is not finite: a result whose voltages,
+/// flows, losses or slack power hold NaN / inf (a per-unit system that overflowed, e.g. a
+/// 1e-300 tap ratio built in code) is `diverged` instead.
+inline bool all_finite(const PowerFlowResult& r) {
+  for (const VectorXd* v : {&r.vm_pu, &r.va_deg, &r.i_from_a, &r.i_to_a, &r.loading_percent,
+                            &r.p_from_kw, &r.q_from_kvar, &r.p_to_kw, &r.q_to_kvar})
+    if (!v->allFinite()) return false;
+  return std::isfinite(r.losses_kw) && std::isfinite(r.losses_kvar) &&
+         std::isfinite(r.p_slack_kw) && std::isfinite(r.q_slack_kvar);
+}
+
+inline void demote_if_not_finite(PowerFlowResult& r) {
+  if (r.converged() && !all_finite(r)) r.status = PowerFlowStatus::Diverged;
+}
+
+/// Row t of a batch: a converged step with a non-finite number becomes a diverged one (NaN row).
+inline void demote_row_if_not_finite(Eigen::Index t, PowerFlowBatchResult& r) {
+  if (r.status[t] != PowerFlowStatus::Converged) return;
+  bool ok = std::isfinite(r.losses_kw[t]) && std::isfinite(r.p_slack_kw[t]);
+  for (const RowMatrixXd* m : {&r.vm_pu, &r.va_deg, &r.loading_percent, &r.i_from_a, &r.i_to_a,
+                               &r.p_from_kw, &r.q_from_kvar})
+    ok = ok && m->row(t).allFinite();
+  if (ok) return;
+  r.status[t] = PowerFlowStatus::Diverged;
+  mark_step_not_converged(t, r);
 }
 
 /// One branch at a solution, in the element's own orientation (from_node / hv_node first).
