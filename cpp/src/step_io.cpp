@@ -143,7 +143,7 @@ namespace {
 bool known_kind(std::uint64_t key) {
   const std::uint64_t kind = key >> 56;
   return kind >= static_cast<std::uint64_t>(SocpElement::Pev) &&
-         kind <= static_cast<std::uint64_t>(SocpElement::PvWedgeLo);
+         kind <= static_cast<std::uint64_t>(kLastSocpElement);
 }
 
 void check_keys(const std::vector<std::uint64_t>& keys, std::size_t expected_size,

@@ -4,6 +4,7 @@
 
 #include "coordination_fixtures.hpp"
 #include "dercoord/errors.hpp"
+#include "dercoord/step_io.hpp"
 #include "dercoord/step_session.hpp"
 
 namespace dercoord {
@@ -164,6 +165,19 @@ TEST(StepSession, BadInputsNameTheFieldAndLeaveTheSessionUnchanged) {
   }
   EXPECT_EQ(session.current_case().households[2].pv->p_fore_kw, c.households[2].pv->p_fore_kw);
   expect_same_step(run_step(Network::build(c.network), c), session.step());
+}
+
+TEST(StepSession, APointOfTheConvexConeFormSurvivesItsFile) {
+  // Its cone rows carry the last key kind; the solver-point reader must know every kind.
+  Case c = mixed_case();
+  StepSession session(Network::build(c.network), c);
+  StepOptions opt;
+  opt.coordination.cone_form = ConeForm::QuadraticOverLinear;
+  const StepResult r = session.step(inputs_of(c), opt);
+  ASSERT_FALSE(r.coordination.solver_point.empty());
+  const PrimalDualPoint back =
+      solver_point_from_json(solver_point_to_json(r.coordination.solver_point));
+  EXPECT_EQ(back.row_keys, r.coordination.solver_point.row_keys);
 }
 
 }  // namespace

@@ -48,6 +48,8 @@ enum class SocpElement : std::uint8_t {
   /// carried to the other.
   ConeQuadOverLin,
 };
+/// The last kind: a key of a kind above it comes from no model of this version.
+inline constexpr SocpElement kLastSocpElement = SocpElement::ConeQuadOverLin;
 /// (kind, owner) as one integer: kind in the top byte, the owner's low 56 bits below.
 std::uint64_t socp_element_key(SocpElement kind, std::int64_t owner) noexcept;
 
