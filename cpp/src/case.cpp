@@ -12,48 +12,48 @@ namespace {
 bool finite_positive(double v) { return std::isfinite(v) && v > 0.0; }
 bool power_factor(double pf) { return std::isfinite(pf) && pf > 0.0 && pf <= 1.0; }
 
-bool require_within(ProblemSink& sink, double v, double lo, double hi, const std::string& path,
-                    const std::string& what) {
+bool require_within(ProblemSink& sink, double v, double lo, double hi, const std::string& base,
+                    const char* field, const char* what) {
   const bool ok = std::isfinite(v) && v >= lo && v <= hi;
   if (!ok)
-    sink.input(path, "must be within [" + std::to_string(lo) + ", " + std::to_string(hi) + "] (" +
-                         what + "), got " + std::to_string(v));
+    sink.input(base + field, "must be within [" + std::to_string(lo) + ", " + std::to_string(hi) +
+                                 "] (" + what + "), got " + std::to_string(v));
   return ok;
 }
 
 // Each device: a check that depends on a value reported bad is skipped (it would only echo it).
 
 void validate_pv(const PvSystem& pv, const std::string& path, ProblemSink& sink) {
-  const bool rated = sink.require(finite_positive(pv.s_kva), path + ".s_kva", "must be finite and > 0");
-  const bool p_ok = rated && require_within(sink, pv.p_fore_kw, 0.0, pv.s_kva, path + ".p_fore_kw",
+  const bool rated = sink.require(finite_positive(pv.s_kva), path, ".s_kva", "must be finite and > 0");
+  const bool p_ok = rated && require_within(sink, pv.p_fore_kw, 0.0, pv.s_kva, path, ".p_fore_kw",
                                             "0 to the inverter rating s_kva");
-  sink.require(power_factor(pv.pf_min), path + ".pf_min", "must be in (0, 1]");
-  const bool q_ok = sink.require(std::isfinite(pv.q_sched_kvar), path + ".q_sched_kvar", "must be finite");
+  sink.require(power_factor(pv.pf_min), path, ".pf_min", "must be in (0, 1]");
+  const bool q_ok = sink.require(std::isfinite(pv.q_sched_kvar), path, ".q_sched_kvar", "must be finite");
   if (p_ok && q_ok)
     sink.require(std::hypot(pv.p_fore_kw, pv.q_sched_kvar) <= pv.s_kva * (1.0 + 1e-9),
-                 path + ".q_sched_kvar", "p_fore_kw and q_sched_kvar exceed the rating s_kva");
+                 path, ".q_sched_kvar", "p_fore_kw and q_sched_kvar exceed the rating s_kva");
 }
 
 void validate_ev(const EvCharger& ev, const std::string& path, ProblemSink& sink) {
-  const bool rated = sink.require(finite_positive(ev.s_kva), path + ".s_kva", "must be finite and > 0");
-  const bool p_ok = rated && require_within(sink, ev.p_sched_kw, 0.0, ev.s_kva, path + ".p_sched_kw",
+  const bool rated = sink.require(finite_positive(ev.s_kva), path, ".s_kva", "must be finite and > 0");
+  const bool p_ok = rated && require_within(sink, ev.p_sched_kw, 0.0, ev.s_kva, path, ".p_sched_kw",
                                             "0 to the charger rating s_kva");
-  sink.require(power_factor(ev.pf_min), path + ".pf_min", "must be in (0, 1]");
-  require_within(sink, ev.soc, 0.0, 1.0, path + ".soc", "a state of charge");
-  const bool q_ok = sink.require(std::isfinite(ev.q_sched_kvar), path + ".q_sched_kvar", "must be finite");
+  sink.require(power_factor(ev.pf_min), path, ".pf_min", "must be in (0, 1]");
+  require_within(sink, ev.soc, 0.0, 1.0, path, ".soc", "a state of charge");
+  const bool q_ok = sink.require(std::isfinite(ev.q_sched_kvar), path, ".q_sched_kvar", "must be finite");
   if (p_ok && q_ok)
     sink.require(std::hypot(ev.p_sched_kw, ev.q_sched_kvar) <= ev.s_kva * (1.0 + 1e-9),
-                 path + ".q_sched_kvar", "p_sched_kw and q_sched_kvar exceed the rating s_kva");
-  sink.require(ev.departure_step >= 0, path + ".departure_step",
+                 path, ".q_sched_kvar", "p_sched_kw and q_sched_kvar exceed the rating s_kva");
+  sink.require(ev.departure_step >= 0, path, ".departure_step",
                "must be >= 0 (the EV's departure step; 0: step.t_max)");
 }
 
 void validate_hp(const HeatPump& hp, const std::string& path, ProblemSink& sink) {
-  if (sink.require(finite_positive(hp.p_max_kw), path + ".p_max_kw", "must be finite and > 0"))
-    require_within(sink, hp.p_set_kw, 0.0, hp.p_max_kw, path + ".p_set_kw", "0 to the capacity p_max_kw");
-  sink.require(power_factor(hp.pf), path + ".pf", "must be in (0, 1]");
-  sink.require(std::isfinite(hp.temp_dev_degc), path + ".temp_dev_degc", "must be finite");
-  sink.require(finite_positive(hp.temp_band_degc), path + ".temp_band_degc", "must be finite and > 0");
+  if (sink.require(finite_positive(hp.p_max_kw), path, ".p_max_kw", "must be finite and > 0"))
+    require_within(sink, hp.p_set_kw, 0.0, hp.p_max_kw, path, ".p_set_kw", "0 to the capacity p_max_kw");
+  sink.require(power_factor(hp.pf), path, ".pf", "must be in (0, 1]");
+  sink.require(std::isfinite(hp.temp_dev_degc), path, ".temp_dev_degc", "must be finite");
+  sink.require(finite_positive(hp.temp_band_degc), path, ".temp_band_degc", "must be finite and > 0");
 }
 
 void validate_households(const Case& c, ProblemSink& sink) {
@@ -68,9 +68,10 @@ void validate_households(const Case& c, ProblemSink& sink) {
       sink.input(path + ".id", "duplicate id " + std::to_string(h.id) + " (also households[" +
                                    std::to_string(it->second) + "])");
     // The message of Network::node_position, which the network built from these nodes gives.
-    sink.require(node_ids.count(h.node) > 0, path + ".node", "unknown node id " + std::to_string(h.node));
-    sink.require(std::isfinite(h.p_load_kw), path + ".p_load_kw", "must be finite");
-    sink.require(std::isfinite(h.q_load_kvar), path + ".q_load_kvar", "must be finite");
+    if (node_ids.count(h.node) == 0)
+      sink.input(path + ".node", "unknown node id " + std::to_string(h.node));
+    sink.require(std::isfinite(h.p_load_kw), path, ".p_load_kw", "must be finite");
+    sink.require(std::isfinite(h.q_load_kvar), path, ".q_load_kvar", "must be finite");
     if (h.pv) validate_pv(*h.pv, path + ".pv", sink);
     if (h.ev) validate_ev(*h.ev, path + ".ev", sink);
     if (h.hp) validate_hp(*h.hp, path + ".hp", sink);
@@ -122,7 +123,8 @@ void node_injections(const Network& net, const std::vector<Household>& household
   for (std::size_t k = 0; k < households.size(); ++k) {
     double p = 0.0, q = 0.0;
     household_injection(households[k], setpoints[k], p, q);
-    const Index pos = net.node_position(households[k].node, "households[" + std::to_string(k) + "].node");
+    const Index pos = net.position_of(households[k].node);
+    if (pos < 0) net.node_position(households[k].node, "households[" + std::to_string(k) + "].node");
     p_kw[pos] += p;
     q_kvar[pos] += q;
   }

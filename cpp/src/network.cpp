@@ -191,10 +191,15 @@ void Network::require_radial(const std::string& who) const {
                                         opening + ")");
 }
 
-Index Network::node_position(Id id, const std::string& path) const {
+Index Network::position_of(Id id) const noexcept {
   const auto it = node_position_.find(id);
-  if (it == node_position_.end()) throw InputError(path, "unknown node id " + std::to_string(id));
-  return it->second;
+  return it == node_position_.end() ? -1 : it->second;
+}
+
+Index Network::node_position(Id id, const std::string& path) const {
+  const Index pos = position_of(id);
+  if (pos < 0) throw InputError(path, "unknown node id " + std::to_string(id));
+  return pos;
 }
 
 namespace {

@@ -84,6 +84,13 @@ class ProblemSink {
     if (!ok) input(path, reason);
     return ok;
   }
+  /// The same for the field `base + field` (e.g. "households[3]" + ".pv.s_kva"), whose path
+  /// and reason are built only when the check fails: validating every step of a closed loop
+  /// would otherwise spend most of its time making strings nobody reads.
+  bool require(bool ok, const std::string& base, const char* field, const char* reason) {
+    if (!ok) input(base + field, reason);
+    return ok;
+  }
 
   /// Runs `step`. In Collect mode an InputError / TopologyError it throws is recorded and false
   /// returned (the step's remaining checks are skipped); in FirstError mode it propagates.

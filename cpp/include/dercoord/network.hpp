@@ -172,6 +172,8 @@ class Network {
 
   /// Position in data().nodes of a node id; throws InputError(path, ...) if unknown.
   Index node_position(Id id, const std::string& path) const;
+  /// Position of node `id`, or -1 if there is none (no error, no string: for hot loops).
+  Index position_of(Id id) const noexcept;
 
  private:
   /// Meshed: every element becomes a branch, element order and orientation (network.cpp).
