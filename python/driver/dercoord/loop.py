@@ -197,8 +197,10 @@ def _step(session, plan: dict, options: dict, control: bool = True):
         result = session.step(**inputs, control=False)
         return result, {"coordinated": False, "status": f"error: {exc}",
                         "time_coordination_s": time.perf_counter() - started}
+    # feasible: the step's own after-state meets every limit (what was implemented is in the
+    # implemented_* columns, which differ where the forecasts were wrong).
     counts = {"power_flow_solves": result.power_flow_solves,
-              "structure_builds": result.structure_builds}
+              "structure_builds": result.structure_builds, "feasible": result.feasible}
     if not result.coordinated:
         return result, {"coordinated": False, "status": "not_needed", **counts}
     return result, {
