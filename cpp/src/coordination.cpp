@@ -6,6 +6,7 @@
 #include <limits>
 #include <utility>
 
+#include "dercoord/chain_reduction.hpp"
 #include "dercoord/distflow_model.hpp"
 #include "dercoord/ipopt_socp.hpp"
 
@@ -213,9 +214,49 @@ CoordinationResult coordinate_rounds(CoordinationModel& model, const Network& ne
   return r;
 }
 
+namespace {
+
+/// The rounds on the chain-reduced model when there is one, else on the full one; the sizes of
+/// both are reported.
+CoordinationResult rounds_on(const Network& net, const Case& c, const SocpStructure& s,
+                             const ChainReduction* red, const CoordinationOptions& opt,
+                             const PrimalDualPoint* warm_start) {
+  CoordinationResult r;
+  if (red != nullptr) {
+    ReducedDistFlowModel model(net, c, *red, opt);
+    r = coordinate_rounds(model, net, c, opt, warm_start);
+    r.model_nodes = red->net.n_nodes();
+    r.model_branches = red->net.n_branches();
+  } else {
+    DistFlowModel model(net, c, s, opt);
+    r = coordinate_rounds(model, net, c, opt, warm_start);
+    r.model_nodes = net.n_nodes();
+    r.model_branches = net.n_branches();
+  }
+  r.network_nodes = net.n_nodes();
+  r.network_branches = net.n_branches();
+  return r;
+}
+
+}  // namespace
+
 CoordinationResult coordinate(const Network& net, const Case& c, const CoordinationOptions& opt,
                               const PrimalDualPoint* warm_start) {
+  net.require_radial("the coordination model (its branch-flow SOCP is exact only on radial networks)");
   const auto t0 = Clock::now();
+  if (opt.reduce_chains) {
+    // Only the reduced model's structure is needed (the full one is built when nothing merges).
+    const std::shared_ptr<const ChainReduction> red =
+        reduce_chains(net, c.households, opt.cone_form);
+    if (red) {
+      const double build_s = seconds_since(t0);
+      CoordinationResult r = rounds_on(net, c, red->structure, red.get(), opt, warm_start);
+      r.timings.model_build_s += build_s;
+      r.timings.total_s = seconds_since(t0);
+      r.structure_builds = 1;
+      return r;
+    }
+  }
   const SocpStructure structure = build_socp_structure(net, c.households, opt.cone_form);
   const double build_s = seconds_since(t0);
   CoordinationResult r = coordinate(net, c, structure, opt, warm_start);
@@ -237,9 +278,19 @@ CoordinationResult coordinate(const Network& net, const Case& c, const SocpStruc
   SocpStructure rebuilt;
   if (!fits) rebuilt = build_socp_structure(net, c.households, opt.cone_form);
   const SocpStructure& s = fits ? given : rebuilt;
+  std::shared_ptr<const ChainReduction> red;
+  if (opt.reduce_chains) {
+    if (s.chain_reduction) {
+      // Built once per structure: later steps of a session reuse it.
+      ChainReductionCache& cache = *s.chain_reduction;
+      std::call_once(cache.once, [&] { cache.value = reduce_chains(net, c.households, s.cone_form); });
+      red = cache.value;
+    } else {
+      red = reduce_chains(net, c.households, s.cone_form);
+    }
+  }
   const double rebuild_s = seconds_since(t_start);
-  DistFlowModel model(net, c, s, opt);
-  CoordinationResult r = coordinate_rounds(model, net, c, opt, warm_start);
+  CoordinationResult r = rounds_on(net, c, s, red.get(), opt, warm_start);
   r.timings.model_build_s += rebuild_s;
   r.timings.total_s = seconds_since(t_start);
   r.structure_builds = fits ? 0 : 1;

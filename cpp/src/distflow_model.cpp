@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "dercoord/chain_reduction.hpp"
 #include "dercoord/errors.hpp"
 #include "dercoord/model_keys.hpp"
 
@@ -327,6 +328,7 @@ SocpStructure build_socp_structure(const Network& net, const std::vector<Househo
   s.layout_hash = layout_hash_of(s);
   assign_element_keys(s, households);
   s.grid_hash = grid_hash_of(net);
+  s.chain_reduction = std::make_shared<ChainReductionCache>();
   return s;
 }
 

@@ -149,6 +149,7 @@ void update_coordination_options(const json& obj, CoordinationOptions& o, const 
       {"print_level", integer(o.print_level, 0, 12)},
       {"linear_solver", one_of(o.linear_solver, {kLinearSolverLdl, kLinearSolverMumps})},
       {"warm_start_bound_push", fraction(o.warm_start_bound_push)},
+      {"reduce_chains", [&o](const json& v, const std::string& p) { if (!v.is_boolean()) throw InputError(p, "must be true or false"); o.reduce_chains = v.get<bool>(); }},
   };
   for (const auto& [key, value] : obj.items()) {
     if (key == "meta") continue;

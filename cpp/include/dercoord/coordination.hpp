@@ -99,8 +99,15 @@ struct CoordinationResult {
   /// Power flows this call ran: one per round whose solve was usable (its re-check).
   int power_flow_solves = 0;
   /// 1 when this call built a `SocpStructure` (none given, or the given one did not fit the
-  /// households' devices), else 0.
+  /// households' devices), else 0. (The chain-reduced model a given structure carries is
+  /// built by the first call that uses it and not counted here.)
   int structure_builds = 0;
+  /// Size of the model Ipopt solved (after the chain reduction, if any) and of the network
+  /// the re-check ran on.
+  Index model_nodes = 0;
+  Index model_branches = 0;
+  Index network_nodes = 0;
+  Index network_branches = 0;
 };
 
 /// Solve + re-check rounds for one step. Throws InputError only for bad input (e.g. a

@@ -65,6 +65,10 @@ struct CoordinationOptions {
   /// "ldl" (default: SuiteSparse LDL' behind Ipopt's MA27 hook, no lock; a failed solve is
   /// retried with MUMPS) or "mumps" (Debian's MUMPS; solves serialised by a process-wide lock).
   std::string linear_solver = "ldl";
+  /// Merge every injection-free chain of lines into one line of the model before Ipopt sees
+  /// it (chain_reduction.hpp; docs/coordination.md, "Chain reduction"). Results are reported
+  /// per element of the full network, which the re-check always runs on.
+  bool reduce_chains = true;
   /// Warm starts only: how far Ipopt moves the given point and multipliers inside their bounds
   /// (its warm_start_*bound_push; docs/coordination.md, "Warm start").
   double warm_start_bound_push = 3e-2;

@@ -60,6 +60,7 @@
 /// exactly from them. What changes per step (bounds, schedules, costs, tightened limits) is
 /// `SocpStepData`.
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -71,6 +72,8 @@
 namespace dercoord {
 
 // ---- structure (distflow_model.cpp) ----
+
+struct ChainReductionCache;  // chain_reduction.hpp
 
 /// Squared current at one branch terminal as a fraction of its rated current squared, linear
 /// in the model's variables: c_l l + c_P P + c_Q Q + c_v v (row `row` of (17)).
@@ -111,6 +114,9 @@ struct SocpStructure : QcqpStructure {
   std::vector<Index> var_v_from;       ///< per branch: v of its from node
   ConeForm cone_form = ConeForm::Product;  ///< how row (15) is written (coordination_model.hpp)
   std::vector<TerminalCurrent> loading_from, loading_to;  ///< per branch, rows (17)
+  /// The chain-reduced model of the same network and households (chain_reduction.hpp), built
+  /// by the first `coordinate` call that asks for it and shared by copies of this structure.
+  std::shared_ptr<ChainReductionCache> chain_reduction;
 };
 
 /// Build the structure. Throws InputError if a household's node is unknown.
