@@ -18,12 +18,14 @@
 /// - transformers are never merged, nor a node that has a household (with or without devices:
 ///   the set of merged nodes depends only on the network and the households' nodes).
 /// Voltage limits: the model enforces the band at the chain's end nodes only. Along a chain of
-/// one current, v_k = v_0 - 2 t_k (r P + x Q) + t_k^2 |z|^2 l when the segments share r/x
-/// (t_k: the fraction of the chain's impedance before node k), a convex function of t_k: the
-/// upper bound at the inner nodes is implied by the ends, the lower one is implied unless the
-/// losses term outweighs the drop (reverse flow with reactive import). Whatever is not implied
-/// (the lower bound in that case, segments with different r/x) the AC re-check on the full
-/// network sees, and its violation tightens the bound of the nearer chain end (by impedance).
+/// one current, v_k = v_0 - 2 t_k (R P + X Q) + t_k^2 |Z|^2 l when the segments share r/x
+/// (t_k: the fraction of the chain's impedance Z = R + jX before node k), a convex function
+/// of t_k: the upper bound at the inner nodes is implied by the ends, the lower one unless
+/// 0 < R P + X Q < |Z|^2 l (active and reactive flow pushing the voltage opposite ways, e.g.
+/// PV export with reactive import: the minimum is then inside the chain). Whatever is not
+/// implied (the lower bound in that case, segments with different r/x) the AC re-check on the
+/// full network sees, and its violation tightens the bound of the nearer chain end (by
+/// impedance).
 /// The merged line's element is named by its first segment (the one nearest the slack): its
 /// warm-start keys, relaxation gap; an unmet loading limit names the tightest-rated segment.
 #include <memory>
