@@ -168,3 +168,75 @@ def test_ldl_and_mumps_take_the_same_path(code):
     o_ldl, o_mumps = ldl["objective_eur_per_h"]["total"], mumps["objective_eur_per_h"]["total"]
     assert abs(o_ldl - o_mumps) <= 1e-9 * abs(o_mumps)
     assert ldl["after"]["violations"] == []
+
+
+def stressed_chain_feeder(pv_kw: float = 8.0, v_max_pu: float = 1.05) -> dict:
+    """Chain reduction's stress feeder: a 0.4 kV trunk of 40 injection-free sections with a
+    branch point (a household) at node 20 and a side chain of 20 sections, three PV systems
+    at the trunk's far end (reverse flow) and two 11 kW EVs with heat pumps at the side chain's
+    end (under-voltage); one inner trunk section has a lower rating."""
+    nodes = [{"id": i, "vn_kv": 0.4} for i in range(61)]
+    lines = [{"id": 1000 + i, "from_node": i, "to_node": i + 1, "r_ohm": 0.009, "x_ohm": 0.004,
+              "i_max_a": 120.0 if i == 9 else 200.0} for i in range(40)]
+    lines.append({"id": 1040, "from_node": 20, "to_node": 41, "r_ohm": 0.009, "x_ohm": 0.004,
+                  "i_max_a": 200.0})
+    lines += [{"id": 1000 + i, "from_node": i, "to_node": i + 1, "r_ohm": 0.009, "x_ohm": 0.004,
+               "i_max_a": 200.0} for i in range(41, 60)]
+    households = [{"id": 1, "node": 20, "p_load_kw": 1.5, "q_load_kvar": 0.3,
+                   "ev": {"s_kva": 3.68, "p_sched_kw": 3.68, "soc": 0.3, "pf_min": 0.9}}]
+    households += [{"id": 10 + k, "node": 40, "p_load_kw": 0.3, "q_load_kvar": 0.05,
+                    "pv": {"s_kva": pv_kw + 1.0, "p_fore_kw": pv_kw, "pf_min": 0.9}} for k in range(3)]
+    households += [{"id": 20 + k, "node": 60, "p_load_kw": 1.0, "q_load_kvar": 0.2,
+                    "ev": {"s_kva": 11.0, "p_sched_kw": 11.0, "soc": 0.2 + 0.3 * k, "pf_min": 0.9},
+                    "hp": {"p_set_kw": 2.0, "p_max_kw": 4.0, "temp_dev_degc": 0.5, "pf": 0.95}}
+                   for k in range(2)]
+    return {"format": "dercoord-case", "version": 1, "name": "stressed chain",
+            "nodes": nodes, "slack": {"node": 0, "vm_pu": 1.0}, "lines": lines,
+            "households": households,
+            "limits": {"v_min_pu": 0.96, "v_max_pu": v_max_pu, "loading_max_percent": 100.0}}
+
+
+def assert_same_optimum(full: dict, reduced: dict) -> None:
+    assert full["status"] == reduced["status"] == "solved"
+    o_full, o_red = full["objective_eur_per_h"]["total"], reduced["objective_eur_per_h"]["total"]
+    assert abs(o_red - o_full) <= OBJ_RTOL * abs(o_full)
+    for hid, sp in full["households"].items():
+        for key, value in sp.items():
+            assert abs(reduced["households"][hid][key] - value) <= 1e-4, (hid, key)
+    # The re-check runs on the full network: its state is reported for every node.
+    assert reduced["after"]["violations"] == full["after"]["violations"]
+    assert reduced["socp"]["vm_pu"].keys() == full["socp"]["vm_pu"].keys()
+
+
+@pytest.mark.parametrize("make_case", [cases.ieee_winter_evening, stressed_chain_feeder],
+                         ids=["ieee_eu_lv", "stressed_chain"])
+def test_chain_reduction_reaches_the_unreduced_optimum(make_case):
+    """The chain-reduced model (default) and the full one: same objective to 1e-6 relative,
+    same set-points to 1e-4 kW, and both at the CVXPY reference's optimum."""
+    case = make_case()
+    # A boolean option goes in the case's coordination object (keyword options are numbers or
+    # strings).
+    reduced = run(dict(case, coordination={"reduce_chains": True}))
+    full = run(dict(case, coordination={"reduce_chains": False}))
+    assert_same_optimum(full, reduced)
+    # Not a trivial step: something is curtailed.
+    assert full["objective_eur_per_h"]["ev"] + full["objective_eur_per_h"]["pv"] > 1e-3
+    ours, _ = compare_with_reference(case, compare_setpoints=True, atol_kw=INJECTION_ATOL_KW)
+    # Inner nodes' voltages interpolated along the chains: the full model's own, to 1e-4 pu.
+    for node, vm in full["socp"]["vm_pu"].items():
+        assert abs(reduced["socp"]["vm_pu"][node] - vm) <= 1e-4, node
+
+
+def test_chain_reduction_after_an_inexact_first_round():
+    """PV over-voltage at the far end of a chain: the first round's relaxation is inexact (the
+    classic fictitious losses), and there the reduced model's relaxation is another one than the
+    full model's (one current per chain leaves fewer sections to put fictitious losses on: its
+    first-round objective is higher). The re-check rounds (loss-weight rule, then tightening)
+    end both at the same optimum, which is what a step returns."""
+    case = stressed_chain_feeder(pv_kw=16.0, v_max_pu=1.03)
+    reduced = run(dict(case, coordination={"reduce_chains": True}))
+    full = run(dict(case, coordination={"reduce_chains": False}))
+    assert full["rounds"][0]["relaxation_gap_max_pu"] > 1e-3  # the case is what it says
+    assert len(full["rounds"]) > 1 and len(reduced["rounds"]) > 1
+    assert_same_optimum(full, reduced)
+    assert reduced["after"]["violations"] == []
