@@ -13,7 +13,9 @@ pandapower's runopp on an active-power-only version of the SimBench problem wher
 the order of magnitude only). Writes the table to bench/results/<machine>/<date>-coordination.md.
 Also prints Clarabel's iteration count and dercoord's solve time per Ipopt iteration;
 synthetic long feeders (chain-2000, chain-10000; see chain_feeder) run when named in --grids.
-Usage: python bench/coordination.py [--repeat N] [--no-runopp] [--grids G ...]
+--no-reduce-chains solves the full model (coordination option reduce_chains false) instead of
+the chain-reduced one (docs/coordination.md, "Chain reduction").
+Usage: python bench/coordination.py [--repeat N] [--no-runopp] [--no-reduce-chains] [--grids G ...]
 """
 from __future__ import annotations
 
@@ -145,8 +147,10 @@ def session_step_s(handle, case: dict, repeat: int) -> tuple[float, float]:
     return statistics.median(e2e), statistics.median(solve)
 
 
-def bench_grid(code: str, repeat: int, with_runopp: bool) -> dict:
+def bench_grid(code: str, repeat: int, with_runopp: bool, reduce_chains: bool = True) -> dict:
     case = grid_case(code)
+    # The case's coordination object reaches run_step and StepSession alike.
+    case.setdefault("coordination", {})["reduce_chains"] = reduce_chains
     handle = _core.CaseHandle.from_json(json.dumps(case))
     solve_s, e2e_s, iters = [], [], 0
     for _ in range(repeat):
@@ -188,9 +192,10 @@ def main() -> None:
     ap.add_argument("--grids", nargs="*", default=GRIDS)
     ap.add_argument("--no-runopp", action="store_true")
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--no-reduce-chains", action="store_true")
     args = ap.parse_args()
     lines = [f"machine: {describe_machine()}; dercoord {_core.__version__}; Ipopt 3.11 + dercoord LDL' (SuiteSparse; default linear solver); "
-             f"repeat {args.repeat}",
+             f"repeat {args.repeat}; reduce_chains {not args.no_reduce_chains}",
              "",
              "e2e: run_step (one-off: case handle, structure built per call, result dict); "
              "session: StepSession.step (structure kept, typed result); 'not solve' is the "
@@ -202,7 +207,7 @@ def main() -> None:
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     print(lines[0])
     for code in args.grids:
-        b = bench_grid(code, args.repeat, not args.no_runopp)
+        b = bench_grid(code, args.repeat, not args.no_runopp, not args.no_reduce_chains)
         ro = f"{1e3 * b['runopp_s']:.0f}" if b["runopp_s"] else "-"
         not_solve = 1.0 - b["solve_s"] / b["e2e_s"]
         session_not_solve = 1.0 - b["session_solve_s"] / b["session_e2e_s"]
