@@ -3,7 +3,10 @@
 /// tighten the limits the power flow still sees violated and solve again (model.md section 3).
 ///
 /// Steps of `coordinate`:
-/// 1. structure (once per network + household set) and cost terms of the step;
+/// 1. structure (once per network + household set) and cost terms of the step; with
+///    `reduce_chains` (default) the model is that of the chain-reduced network
+///    (chain_reduction.hpp) and every readout is mapped back to the full network's elements;
+///    the re-check below always runs on the full network;
 /// 2. round 0: solve with the case's limits;
 /// 3. apply the set-points in `solve_power_flow`, check the case's limits (violations smaller
 ///    than `recheck_tol_*` count as met: they are solver tolerance, not grid problems);
