@@ -3,7 +3,10 @@
 /// tighten the limits the power flow still sees violated and solve again (model.md section 3).
 ///
 /// Steps of `coordinate`:
-/// 1. structure (once per network + household set) and cost terms of the step;
+/// 1. structure (once per network + household set) and cost terms of the step; with
+///    `reduce_chains` (default) the model is that of the chain-reduced network
+///    (chain_reduction.hpp) and every readout is mapped back to the full network's elements;
+///    the re-check below always runs on the full network;
 /// 2. round 0: solve with the case's limits;
 /// 3. apply the set-points in `solve_power_flow`, check the case's limits (violations smaller
 ///    than `recheck_tol_*` count as met: they are solver tolerance, not grid problems);
@@ -99,8 +102,15 @@ struct CoordinationResult {
   /// Power flows this call ran: one per round whose solve was usable (its re-check).
   int power_flow_solves = 0;
   /// 1 when this call built a `SocpStructure` (none given, or the given one did not fit the
-  /// households' devices), else 0.
+  /// households' devices), else 0. (The chain-reduced model a given structure carries is
+  /// built by the first call that uses it and not counted here.)
   int structure_builds = 0;
+  /// Size of the model Ipopt solved (after the chain reduction, if any) and of the network
+  /// the re-check ran on.
+  Index model_nodes = 0;
+  Index model_branches = 0;
+  Index network_nodes = 0;
+  Index network_branches = 0;
 };
 
 /// Solve + re-check rounds for one step. Throws InputError only for bad input (e.g. a
