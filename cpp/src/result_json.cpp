@@ -229,6 +229,17 @@ json power_flow_result_to_json(const Network& net, const PowerFlowResult& pf,
   return out;
 }
 
+namespace {
+
+/// The coordination model's size against the network's (the chain reduction's effect); zeros
+/// when the step did not coordinate.
+json model_size_json(const CoordinationResult& cr) {
+  return {{"model_nodes", cr.model_nodes}, {"model_branches", cr.model_branches},
+          {"network_nodes", cr.network_nodes}, {"network_branches", cr.network_branches}};
+}
+
+}  // namespace
+
 json step_result_to_json(const Network& net, const Case& c, const StepResult& r) {
   const CoordinationResult& cr = r.coordination;
   json households = json::object();
@@ -258,6 +269,7 @@ json step_result_to_json(const Network& net, const Case& c, const StepResult& r)
           {"after", grid_state_json(net, r.after)},
           {"rounds", rounds_json(net, cr.rounds)},
           {"warm_start", r.warm_start},
+          {"model_size", model_size_json(cr)},
           {"socp", socp_state_json(net, cr)},
           {"timings_s",
            {{"power_flow_before", r.timings.power_flow_before_s},

@@ -43,6 +43,13 @@ std::function<void(const json&, const std::string&)> fraction(double& field) {
   };
 }
 
+std::function<void(const json&, const std::string&)> boolean(bool& field) {
+  return [&field](const json& v, const std::string& p) {
+    if (!v.is_boolean()) throw InputError(p, "must be true or false");
+    field = v.get<bool>();
+  };
+}
+
 std::function<void(const json&, const std::string&)> integer(int& field, int lo, int hi) {
   return [&field, lo, hi](const json& v, const std::string& p) { field = option_int(v, p, lo, hi); };
 }
@@ -197,7 +204,7 @@ void update_coordination_options(const json& obj, CoordinationOptions& o, const 
       {"print_level", integer(o.print_level, 0, 12)},
       {"linear_solver", one_of(o.linear_solver, {kLinearSolverLdl, kLinearSolverMumps})},
       {"warm_start_bound_push", fraction(o.warm_start_bound_push)},
-      {"reduce_chains", [&o](const json& v, const std::string& p) { if (!v.is_boolean()) throw InputError(p, "must be true or false"); o.reduce_chains = v.get<bool>(); }},
+      {"reduce_chains", boolean(o.reduce_chains)},
   };
   for (const auto& [key, value] : obj.items()) {
     if (key == "meta") continue;

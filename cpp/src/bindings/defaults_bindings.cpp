@@ -41,6 +41,7 @@ py::dict coordination_defaults() {
   d["print_level"] = o.print_level;
   d["linear_solver"] = o.linear_solver;
   d["warm_start_bound_push"] = o.warm_start_bound_push;
+  d["reduce_chains"] = o.reduce_chains;
   return d;
 }
 

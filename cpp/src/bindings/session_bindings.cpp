@@ -247,6 +247,16 @@ void bind_step_result(py::module_& m) {
                              [](const PyStepResult& s) { return s.r.power_flow_solves; })
       .def_property_readonly("structure_builds",
                              [](const PyStepResult& s) { return s.r.structure_builds; })
+      .def_property_readonly("model_size", [](const PyStepResult& s) {
+        const CoordinationResult& c = s.r.coordination;
+        py::dict d;
+        d["model_nodes"] = c.model_nodes;
+        d["model_branches"] = c.model_branches;
+        d["network_nodes"] = c.network_nodes;
+        d["network_branches"] = c.network_branches;
+        return d;
+      }, "Nodes and branches of the coordination model against the network's (chains of lines "
+         "without households are one model line); zeros when the step did not coordinate.")
       .def_property_readonly("timings_s", [](const PyStepResult& s) {
         const StepTimings& t = s.r.timings;
         py::dict d;

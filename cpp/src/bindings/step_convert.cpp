@@ -56,8 +56,8 @@ nlohmann::json options_json(const nlohmann::json& from_case, const py::dict& kwa
   nlohmann::json o = from_case.is_object() ? from_case : nlohmann::json::object();
   for (const auto& [key, value] : kwargs) {
     const std::string k = py::str(key);
-    if (py::isinstance<py::bool_>(value)) {
-      throw InputError("coordination." + k, "must be a number");
+    if (py::isinstance<py::bool_>(value)) {  // e.g. reduce_chains; number options refuse it
+      o[k] = value.cast<bool>();
     } else if (py::isinstance<py::int_>(value)) {
       o[k] = value.cast<std::int64_t>();
     } else if (py::isinstance<py::float_>(value)) {

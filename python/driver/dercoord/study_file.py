@@ -125,6 +125,9 @@ SPEC: dict[str, dict[str, Key]] = {
         "tol": Key(N, _OPTIONS["tol"], "-", "Ipopt tolerance", positive=True),
         "max_iter": Key("integer", _OPTIONS["max_iter"], "-", "Ipopt iteration cap", low=1),
         "linear_solver": Key("string", _OPTIONS["linear_solver"], "-", "ldl or mumps", choices=("ldl", "mumps")),
+        "reduce_chains": Key("bool", _OPTIONS["reduce_chains"], "-", "model chains of lines "
+                             "without households or line charging as one line (exact; the "
+                             "re-check runs on the full grid)"),
         "slack_penalty": Key(N, _OPTIONS["slack_penalty"], "-", "soft-limit penalty, multiple of the largest device "
                                           "cost", positive=True),
     },
