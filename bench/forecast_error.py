@@ -9,7 +9,6 @@ Usage: python bench/forecast_error.py [--grid CODE] [--errors 0 0.05 0.1 0.2] [-
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import platform
 import time

@@ -153,3 +153,24 @@ def pytest_terminal_summary(terminalreporter):
         p_branch_mw=("p_branch_mw", "max"))
     terminalreporter.section("largest deviations from pandapower NR")
     terminalreporter.write_line(table.to_string(float_format=lambda v: f"{v:.2e}"))
+
+
+#: The closed-loop test grid: 1-LV-rural1--2-sw (13 households) with limits tightened so that
+#: its 100 % winter day violates both (docs/scenario.md).
+RURAL1 = "1-LV-rural1--2-sw"
+RURAL1_LIMITS = {"v_min_pu": 1.006, "v_max_pu": 1.1, "loading_max_percent": 50.0}
+
+
+@pytest.fixture(scope="session")
+def rural1_day(simbench_grid):
+    """(scenario, year scan, worst winter window, uncontrolled run, controlled run) of the
+    tightened rural1 grid, shared by the loop and step-session tests (~5 s once)."""
+    from dercoord.loop import LoopOptions, run_window, worst_winter_window, year_scan
+    from dercoord.scenario import build_scenario
+
+    scenario = build_scenario(RURAL1, net=simbench_grid(RURAL1).fresh_net(), limits=RURAL1_LIMITS)
+    scan, _ = year_scan(scenario)
+    window = worst_winter_window(scan, scenario)
+    uncontrolled = run_window(scenario, window, LoopOptions(control=False, progress=False))
+    controlled = run_window(scenario, window, LoopOptions(control=True, progress=False))
+    return scenario, scan, window, uncontrolled, controlled

@@ -14,21 +14,15 @@ import numpy as np
 import pytest
 
 from dercoord.kpis import window_kpis
-from dercoord.loop import LoopOptions, run_window, step_case_dict, worst_winter_window, year_scan
+from dercoord.loop import LoopOptions, run_window, step_case_dict
 from dercoord.results import write_results
-from dercoord.scenario import build_scenario
 
-CODE = "1-LV-rural1--2-sw"
-LIMITS = {"v_min_pu": 1.006, "v_max_pu": 1.1, "loading_max_percent": 50.0}
+from conftest import RURAL1_LIMITS as LIMITS
 
 
 @pytest.fixture(scope="module")
-def day(simbench_grid):
-    scenario = build_scenario(CODE, net=simbench_grid(CODE).fresh_net(), limits=LIMITS)
-    scan, _ = year_scan(scenario)
-    window = worst_winter_window(scan, scenario)
-    uncontrolled = run_window(scenario, window, LoopOptions(control=False, progress=False))
-    controlled = run_window(scenario, window, LoopOptions(control=True, progress=False))
+def day(rural1_day):
+    scenario, scan, _, uncontrolled, controlled = rural1_day
     return scenario, scan, uncontrolled, controlled
 
 

@@ -7,19 +7,12 @@ import pytest
 
 import dercoord
 from dercoord import _core
-from dercoord.loop import LoopOptions, run_window, step_case_dict, worst_winter_window, year_scan
-from dercoord.scenario import build_scenario
-
-CODE = "1-LV-rural1--2-sw"
-LIMITS = {"v_min_pu": 1.006, "v_max_pu": 1.1, "loading_max_percent": 50.0}
-
+from dercoord.loop import step_case_dict
 
 @pytest.fixture(scope="module")
-def controlled(simbench_grid):
-    scenario = build_scenario(CODE, net=simbench_grid(CODE).fresh_net(), limits=LIMITS)
-    scan, _ = year_scan(scenario)
-    window = worst_winter_window(scan, scenario)
-    return scenario, run_window(scenario, window, LoopOptions(control=True, progress=False))
+def controlled(rural1_day):
+    scenario, _, _, _, controlled_run = rural1_day
+    return scenario, controlled_run
 
 
 def test_an_uncoordinated_step_solves_one_power_flow_and_builds_nothing(controlled):

@@ -15,7 +15,6 @@ import pytest
 import dercoord
 from dercoord import _core
 from dercoord.forecast import ForecastModel
-from dercoord.scenario import EvSessions
 from dercoord.devices import EvFleet
 from dercoord.sessions import check_session_table, sessions_from_table
 from dercoord.study_file import read_study
@@ -187,9 +186,10 @@ def test_departure_weights_follow_the_formula():
 
 @pytest.fixture(scope="module")
 def rural1_study(simbench_grid):
-    return dercoord.Study.from_simbench(
-        "1-LV-rural1--2-sw", net=simbench_grid("1-LV-rural1--2-sw").fresh_net(),
-        limits={"v_min_pu": 1.006, "v_max_pu": 1.1, "loading_max_percent": 50.0})
+    from conftest import RURAL1, RURAL1_LIMITS
+
+    return dercoord.Study.from_simbench(RURAL1, net=simbench_grid(RURAL1).fresh_net(),
+                                        limits=RURAL1_LIMITS)
 
 
 def test_zero_forecast_error_equals_the_forecast_only_run_exactly(rural1_study):

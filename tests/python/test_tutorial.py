@@ -1,7 +1,6 @@
 """docs/tutorial.md runs as it stands: its Python blocks, in order, from the repository root."""
 from __future__ import annotations
 
-import os
 import re
 from pathlib import Path
 

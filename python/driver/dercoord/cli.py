@@ -15,14 +15,13 @@ import sys
 from pathlib import Path
 
 from dercoord.errors import Error
+from dercoord.study import DEVICE_MODELS as SIMULATE_DEVICES
 
 log = logging.getLogger("dercoord")
 
 #: What each command's grid model holds, said in --help and in the outputs.
 SCAN_DEVICES = ("devices: the grid's own SimBench data (loads, PV sgens, storages, heat-pump "
                 "and EV loads as they are)")
-SIMULATE_DEVICES = ("devices: the study's PV, EVs and heat pumps (SimBench's own device loads, "
-                    "sgens and storages are out of service)")
 
 
 class UsageError(Error):

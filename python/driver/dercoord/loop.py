@@ -112,12 +112,10 @@ def _decision_case(scenario: Scenario, options: LoopOptions) -> Case:
     if options.margin_vm_pu == 0.0 and options.margin_loading_percent == 0.0:
         return scenario.case
     limits = scenario.case.handle.limits
-    data = dict(scenario.case.data)
-    data["limits"] = {"v_min_pu": limits["v_min_pu"] + options.margin_vm_pu,
-                      "v_max_pu": limits["v_max_pu"] - options.margin_vm_pu,
-                      "loading_max_percent": limits["loading_max_percent"]
-                      - options.margin_loading_percent}
-    return Case.from_dict(data)
+    return scenario.case.with_changes(limits={
+        "v_min_pu": limits["v_min_pu"] + options.margin_vm_pu,
+        "v_max_pu": limits["v_max_pu"] - options.margin_vm_pu,
+        "loading_max_percent": limits["loading_max_percent"] - options.margin_loading_percent})
 
 
 def _one_step(scenario: Scenario, window: Window, k: int, ev: EvFleet, tanks: TankFleet,

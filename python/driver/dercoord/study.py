@@ -40,6 +40,11 @@ log = logging.getLogger("dercoord")
 
 __all__ = ["Study", "StudyResult", "simulate", "write"]
 
+#: What a study's grid model holds, in its summary and the command's output: the scan and the
+#: closed loop model the study's devices, not the grid data's own.
+DEVICE_MODELS = ("devices: the study's PV, EVs and heat pumps (SimBench's own device loads, "
+                 "sgens and storages are out of service)")
+
 
 @dataclass
 class Study:
@@ -201,7 +206,7 @@ class StudyResult:
         extra = {"dercoord_version": __version__, "study": self.study.source or None,
                  "started_at": self.started_at, "finished_at": self.finished_at,
                  "any_violation_uncontrolled": self.any_violation,
-                 "device_models": _device_models_note(self.study),
+                 "device_models": DEVICE_MODELS,
                  "forecast": dataclasses.asdict(self.study.forecast),
                  "margin": {"vm_pu": self.study.margin_vm_pu,
                             "loading_percent": self.study.margin_loading_percent},
@@ -209,13 +214,6 @@ class StudyResult:
         if self.validation is not None:
             extra["validation_pandapower"] = self.validation
         return extra
-
-
-def _device_models_note(study: Study) -> str:
-    """Which device set the scan and the loop model (both: the study's, SimBench's own
-    devices are out of service)."""
-    return ("the year scan and the closed loop both model the study's devices; the grid's own "
-            "SimBench device loads, sgens and storages are out of service")
 
 
 def _scan_summary(scan: YearScan) -> dict:
