@@ -68,6 +68,14 @@ std::function<void(const json&, const std::string&)> one_of(std::string& field,
   };
 }
 
+std::function<void(const json&, const std::string&)> cone_form(ConeForm& field) {
+  return [&field](const json& v, const std::string& p) {
+    std::string name;
+    one_of(name, {cone_form_name(ConeForm::Product), cone_form_name(ConeForm::QuadraticOverLinear)})(v, p);
+    field = name == cone_form_name(ConeForm::Product) ? ConeForm::Product : ConeForm::QuadraticOverLinear;
+  };
+}
+
 }  // namespace
 
 json solver_point_to_json(const PrimalDualPoint& p) {
@@ -205,6 +213,7 @@ void update_coordination_options(const json& obj, CoordinationOptions& o, const 
       {"linear_solver", one_of(o.linear_solver, {kLinearSolverLdl, kLinearSolverMumps})},
       {"warm_start_bound_push", fraction(o.warm_start_bound_push)},
       {"reduce_chains", boolean(o.reduce_chains)},
+      {"cone_form", cone_form(o.cone_form)},
   };
   for (const auto& [key, value] : obj.items()) {
     if (key == "meta") continue;

@@ -142,6 +142,7 @@ TEST(ConeForm, EveryQuadOverLinConeRowIsConvexAndEveryProductRowIsNot) {
 CoordinationResult expect_same_outcome(const Case& c) {
   const Network net = Network::build(c.network);
   CoordinationOptions product, qol;
+  product.cone_form = ConeForm::Product;
   qol.cone_form = ConeForm::QuadraticOverLinear;
   const CoordinationResult a = coordinate(net, c, product);
   const CoordinationResult b = coordinate(net, c, qol);
@@ -188,7 +189,7 @@ TEST(ConeForm, SameOptimumOnAnEveningOverload) {
 TEST(ConeForm, AStructureOfTheOtherFormIsRebuilt) {
   const Case c = pv_over_voltage_case();
   const Network net = Network::build(c.network);
-  const SocpStructure product = build_socp_structure(net, c.households);
+  const SocpStructure product = build_socp_structure(net, c.households, ConeForm::Product);
   CoordinationOptions qol;
   qol.cone_form = ConeForm::QuadraticOverLinear;
   const CoordinationResult r = coordinate(net, c, product, qol);

@@ -110,7 +110,7 @@ TEST(WarmStart, AWarmSolveThatFailsIsRepeatedFromTheColdStart) {
   const Steps s;
   const Case next = evening_step(9.6);
   StepOptions opt;
-  opt.coordination.max_iter = 60;  // the cold start needs about half
+  opt.coordination.max_iter = 45;  // the cold start needs about 30 (both cone forms)
   const StepResult cold = run_step(s.net, next, opt);
   ASSERT_EQ(cold.coordination.status, SolveStatus::Solved);
   // Far outside every bound, multipliers of the wrong size and sign: Ipopt does not recover
@@ -123,13 +123,13 @@ TEST(WarmStart, AWarmSolveThatFailsIsRepeatedFromTheColdStart) {
   opt.warm_start = absurd;
   const StepResult r = run_step(s.net, next, opt);
   EXPECT_EQ(r.warm_start,
-            "not used: warm-started solve ended max_iterations after 60 iterations; solved "
+            "not used: warm-started solve ended max_iterations after 45 iterations; solved "
             "again from the cold start");
   EXPECT_EQ(r.coordination.status, SolveStatus::Solved);
   EXPECT_DOUBLE_EQ(r.coordination.objective.total_eur_per_h,
                    cold.coordination.objective.total_eur_per_h);
   // Every Ipopt iteration spent is counted.
-  EXPECT_EQ(r.coordination.iterations, cold.coordination.iterations + 60);
+  EXPECT_EQ(r.coordination.iterations, cold.coordination.iterations + 45);
 }
 
 TEST(WarmStart, APointOfAnotherGridIsNotUsed) {

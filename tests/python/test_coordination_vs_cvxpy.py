@@ -240,3 +240,22 @@ def test_chain_reduction_after_an_inexact_first_round():
     assert len(full["rounds"]) > 1 and len(reduced["rounds"]) > 1
     assert_same_optimum(full, reduced)
     assert reduced["after"]["violations"] == []
+
+
+@pytest.mark.parametrize("make_case", [cases.ieee_winter_evening, stressed_chain_feeder],
+                         ids=["ieee_eu_lv", "stressed_chain"])
+def test_both_cone_forms_reach_the_same_optimum(make_case):
+    """The convex cone row and the product row (default) describe the same set for v > 0:
+    same objective to 1e-6 relative, same set-points to 1e-4 kW."""
+    assert _core.defaults()["coordination"]["cone_form"] == "product"
+    case = make_case()
+    convex = run(dict(case, coordination={"cone_form": "convex"}))
+    product = run(dict(case, coordination={"cone_form": "product"}))
+    assert_same_optimum(product, convex)
+
+
+def test_an_unknown_cone_form_is_named():
+    case = dict(cases.ieee_winter_evening(), coordination={"cone_form": "socp"})
+    with pytest.raises(_core.InputError, match=r'coordination\.cone_form: must be one of "product", '
+                                         r'"convex", got "socp"'):
+        run(case)

@@ -37,6 +37,11 @@ enum class ConeForm : std::uint8_t {
   QuadraticOverLinear,
 };
 
+/// The options' names of the cone forms: "convex" (QuadraticOverLinear), "product".
+inline const char* cone_form_name(ConeForm f) {
+  return f == ConeForm::Product ? "product" : "convex";
+}
+
 struct CoordinationOptions {
   double tol = 1e-10;               ///< Ipopt tol (scaled objective, see distflow_model.cpp)
   int max_iter = 500;               ///< Ipopt iteration cap per solve
@@ -57,9 +62,9 @@ struct CoordinationOptions {
   /// DistFlow only: re-check rounds weigh the losses of inexact branches with this multiple of
   /// the largest device cost (see coordination.hpp).
   double gap_loss_cost_factor = 2.0;
-  /// DistFlow only: the cone row's form. Product by default: the convex form reaches the same
-  /// optimum in fewer iterations on the IEEE feeder and long chains but more on semiurb4
-  /// (docs/coordination.md, "Cone form").
+  /// DistFlow only: the cone row's form. Product by default: with the convex form Ipopt can
+  /// stall short of its tolerance (docs/coordination.md, "Cone form"); both reach the same
+  /// optimum.
   ConeForm cone_form = ConeForm::Product;
   int print_level = 0;              ///< Ipopt print_level
   /// "ldl" (default: SuiteSparse LDL' behind Ipopt's MA27 hook, no lock; a failed solve is

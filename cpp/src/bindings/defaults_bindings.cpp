@@ -42,6 +42,7 @@ py::dict coordination_defaults() {
   d["linear_solver"] = o.linear_solver;
   d["warm_start_bound_push"] = o.warm_start_bound_push;
   d["reduce_chains"] = o.reduce_chains;
+  d["cone_form"] = cone_form_name(o.cone_form);
   return d;
 }
 

@@ -128,6 +128,9 @@ SPEC: dict[str, dict[str, Key]] = {
         "reduce_chains": Key("bool", _OPTIONS["reduce_chains"], "-", "model chains of lines "
                              "without households or line charging as one line (exact; the "
                              "re-check runs on the full grid)"),
+        "cone_form": Key("string", _OPTIONS["cone_form"], "-", "product or convex: how the "
+                         "relaxation's cone row is written (same optimum)",
+                         choices=("product", "convex")),
         "slack_penalty": Key(N, _OPTIONS["slack_penalty"], "-", "soft-limit penalty, multiple of the largest device "
                                           "cost", positive=True),
     },
