@@ -16,7 +16,8 @@ from dercoord.case import Case
 from dercoord.importers.pandapower import from_pandapower
 from dercoord.errors import Error
 from dercoord.importers.simbench import absolute_profiles, load_simbench, profile_injections
-from dercoord.scenario import STEPS_PER_DAY, Scenario, uncontrolled_ev_kw, uncontrolled_injections
+from dercoord.scenario import (STEPS_PER_DAY, Scenario, uncontrolled_ev_kw, uncontrolled_injections,
+                               uncontrolled_injections_3ph)
 from dercoord.sessions import window_sessions
 
 #: Winter months for the choice of the day.
@@ -45,7 +46,8 @@ class YearScan:
     grid: str
     n_nodes: int
     n_branches: int
-    steps: pd.DataFrame  # min_vm_pu, max_vm_pu, max_loading_percent, losses_kw, n_violations, converged
+    steps: pd.DataFrame  # min_vm_pu, max_vm_pu, max_loading_percent, losses_kw, n_violations,
+    #                      converged; unbalanced scans also max_vuf_percent (phases: worst of three)
     days: pd.DataFrame   # per day: min_vm_pu, max_loading_percent, violating_steps, score
     seconds_power_flow: float
     seconds_total: float
@@ -124,12 +126,15 @@ def _day_table(steps: pd.DataFrame) -> pd.DataFrame:
     return days
 
 
-def year_scan(scenario: Scenario, start_hour: float = 8.0) -> tuple[YearScan, np.ndarray]:
+def year_scan(scenario: Scenario, start_hour: float = 8.0, phased_case: dict | None = None
+              ) -> tuple[YearScan, np.ndarray]:
     """Uncontrolled power flow over the whole year at 100 % penetration, in one batched call,
     on what actually happens (the scenario's actual series where its forecasts are not perfect).
 
     EVs charge uncontrolled in day-windows starting at ``start_hour`` (one session each). Days are
     ranked over those day-windows (08:00 to 08:00 by default) so that a night is not split.
+    ``phased_case``: the scenario's case dict with phase data (``dercoord.phasing``): the same
+    devices in the unbalanced power flow, every limit checked per phase and conductor.
     Returns the scan and the EV power used (steps x households).
     """
     started = time.perf_counter()
@@ -138,12 +143,20 @@ def year_scan(scenario: Scenario, start_hour: float = 8.0) -> tuple[YearScan, np
     ev_kw = np.zeros_like(scenario.base_p_kw)
     sessions = window_sessions(scenario, first, scenario.n_steps - first)
     ev_kw[first:] = uncontrolled_ev_kw(sessions, scenario.n_steps - first, step_h)
-    p_kw, q_kvar = uncontrolled_injections(scenario, slice(None), ev_kw)
-    solved = time.perf_counter()
-    batch = scenario.case.handle.power_flow_batch(p_kw, q_kvar)
-    seconds_pf = time.perf_counter() - solved
-    steps = _step_table(batch, non_slack(scenario.case), scenario.case.handle.limits,
-                        scenario.time_index)
+    if phased_case is None:
+        p_kw, q_kvar = uncontrolled_injections(scenario, slice(None), ev_kw)
+        solved = time.perf_counter()
+        batch = scenario.case.handle.power_flow_batch(p_kw, q_kvar)
+        seconds_pf = time.perf_counter() - solved
+        steps = _step_table(batch, non_slack(scenario.case), scenario.case.handle.limits,
+                            scenario.time_index)
+    else:
+        p_kw, q_kvar = uncontrolled_injections_3ph(scenario, slice(None), ev_kw, phased_case)
+        case = Case.from_dict(phased_case)
+        solved = time.perf_counter()
+        batch = case.handle.power_flow_3ph_batch(p_kw, q_kvar)
+        seconds_pf = time.perf_counter() - solved
+        steps = _step_table_3ph(batch, non_slack(case), case.handle.limits, scenario.time_index)
     shifted = steps.copy()
     shifted.index = steps.index - pd.Timedelta(hours=start_hour)
     days = _day_table(shifted)
@@ -151,6 +164,30 @@ def year_scan(scenario: Scenario, start_hour: float = 8.0) -> tuple[YearScan, np
     scan = YearScan(scenario.grid, handle.n_nodes, handle.n_lines + handle.n_transformers,
                     steps, days, seconds_pf, time.perf_counter() - started)
     return scan, ev_kw
+
+
+def _step_table_3ph(batch, non_slack_nodes: np.ndarray, limits: dict,
+                    index: pd.DatetimeIndex) -> pd.DataFrame:
+    """:func:`_step_table` of an unbalanced batch: extremes over every phase of the non-slack
+    nodes and every conductor; a violation is one phase of a node or one conductor."""
+    vm = np.asarray(batch.vm_pu)[:, non_slack_nodes, :].reshape(len(index), -1)
+    loading = np.concatenate([np.asarray(batch.line_loading_percent),
+                              np.asarray(batch.trafo_loading_percent)], axis=1)
+    loading = loading.reshape(len(index), -1)
+    n_violations = ((vm < limits["v_min_pu"]).sum(axis=1) + (vm > limits["v_max_pu"]).sum(axis=1)
+                    + (loading > limits["loading_max_percent"]).sum(axis=1))
+    vuf = np.asarray(batch.vuf_percent)[:, non_slack_nodes]
+    if limits.get("vuf_max_percent") is not None:
+        n_violations = n_violations + (vuf > limits["vuf_max_percent"]).sum(axis=1)
+    return pd.DataFrame({
+        "min_vm_pu": vm.min(axis=1),
+        "max_vm_pu": vm.max(axis=1),
+        "max_loading_percent": loading.max(axis=1),
+        "losses_kw": np.asarray(batch.losses_kw),
+        "n_violations": n_violations,
+        "converged": np.array([s == "converged" for s in batch.status]),
+        "max_vuf_percent": vuf.max(axis=1),
+    }, index=index)
 
 
 def worst_winter_window(scan: YearScan, scenario: Scenario, start_hour: float = 8.0,

@@ -496,3 +496,50 @@ def uncontrolled_injections(scenario: Scenario, rows: slice, ev_p_kw: np.ndarray
               ("base_p_kw", "base_q_kvar", "pv_p_fore_kw")]
     return session.scheduled_injections(*series, ev_p_kw,
                                         scenario.actual_of("hp_p_profile_kw")[rows])
+
+
+#: The phases of a three-phase case, in the order of the unbalanced engine's arrays.
+PHASES = ("a", "b", "c")
+
+
+def device_phases(case_dict: dict) -> dict[str, np.ndarray]:
+    """Per household (case order), the phase of its base load and of each device kind:
+    ``{"base" | "pv" | "ev" | "hp": array of "a" | "b" | "c" | "abc"}`` (docs/case_format.md,
+    "Three-phase (unbalanced) cases": a device without ``phase`` is on its household's)."""
+    households = case_dict.get("households", [])
+    base = np.array([h.get("phase", "abc") for h in households], dtype=object)
+    out = {"base": base}
+    for kind in ("pv", "ev", "hp"):
+        out[kind] = np.array([(h.get(kind) or {}).get("phase", b)
+                              for h, b in zip(households, base)], dtype=object)
+    return out
+
+
+def uncontrolled_injections_3ph(scenario: Scenario, rows: slice, ev_p_kw: np.ndarray,
+                                phased_case: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Per-phase node injections (steps x nodes x 3, kW and kvar, generation positive) of
+    :func:`uncontrolled_injections` for the phases of ``phased_case`` (the scenario's case dict
+    with phase data, e.g. from :func:`dercoord.phasing.assign_phases`). A single-phase device
+    puts all of its power on its phase, a three-phase one a third on each. The core's signs and
+    power-factor arithmetic: each phase is the core's injection of the devices on it."""
+    from dercoord import _core
+
+    session = _core.StepSession(scenario.case.handle)
+    phases = device_phases(phased_case)
+    series = {"base_p_kw": "base", "base_q_kvar": "base", "pv_p_fore_kw": "pv",
+              "ev": "ev", "hp_p_profile_kw": "hp"}
+    values = {name: (ev_p_kw if name == "ev" else scenario.actual_of(name)[rows])
+              for name in series}
+
+    def injections_on(phase: str) -> tuple[np.ndarray, np.ndarray]:
+        masked = [values[name] * (phases[kind] == phase) for name, kind in series.items()]
+        return session.scheduled_injections(*masked)
+
+    p_abc, q_abc = injections_on("abc")
+    p_kw = np.empty(p_abc.shape + (3,))
+    q_kvar = np.empty_like(p_kw)
+    for k, phase in enumerate(PHASES):
+        p_phase, q_phase = injections_on(phase)
+        p_kw[..., k] = p_phase + p_abc / 3.0
+        q_kvar[..., k] = q_phase + q_abc / 3.0
+    return p_kw, q_kvar
