@@ -8,6 +8,7 @@ from dercoord._core import __version__
 from dercoord.errors import Error, InputError, TopologyError
 from dercoord.case import Case
 from dercoord.importers.pandapower import from_pandapower
+from dercoord.importers.opendss import from_opendss
 from dercoord.power_flow import power_flow, power_flow_batch
 from dercoord.step import PowerFlowStatus, SolveStatus, StepSession, run_step
 from dercoord.forecast import ForecastModel
@@ -22,6 +23,7 @@ __all__ = [
     "Error",
     "InputError",
     "TopologyError",
+    "from_opendss",
     "from_pandapower",
     "power_flow",
     "power_flow_batch",
