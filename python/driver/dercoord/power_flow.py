@@ -17,6 +17,14 @@ indices, so ``result.res_line`` lines up with ``net.res_line``:
   vm_hv_pu, va_hv_degree, vm_lv_pu, va_lv_degree, loading_percent``.
 
 "from"/"to" are the line's own ``from_node``/``to_node``; for transformers, from = HV side.
+
+Three-phase cases (``"phase_model": "unbalanced"``, docs/three_phase.md) are solved by the
+unbalanced engine (``CaseHandle.power_flow_3ph``); ``power_flow`` then returns a
+:class:`PowerFlow3phResult` with pandapower's three-phase tables (``res_bus_3ph``,
+``res_line_3ph``, ``res_trafo_3ph``) and ``power_flow_batch`` a :class:`PowerFlow3phBatchResult`.
+``phase_model="balanced"`` / ``"unbalanced"`` overrides the case's own choice. Injections of the
+unbalanced engine are (nodes, 3) per phase (a, b, c; batch: (steps, nodes, 3)).
+
 Tables of a result that did not converge raise :class:`PowerFlowNotConverged` (its numbers are
 not a solution); the raw arrays stay readable for diagnosis.
 """
@@ -30,8 +38,10 @@ import pandas as pd
 from dercoord.case import Case
 from dercoord.errors import Error, InputError
 
-__all__ = ["PowerFlowBatchResult", "PowerFlowNotConverged", "PowerFlowResult", "power_flow",
-           "power_flow_batch"]
+__all__ = ["PowerFlow3phBatchResult", "PowerFlow3phResult", "PowerFlowBatchResult",
+           "PowerFlowNotConverged", "PowerFlowResult", "power_flow", "power_flow_batch"]
+
+PHASES = ("a", "b", "c")
 
 
 class PowerFlowNotConverged(Error):
@@ -40,7 +50,7 @@ class PowerFlowNotConverged(Error):
 
 def power_flow(case, *, p_kw=None, q_kvar=None, tol_pu: float = 1e-10,
                max_iter: int = 100, method: str | None = None,
-               verify: bool | None = None) -> PowerFlowResult:
+               verify: bool | None = None, phase_model: str | None = None):
     """Solve one power flow.
 
     Parameters
@@ -50,7 +60,7 @@ def power_flow(case, *, p_kw=None, q_kvar=None, tol_pu: float = 1e-10,
         parsed network across calls).
     p_kw, q_kvar : array_like, shape (nodes,), optional
         Net injection per node (case node order, generation positive, kW / kvar); default: the
-        case's scheduled household injections.
+        case's scheduled household injections. Unbalanced: shape (nodes, 3), per phase a, b, c.
     tol_pu : float, default 1e-10
         Convergence tolerance on the largest voltage update (pu).
     max_iter : int, default 100
@@ -59,13 +69,22 @@ def power_flow(case, *, p_kw=None, q_kvar=None, tol_pu: float = 1e-10,
         Default: the case's ``power_flow.method`` ("auto": sweep on radial grids with Newton as
         fallback, Newton on meshed ones). ``result.method`` says which ran and why.
     verify : bool, optional
-        Also solve with the other engine and report ``result.verify_max_dv_pu``.
+        Also solve with the other engine and report ``result.verify_max_dv_pu`` (balanced only).
+    phase_model : {"balanced", "unbalanced"}, optional
+        Default: the case's ``phase_model``. "unbalanced" solves the three-phase power flow.
 
     Returns
     -------
-    PowerFlowResult
+    PowerFlowResult, or PowerFlow3phResult for the unbalanced power flow
     """
     case = as_case(case)
+    if _unbalanced(case, phase_model, "power_flow"):
+        if verify:
+            raise InputError("power_flow: verify is available for the balanced power flow only")
+        p_kw, q_kvar = _phase_arrays(case, p_kw, q_kvar, batch=False)
+        solve = _require_3ph(case, "power_flow_3ph")
+        core = solve(p_kw, q_kvar, tol_pu=tol_pu, max_iter=max_iter, method=method)
+        return PowerFlow3phResult(core, case)
     p_kw, q_kvar = _node_vectors(case, p_kw, q_kvar)
     core = case.handle.power_flow(p_kw, q_kvar, tol_pu=tol_pu, max_iter=max_iter,
                                   method=method, verify=verify)
@@ -74,26 +93,35 @@ def power_flow(case, *, p_kw=None, q_kvar=None, tol_pu: float = 1e-10,
 
 def power_flow_batch(case, p_kw, q_kvar, *, tol_pu: float = 1e-10, max_iter: int = 100,
                      index=None, method: str | None = None,
-                     verify: bool | None = None) -> PowerFlowBatchResult:
+                     verify: bool | None = None, phase_model: str | None = None):
     """Solve many steps of one network in one call (each step starts from the previous one).
 
     Parameters
     ----------
     case : dercoord.case.Case or dict
     p_kw, q_kvar : array_like, shape (steps, nodes)
-        Net injections (case node order, generation positive, kW / kvar).
+        Net injections (case node order, generation positive, kW / kvar). Unbalanced: shape
+        (steps, nodes, 3).
     tol_pu : float, default 1e-10
     max_iter : int, default 100
     index : array_like, optional
         Row labels (e.g. time stamps) for the frames; default ``0 ... steps-1``.
-    method, verify
+    method, verify, phase_model
         As for :func:`power_flow`.
 
     Returns
     -------
-    PowerFlowBatchResult
+    PowerFlowBatchResult, or PowerFlow3phBatchResult for the unbalanced power flow
     """
     case = as_case(case)
+    if _unbalanced(case, phase_model, "power_flow_batch"):
+        if verify:
+            raise InputError("power_flow_batch: verify is available for the balanced power "
+                             "flow only")
+        p_kw, q_kvar = _phase_arrays(case, p_kw, q_kvar, batch=True)
+        solve = _require_3ph(case, "power_flow_3ph_batch")
+        core = solve(p_kw, q_kvar, tol_pu=tol_pu, max_iter=max_iter, method=method)
+        return PowerFlow3phBatchResult(core, case, index)
     p_kw, q_kvar = _step_matrices(case, p_kw, q_kvar)
     core = case.handle.power_flow_batch(p_kw, q_kvar, tol_pu=tol_pu, max_iter=max_iter,
                                         method=method, verify=verify)
@@ -107,6 +135,45 @@ def as_case(case) -> Case:
     if isinstance(case, dict):
         return Case.from_dict(case)
     raise TypeError(f"expected a dercoord.case.Case or a case dict, got {type(case).__name__}")
+
+
+def _unbalanced(case: Case, phase_model: str | None, where: str) -> bool:
+    if phase_model is None:
+        phase_model = case.data.get("phase_model", "balanced")
+    if phase_model not in ("balanced", "unbalanced"):
+        raise InputError(f"{where}: phase_model must be 'balanced' or 'unbalanced', got "
+                         f"{phase_model!r}")
+    return phase_model == "unbalanced"
+
+
+def _require_3ph(case: Case, name: str):
+    solve = getattr(case.handle, name, None)
+    if solve is None:
+        raise Error(f"this build of dercoord._core has no three-phase power flow "
+                    f"(CaseHandle.{name}); rebuild the package from a source tree that has it")
+    return solve
+
+
+def _phase_arrays(case: Case, p_kw, q_kvar, *, batch: bool):
+    """(nodes, 3) or (steps, nodes, 3) float arrays, or (None, None) for the scheduled ones."""
+    where = "power_flow_batch" if batch else "power_flow"
+    if p_kw is None and q_kvar is None and not batch:
+        return None, None
+    if p_kw is None or q_kvar is None:
+        raise InputError(f"{where}: pass both p_kw and q_kvar" + ("" if batch else ", or neither"))
+    n_nodes = case.handle.n_nodes
+    arrays = [_real_array(where, name, v) for name, v in (("p_kw", p_kw), ("q_kvar", q_kvar))]
+    expected = "(steps, %d, 3)" % n_nodes if batch else "(%d, 3)" % n_nodes
+    for name, array in zip(("p_kw", "q_kvar"), arrays):
+        ok = (array.ndim == 3 and array.shape[1:] == (n_nodes, 3)) if batch \
+            else array.shape == (n_nodes, 3)
+        if not ok:
+            raise InputError(f"{where}: {name} has shape {array.shape}, expected {expected} "
+                             f"(per node and phase a, b, c, kW / kvar)")
+    if arrays[0].shape != arrays[1].shape:
+        raise InputError(f"{where}: p_kw {arrays[0].shape} and q_kvar {arrays[1].shape} "
+                         f"differ in shape")
+    return arrays
 
 
 def _refuse_elements(where: str, name: str, values) -> None:
@@ -374,3 +441,235 @@ class PowerFlowBatchResult:
 def _check_quantity(quantity: str, allowed: tuple[str, ...]) -> None:
     if quantity not in allowed:
         raise ValueError(f"unknown quantity '{quantity}'; choose one of {', '.join(allowed)}")
+
+
+# --- three-phase results ---------------------------------------------------------------------
+
+def _phase_frame(values: np.ndarray, index: pd.Index, pattern: str, unit_scale: float = 1.0
+                 ) -> dict[str, np.ndarray]:
+    """{pattern.format(phase): column} of an (elements, 3) array."""
+    values = np.asarray(values, dtype=np.float64)
+    return {pattern.format(p=p): values[:, k] * unit_scale for k, p in enumerate(PHASES)}
+
+
+class PowerFlow3phResult:
+    """One solved three-phase operating point (wraps the core's ``power_flow_3ph`` result).
+
+    Arrays are the core's, per phase a, b, c in the last axis: ``vm_pu``, ``va_deg``
+    (nodes, 3; phase-to-neutral voltage in pu of ``vn_kv / sqrt(3)``), ``vuf_percent`` (nodes,;
+    negative- over positive-sequence voltage), ``line_i_from_a``, ``line_i_to_a``,
+    ``line_p_from_kw``, ``line_q_from_kvar``, ``line_p_to_kw``, ``line_q_to_kvar``,
+    ``line_loading_percent`` (lines, 3) and the same with ``trafo_`` (from = HV side);
+    ``losses_kw``, ``p_slack_kw``, ``q_slack_kvar``; ``status``, ``converged``,
+    ``iterations``, ``method``, ``method_reason``; ``violations`` (list of dicts with ``kind``,
+    ``element``, ``id``, ``phase``, ``value``, ``limit``).
+
+    Tables in pandapower's three-phase names and units (MW, Mvar, kA), indexed by the case's
+    element ids: ``res_bus_3ph`` (``vm_a_pu, va_a_degree, vm_b_pu, va_b_degree, vm_c_pu,
+    va_c_degree, unbalance_percent``), ``res_line_3ph`` (``p_a_from_mw, q_a_from_mvar, ...,
+    p_a_to_mw, ..., p_a_l_mw, q_a_l_mvar, ..., i_a_from_ka, i_a_to_ka, ..., i_a_ka, ...,
+    loading_a_percent, loading_b_percent, loading_c_percent, loading_percent``),
+    ``res_trafo_3ph`` (the same with ``hv``/``lv`` for ``from``/``to``, no ``i_a_ka``) and
+    ``violations_frame``. The neutral is Kron-reduced (docs/case_format.md), so there are no
+    neutral currents (pandapower's ``i_n_*``).
+    """
+
+    _ARRAYS = ("vm_pu", "va_deg", "vuf_percent")
+    _BRANCH = ("i_from_a", "i_to_a", "p_from_kw", "q_from_kvar", "p_to_kw", "q_to_kvar",
+               "loading_percent")
+
+    def __init__(self, core, case: Case):
+        self.core = core
+        self.case = case
+
+    def __repr__(self) -> str:
+        return (f"PowerFlow3phResult(status={self.status!r}, iterations={self.iterations}, "
+                f"losses_kw={self.losses_kw:.6g})")
+
+    def __getattr__(self, name: str):
+        # Branch arrays: line_i_from_a, trafo_loading_percent, ... straight from the core.
+        if name.startswith(("line_", "trafo_")) and name.split("_", 1)[1] in self._BRANCH:
+            return np.asarray(getattr(self.core, name))
+        raise AttributeError(name)
+
+    status = property(lambda self: self.core.status, doc="'converged' or why not (str).")
+    converged = property(lambda self: bool(self.core.converged), doc="Whether it converged.")
+    iterations = property(lambda self: int(self.core.iterations), doc="Iterations done.")
+    method = property(lambda self: self.core.method, doc="Engine that ran.")
+    method_reason = property(lambda self: self.core.method_reason, doc="Why that engine ran.")
+    vm_pu = property(lambda self: np.asarray(self.core.vm_pu),
+                     doc="(nodes, 3) phase-to-neutral voltage magnitude (pu of vn_kv/sqrt(3)).")
+    va_deg = property(lambda self: np.asarray(self.core.va_deg),
+                      doc="(nodes, 3) phase-to-neutral voltage angle (deg).")
+    vuf_percent = property(lambda self: np.asarray(self.core.vuf_percent),
+                           doc="(nodes,) voltage unbalance factor |V2|/|V1| (%).")
+    losses_kw = property(lambda self: float(self.core.losses_kw), doc="Active losses (kW).")
+    p_slack_kw = property(lambda self: float(self.core.p_slack_kw), doc="Slack P (kW).")
+    q_slack_kvar = property(lambda self: float(self.core.q_slack_kvar), doc="Slack Q (kvar).")
+    violations = property(lambda self: [dict(v) for v in self.core.violations],
+                          doc="Limit violations (dicts: kind, element, id, phase, value, limit).")
+
+    def _require_converged(self, table: str) -> None:
+        if not self.converged:
+            raise PowerFlowNotConverged(
+                f"{table}: the power flow did not converge (status '{self.status}' after "
+                f"{self.iterations} iterations); its numbers are not a solution")
+
+    @cached_property
+    def _layout(self) -> _Layout:
+        return _Layout(self.case)
+
+    @cached_property
+    def res_bus_3ph(self) -> pd.DataFrame:
+        """Per node (index = node id): ``vm_{a,b,c}_pu``, ``va_{a,b,c}_degree``,
+        ``unbalance_percent``."""
+        self._require_converged("res_bus_3ph")
+        vm, va = self.vm_pu, self.va_deg
+        columns = {}
+        for k, p in enumerate(PHASES):
+            columns[f"vm_{p}_pu"] = vm[:, k]
+            columns[f"va_{p}_degree"] = va[:, k]
+        columns["unbalance_percent"] = self.vuf_percent
+        return pd.DataFrame(columns, index=pd.Index(self._layout.node_ids, name="bus"))
+
+    @cached_property
+    def res_line_3ph(self) -> pd.DataFrame:
+        """Per line (index = line id), pandapower's ``res_line_3ph`` columns (no neutral)."""
+        self._require_converged("res_line_3ph")
+        return pd.DataFrame(self._branch_columns("line", ("from", "to")),
+                            index=pd.Index(self._layout.line_ids, name="line"))
+
+    @cached_property
+    def res_trafo_3ph(self) -> pd.DataFrame:
+        """Per transformer (index = transformer id), pandapower's ``res_trafo_3ph`` columns."""
+        self._require_converged("res_trafo_3ph")
+        return pd.DataFrame(self._branch_columns("trafo", ("hv", "lv")),
+                            index=pd.Index(self._layout.trafo_ids, name="trafo"))
+
+    @cached_property
+    def violations_frame(self) -> pd.DataFrame:
+        """One row per violation: ``kind, element, id, phase, value, limit``."""
+        columns = ["kind", "element", "id", "phase", "value", "limit"]
+        rows = [{c: v.get(c) for c in columns} for v in self.violations]
+        return pd.DataFrame(rows, columns=columns)
+
+    def _branch_columns(self, prefix: str, ends: tuple[str, str]) -> dict[str, np.ndarray]:
+        a, b = ends
+        get = lambda q: np.asarray(getattr(self.core, f"{prefix}_{q}"), dtype=np.float64)
+        p_from, q_from = get("p_from_kw") / 1e3, get("q_from_kvar") / 1e3
+        p_to, q_to = get("p_to_kw") / 1e3, get("q_to_kvar") / 1e3
+        i_from, i_to = get("i_from_a") / 1e3, get("i_to_a") / 1e3
+        loading = get("loading_percent")
+        columns: dict[str, np.ndarray] = {}
+        for k, p in enumerate(PHASES):
+            columns[f"p_{p}_{a}_mw"] = p_from[:, k]
+            columns[f"q_{p}_{a}_mvar"] = q_from[:, k]
+        for k, p in enumerate(PHASES):
+            columns[f"p_{p}_{b}_mw"] = p_to[:, k]
+            columns[f"q_{p}_{b}_mvar"] = q_to[:, k]
+        for k, p in enumerate(PHASES):
+            columns[f"p_{p}_l_mw"] = p_from[:, k] + p_to[:, k]
+            columns[f"q_{p}_l_mvar"] = q_from[:, k] + q_to[:, k]
+        for k, p in enumerate(PHASES):
+            columns[f"i_{p}_{a}_ka"] = i_from[:, k]
+            columns[f"i_{p}_{b}_ka"] = i_to[:, k]
+        if prefix == "line":
+            for k, p in enumerate(PHASES):
+                columns[f"i_{p}_ka"] = np.maximum(i_from[:, k], i_to[:, k])
+        for k, p in enumerate(PHASES):
+            columns[f"loading_{p}_percent"] = loading[:, k]
+        columns["loading_percent"] = loading.max(axis=1) if len(loading) else \
+            np.zeros(0)
+        return columns
+
+
+class PowerFlow3phBatchResult:
+    """Many solved three-phase steps (wraps the core's ``power_flow_3ph_batch`` result).
+
+    Arrays (rows = steps): ``vm_pu`` (steps, nodes, 3), ``vuf_percent`` (steps, nodes),
+    ``line_loading_percent`` (steps, lines, 3), ``trafo_loading_percent`` (steps, trafos, 3);
+    ``losses_kw``, ``iterations`` (per step); ``status`` (list of str), ``converged``,
+    ``n_not_converged``.
+
+    Frames: ``bus_frame(quantity, phase)`` (``"vm_pu"`` per phase or ``"vuf_percent"``),
+    ``line_frame(phase)`` and ``trafo_frame(phase)`` (loading %), steps x element ids; with
+    ``phase=None`` the columns are (element id, phase) pairs, for a phase ``"a"``/``"b"``/
+    ``"c"`` that phase only, and ``"max"`` the largest of the three (for loadings). Rows of
+    steps that did not converge are NaN.
+    """
+
+    def __init__(self, core, case: Case, index=None):
+        self.core = core
+        self.case = case
+        self.index = pd.RangeIndex(len(core.status), name="step") if index is None \
+            else pd.Index(index)
+        if len(self.index) != len(core.status):
+            raise InputError(f"power_flow_batch: index has {len(self.index)} labels for "
+                             f"{len(core.status)} steps")
+
+    def __repr__(self) -> str:
+        return (f"PowerFlow3phBatchResult(steps={len(self)}, "
+                f"n_not_converged={self.n_not_converged})")
+
+    def __len__(self) -> int:
+        return len(self.core.status)
+
+    status = property(lambda self: list(self.core.status), doc="Status per step (str).")
+    iterations = property(lambda self: np.asarray(self.core.iterations), doc="Per step.")
+    n_not_converged = property(lambda self: int(self.core.n_not_converged),
+                               doc="Steps that did not converge.")
+    vm_pu = property(lambda self: np.asarray(self.core.vm_pu), doc="(steps, nodes, 3) pu.")
+    vuf_percent = property(lambda self: np.asarray(self.core.vuf_percent),
+                           doc="(steps, nodes) voltage unbalance factor (%).")
+    line_loading_percent = property(lambda self: np.asarray(self.core.line_loading_percent),
+                                    doc="(steps, lines, 3) %.")
+    trafo_loading_percent = property(lambda self: np.asarray(self.core.trafo_loading_percent),
+                                     doc="(steps, transformers, 3) %.")
+    losses_kw = property(lambda self: np.asarray(self.core.losses_kw), doc="Per step (kW).")
+
+    @cached_property
+    def converged(self) -> np.ndarray:
+        """Whether each step converged (bool array)."""
+        return np.array([s == "converged" for s in self.core.status], dtype=bool)
+
+    @cached_property
+    def _layout(self) -> _Layout:
+        return _Layout(self.case)
+
+    def bus_frame(self, quantity: str = "vm_pu", phase: str | None = None) -> pd.DataFrame:
+        """steps x node ids table of ``vm_pu`` (per phase, see the class docstring) or
+        ``vuf_percent`` (no phase)."""
+        _check_quantity(quantity, ("vm_pu", "vuf_percent"))
+        ids = self._layout.node_ids
+        if quantity == "vuf_percent":
+            if phase is not None:
+                raise ValueError("vuf_percent has no phase; leave phase out")
+            return self._frame(self.vuf_percent, pd.Index(ids, name="bus"))
+        return self._phased(self.vm_pu, ids, "bus", phase, allow_max=False)
+
+    def line_frame(self, phase: str | None = "max") -> pd.DataFrame:
+        """steps x line ids table of the loading (%) of phase ``phase`` (default the largest)."""
+        return self._phased(self.line_loading_percent, self._layout.line_ids, "line", phase)
+
+    def trafo_frame(self, phase: str | None = "max") -> pd.DataFrame:
+        """steps x transformer ids table of the loading (%) (default the largest phase)."""
+        return self._phased(self.trafo_loading_percent, self._layout.trafo_ids, "trafo", phase)
+
+    def _phased(self, values: np.ndarray, ids, element: str, phase, allow_max: bool = True
+                ) -> pd.DataFrame:
+        values = np.asarray(values, dtype=np.float64)
+        if phase is None:
+            columns = pd.MultiIndex.from_product([ids, list(PHASES)], names=[element, "phase"])
+            return self._frame(values.reshape(values.shape[0], -1), columns)
+        if phase == "max" and allow_max:
+            reduced = values.max(axis=2) if values.shape[1] else values[:, :, 0]
+            return self._frame(reduced, pd.Index(ids, name=element))
+        if phase not in PHASES:
+            allowed = "'a', 'b', 'c'" + (", 'max'" if allow_max else "") + " or None"
+            raise ValueError(f"unknown phase {phase!r}; choose {allowed}")
+        return self._frame(values[:, :, PHASES.index(phase)], pd.Index(ids, name=element))
+
+    def _frame(self, values: np.ndarray, columns: pd.Index) -> pd.DataFrame:
+        values = np.array(values, dtype=np.float64, copy=True)
+        values[~self.converged] = np.nan
+        return pd.DataFrame(values, index=self.index, columns=columns)
