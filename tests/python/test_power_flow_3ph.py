@@ -18,6 +18,7 @@ pytest.importorskip("opendssdirect")
 import dercoord  # noqa: E402
 from dercoord import _core  # noqa: E402
 from opendss_reference import IEEE_EU_LV  # noqa: E402
+from dercoord.power_flow import PowerFlow3phResult  # noqa: E402
 from pgm_reference import build_pgm, phase_injections  # noqa: E402
 
 pytestmark = [
@@ -54,7 +55,7 @@ def feeder():
 
 def test_res_bus_3ph_against_pgm(feeder):
     result = dercoord.power_flow(feeder)
-    assert isinstance(result, dercoord.power_flow.__globals__["PowerFlow3phResult"])
+    assert isinstance(result, PowerFlow3phResult)
     assert result.converged
     node, _, _ = _pgm(feeder)
     bus = result.res_bus_3ph
