@@ -209,14 +209,16 @@ def test_refuses_shunt():
     assert_refused(net, "shunt 2")
 
 
-def test_refuses_asymmetric_load_and_sgen_in_service_only():
+def test_asymmetric_load_and_sgen_make_the_case_unbalanced_in_service_only():
+    """Asymmetric elements are imported per phase (test_import_pandapower_3ph.py); out of
+    service they leave the case balanced."""
     net = small_feeder()
     pp.create_asymmetric_load(net, bus=12, p_a_mw=0.001, index=5)
-    assert_refused(net, "asymmetric_load 5")
+    assert from_pandapower(net)["phase_model"] == "unbalanced"
     net.asymmetric_load.loc[5, "in_service"] = False
-    from_pandapower(net)
+    assert "phase_model" not in from_pandapower(net)
     pp.create_asymmetric_sgen(net, bus=12, p_a_mw=0.001, index=6)
-    assert_refused(net, "asymmetric_sgen 6")
+    assert from_pandapower(net)["phase_model"] == "unbalanced"
 
 
 @pytest.mark.parametrize("column", ["const_z_p_percent", "const_i_q_percent"])

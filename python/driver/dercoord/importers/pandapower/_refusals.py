@@ -11,8 +11,7 @@ from dercoord.importers.pandapower._tables import (
 
 #: Element tables the case format cannot represent (refused when an element is in service).
 UNSUPPORTED_TABLES = (
-    "gen", "trafo3w", "impedance", "ward", "xward", "dcline", "shunt", "asymmetric_load",
-    "asymmetric_sgen", "motor", "svc", "tcsc", "ssc", "vsc", "b2b_vsc", "line_dc", "bus_dc",
+    "gen", "trafo3w", "impedance", "ward", "xward", "dcline", "shunt", "motor", "svc", "tcsc", "ssc", "vsc", "b2b_vsc", "line_dc", "bus_dc",
     "source_dc", "load_dc",
 )
 _LOAD_VOLTAGE_DEPENDENCE_COLUMNS = (
