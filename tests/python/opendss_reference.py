@@ -31,11 +31,14 @@ def compile_model(master: str = IEEE_EU_LV) -> None:
 
 
 def solve_opendss(minute: int | None, master: str = IEEE_EU_LV, *, wide_load_limits: bool = True,
-                  how: str = "multipliers", tolerance: float = 1e-10) -> dict[str, np.ndarray]:
+                  how: str = "multipliers", tolerance: float = 1e-10,
+                  edits: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
     """{bus name (lower case): array([|V_a|, |V_b|, |V_c|]) in pu of the bus's kVBase}; NaN for
     a phase the bus lacks. ``minute`` None: the loads' own kW."""
     compile_model(master)
     dss.Text.Command(f"set tolerance={tolerance} maxiterations=100")
+    for command in edits:  # e.g. "edit Transformer.tr1 ppm_antifloat=0"
+        dss.Text.Command(command)
     if wide_load_limits:
         for name in dss.Loads.AllNames():
             dss.Text.Command(f"edit Load.{name} Vminpu=0.5 Vlowpu=0.1 Vmaxpu=1.5")

@@ -96,6 +96,18 @@ def test_pgm_on_imported_case_matches_opendss_at_minute_566(method):
     assert set(reference) <= set(vm_by_name(case, vm))
 
 
+def test_the_remaining_offset_is_opendss_antifloat_admittance():
+    """The 3.5e-8 pu left between OpenDSS and PGM is OpenDSS's ppm_antifloat (1 ppm of the
+    transformer's rating to ground on its windings); without it: 7.9e-11 pu measured."""
+    case = dercoord.from_opendss(IEEE_EU_LV, time_step=MINUTE_566)
+    vm, _ = solve_pgm(case)
+    with_it = _max_dv(case, vm, solve_opendss(MINUTE_566))[0]
+    without = _max_dv(case, vm, solve_opendss(
+        MINUTE_566, edits=("edit Transformer.tr1 ppm_antifloat=0",)))[0]
+    assert 2e-8 < with_it < 5e-8
+    assert without < 1e-9
+
+
 @pytest.mark.parametrize("step", OTHER_STEPS)
 def test_pgm_on_imported_case_matches_opendss_over_the_day(step):
     case = dercoord.from_opendss(IEEE_EU_LV, time_step=step)
