@@ -234,6 +234,8 @@ def test_small_circuit_without_transformer(tmp_path):
     ("New Transformer.R Phases=1 Buses=[B2.1 B3.1] kVs=[0.23 0.23] kVAs=[50 50] XHL=1\n"
      "New RegControl.RC transformer=R winding=2 vreg=120", ["regcontrol.rc", "regulators"]),
     ("New Generator.G Bus1=B2 kV=0.4 kW=5", ["generator.g", "generators"]),
+    ("New Storage.S Bus1=B2 kV=0.4 kWrated=5 kWhrated=10", ["storage.s", "storage"]),
+    ("New Reactor.R Bus1=B2 kvar=5 kV=0.4", ["reactor.r", "reactors"]),
     ("New Transformer.T Buses=[B2 B3] Conns=[Wye Delta] kVs=[0.4 0.4] kVAs=[100 100] XHL=4",
      ["Transformer.t", "Wye Delta"]),
     ("New Line.L2 Bus1=B2.1 Bus2=B3.1 phases=1 R1=0.2 X1=0.08 Length=0.1 Units=km",

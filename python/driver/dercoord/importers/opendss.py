@@ -32,8 +32,8 @@ conversion is OpenDSS's own. The case it writes (``"phase_model": "unbalanced"``
 
 Refused with :class:`dercoord.errors.InputError` naming the element: load models other than 1
 (constant P and Q), delta-connected or two-phase loads, load shapes with ``UseActual=yes``,
-regulators, capacitors, reactors, generators, PV systems, storage, current sources, several
-Vsources, three-winding, single-phase or delta-delta / wye-delta transformers, a line with a
+regulators, capacitors, reactors, generators, PV systems, storage, current sources, any other
+enabled circuit element besides meters, monitors and protection devices, several Vsources, three-winding, single-phase or delta-delta / wye-delta transformers, a line with a
 phase count other than 3 or with swapped / missing phases. OpenDSS's constant-PQ load (model 1)
 turns into a constant impedance outside ``Vminpu`` .. ``Vmaxpu`` (0.95 .. 1.05 of the load's
 ``kV``); dercoord's loads stay constant power, see docs/three_phase.md for how much that moves the
@@ -63,6 +63,8 @@ _REFUSED_CLASSES = (
     ("ISource", "current sources cannot be represented"),
     ("CapControl", "capacitor controls cannot be represented"),
     ("Fault", "fault objects cannot be represented"),
+    ("InvControl", "inverter controls cannot be represented"),
+    ("SwtControl", "switch controls cannot be represented"),
 )
 
 
@@ -161,13 +163,25 @@ def _numbers(text: str) -> list[float]:
     return [float(x) for x in text.replace("[", " ").replace("]", " ").replace(",", " ").split()]
 
 
+#: Circuit element classes that are read (Vsource, Line, Transformer, Load) or that do not act
+#: in a snapshot power flow (meters, monitors, protection).
+_READ_OR_PASSIVE = {"vsource", "line", "transformer", "load", "energymeter", "monitor",
+                    "sensor", "fuse", "relay", "recloser"}
+
+
 def _refuse_classes(dss) -> None:
-    for cls, reason in _REFUSED_CLASSES:
-        names = [n for n in dss.Circuit.AllElementNames() if n.lower().startswith(cls.lower() + ".")]
-        active = [n for n in names if _enabled(dss, n)]
-        if active:
-            shown = ", ".join(active[:5]) + (" ..." if len(active) > 5 else "")
-            raise InputError(f"OpenDSS {shown}: {reason} in a dercoord case")
+    reasons = {cls.lower(): reason for cls, reason in _REFUSED_CLASSES}
+    found: dict[str, list[str]] = {}
+    for element in dss.Circuit.AllElementNames():
+        cls = element.split(".", 1)[0].lower()
+        if cls in _READ_OR_PASSIVE or not _enabled(dss, element):
+            continue
+        found.setdefault(cls, []).append(element)
+    for cls, elements in found.items():
+        shown = ", ".join(elements[:5]) + (" ..." if len(elements) > 5 else "")
+        reason = reasons.get(cls, f"elements of class {elements[0].split('.', 1)[0]} cannot be "
+                                  "represented")
+        raise InputError(f"OpenDSS {shown}: {reason} in a dercoord case")
 
 
 def _enabled(dss, element: str) -> bool:
