@@ -225,6 +225,29 @@ def test_small_circuit_without_transformer(tmp_path):
     assert _max_dv(case, vm, reference)[0] < TOL_PU
 
 
+def test_untransposed_matrix_line_against_opendss(tmp_path):
+    """A line given by R/X matrices (not transposed) becomes r_abc_ohm / x_abc_ohm; PGM's
+    asym_line on it against OpenDSS (1e-9 pu; measured 1.0e-11)."""
+    import opendss_reference as ref
+    import opendssdirect as dss
+
+    master = _small(tmp_path, (
+        "New Line.M Bus1=B2 Bus2=B3 phases=3 rmatrix=[0.3 |0.1 0.32 |0.09 0.11 0.31] "
+        "xmatrix=[0.8 |0.3 0.82 |0.25 0.28 0.79] cmatrix=[0 |0 0 |0 0 0] Length=0.2 Units=km\n"
+        "New Load.A Phases=1 Bus1=B3.2 kV=0.23 kW=8 kvar=2 Vminpu=0.5 Vmaxpu=1.5\n"
+        "New Load.B Phases=1 Bus1=B3.1 kV=0.23 kW=3 kvar=1 Vminpu=0.5 Vmaxpu=1.5"))
+    case = dercoord.from_opendss(master)
+    line = case["lines"][2]
+    assert "r0_ohm" not in line
+    assert np.allclose(line["r_abc_ohm"], 0.2 * np.array([[0.3, 0.1, 0.09], [0.1, 0.32, 0.11],
+                                                          [0.09, 0.11, 0.31]]), rtol=1e-12)
+    assert line["r_ohm"] == pytest.approx(0.2 * ((0.3 + 0.32 + 0.31) - (0.1 + 0.09 + 0.11)) / 3)
+    dss.Text.Command("set tolerance=1e-10")
+    dss.Text.Command("solve")
+    vm, _ = solve_pgm(case)
+    assert _max_dv(case, vm, ref.bus_voltages_pu())[0] < 1e-9
+
+
 @pytest.mark.parametrize("extra, words", [
     ("New Load.Z Phases=1 Bus1=B2.1 kV=0.23 kW=5 model=2", ["Z (model 2)", "model 1"]),
     ("New Load.D Phases=1 Bus1=B2.1.2 kV=0.4 kW=5 conn=delta", ["Load.d", "delta"]),

@@ -18,7 +18,9 @@ conversion is OpenDSS's own. The case it writes (``"phase_model": "unbalanced"``
   shunt susceptance ``B = 2 Im(Y_ff + Y_ft)``. A transposed line (equal diagonal, equal
   off-diagonal entries, as sequence data give) is written with ``r_ohm``/``x_ohm``/``b_us``
   (positive sequence) and ``r0_ohm``/``x0_ohm``/``b0_us`` (zero sequence); any other with
-  ``r_abc_ohm``/``x_abc_ohm``/``b_abc_us``. ``i_max_a`` = ``NormAmps``.
+  ``r_abc_ohm``/``x_abc_ohm``/``b_abc_us`` (and ``r_ohm``/``x_ohm``/``b_us`` of its transposed
+  equivalent, mean self minus mean mutual, for the balanced engines). ``i_max_a`` =
+  ``NormAmps``.
 - **Transformers**: two-winding, three-phase, ``Conns=[Delta Wye]`` -> ``vector_group``
   ``"Dyn"`` with ``shift_deg`` 30 (OpenDSS's default ``LeadLag=Lag``: the LV side lags, Dyn1) or
   330 (``Lead``/``Euro``: Dyn11); ``[Wye Wye]`` -> ``"YNyn"``. ``vk_percent = |%R1 + %R2 + j
@@ -315,8 +317,11 @@ def _impedance_fields(z: np.ndarray, b_us: np.ndarray) -> dict:
         b1, b0 = bs - bm, bs + 2.0 * bm
         return {"r_ohm": z1.real, "x_ohm": z1.imag, "b_us": _clip0(b1),
                 "r0_ohm": z0.real, "x0_ohm": z0.imag, "b0_us": _clip0(b0)}
-    return {"r_ohm": float(np.mean(diag_z.real - off_z.real[:3])),
-            "x_ohm": float(np.mean(diag_z.imag - off_z.imag[:3])),
+    # r_ohm / x_ohm / b_us are required; they are the positive sequence of the transposed
+    # equivalent (mean self minus mean mutual), what the balanced engines use.
+    z1 = complex(diag_z.mean() - off_z.mean())
+    b1 = float(diag_b.mean() - off_b.mean())
+    return {"r_ohm": z1.real, "x_ohm": z1.imag, "b_us": _clip0(b1),
             "r_abc_ohm": z.real.tolist(), "x_abc_ohm": z.imag.tolist(),
             "b_abc_us": b_us.tolist()}
 
