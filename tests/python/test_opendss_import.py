@@ -130,6 +130,26 @@ def test_pgm_on_imported_case_angles_match_opendss():
     assert worst < 1e-4
 
 
+def test_load_shape_injections_are_the_single_steps():
+    """The day as (points, nodes, 3) injections: each row is the imported single step's net
+    injection (pgm_reference.phase_injections, the format's rule), to 1e-12 kW."""
+    from dercoord.importers.opendss import load_shape_injections
+    from pgm_reference import phase_injections
+
+    p_kw, q_kvar = load_shape_injections(IEEE_EU_LV)
+    assert p_kw.shape == q_kvar.shape == (1440, 908, 3)  # ideal source node + 907 buses
+    for step in (0, MINUTE_566, 1439):
+        p_ref, q_ref = phase_injections(dercoord.from_opendss(IEEE_EU_LV, time_step=step))
+        assert np.abs(p_kw[step] - p_ref).max() < 1e-12
+        assert np.abs(q_kvar[step] - q_ref).max() < 1e-12
+    # The day's load energy, against the profile files summed directly (kWh, 1-minute points).
+    total = sum(np.loadtxt(os.path.join(FEEDER_DIR, "Daily_1min_100profiles",
+                                        f"load_profile_{int(m)}.txt")).sum()
+                for m in re.findall(r"Yearly=Shape_(\d+)",
+                                    open(os.path.join(FEEDER_DIR, "Loads.txt")).read()))
+    assert -p_kw.sum() / 60 == pytest.approx(total / 60, rel=1e-12)
+
+
 def test_own_loads_without_time_step():
     """time_step None: the loads' own kW (1 kW at PF 0.95 each)."""
     case = dercoord.from_opendss(IEEE_EU_LV)

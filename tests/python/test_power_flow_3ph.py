@@ -149,6 +149,32 @@ def test_batch_against_pgm(feeder):
     assert batch.bus_frame().shape == (3, 3 * len(feeder["nodes"]))
 
 
+def test_engine_against_opendss_at_minute_566(feeder):
+    """dercoord's three-phase power flow against OpenDSS on the original files (constant-power
+    loads: wide Vminpu/Vmaxpu), every bus and phase, 1e-6 pu."""
+    from opendss_reference import solve_opendss
+
+    result = dercoord.power_flow(feeder)
+    reference = solve_opendss(STEP)
+    bus = result.res_bus_3ph
+    vm = dict(zip((n["name"].lower() for n in feeder["nodes"]),
+                  bus[["vm_a_pu", "vm_b_pu", "vm_c_pu"]].to_numpy()))
+    assert max(np.nanmax(np.abs(vm[b] - v)) for b, v in reference.items()) < 1e-6
+
+
+def test_whole_day_batch_against_pgm(feeder):
+    """The day's 1440 one-minute points in one batch (load_shape_injections); three of them
+    against PGM."""
+    from dercoord.importers.opendss import load_shape_injections
+
+    p, q = load_shape_injections(IEEE_EU_LV)
+    batch = dercoord.power_flow_batch(feeder, p, q)
+    assert len(batch) == 1440 and batch.n_not_converged == 0
+    for step in (0, STEP, 1439):
+        node, _, _ = _pgm(feeder, p[step], q[step])
+        assert np.abs(batch.vm_pu[step] - node["u_pu"]).max() < 1e-6
+
+
 def test_phase_model_keyword_and_bad_shapes(feeder):
     case = dercoord.Case.from_dict(feeder)
     balanced = dercoord.power_flow(case, phase_model="balanced")

@@ -5,7 +5,8 @@
   cannot represent (a loop or an island with a :class:`dercoord.errors.TopologyError` that is
   also an ``InputError``).
 - :mod:`dercoord.importers.opendss`: ``from_opendss(master_path, time_step=None) -> dict``, a
-  three-phase case read through the OpenDSS engine (``opendssdirect.py``).
+  three-phase case read through the OpenDSS engine (``opendssdirect.py``);
+  ``load_shape_injections`` gives every load-shape point as (points, nodes, 3) injections.
 - :mod:`dercoord.importers.simbench`: SimBench grids and their yearly profiles
   (``load_simbench``, ``apply_profiles``, ``profile_injections``).
 

@@ -50,7 +50,7 @@ import numpy as np
 
 from dercoord.errors import InputError
 
-__all__ = ["from_opendss"]
+__all__ = ["from_opendss", "load_shape_injections"]
 
 _PHASE_OF_NODE = {1: "a", 2: "b", 3: "c"}
 
@@ -142,6 +142,49 @@ def from_opendss(master_path, time_step: int | None = None, *, shape: str = "yea
         "meta": {"opendss": {"master": path, "time_step": time_step, "shape": shape}},
     }
     return case
+
+
+def load_shape_injections(master_path, *, shape: str = "yearly") -> tuple[np.ndarray, np.ndarray]:
+    """Every point of the loads' load shapes as node injections, for ``power_flow_batch``.
+
+    Returns ``(p_kw, q_kvar)``, each (points, nodes, 3) in the node order of
+    ``from_opendss(master_path)`` and phases a, b, c, generation positive (so a load is
+    negative): row ``t`` is the net injection of ``from_opendss(master_path, time_step=t)``
+    (a three-phase load a third on each phase). Loads without a shape keep their own kW / kvar
+    in every row. All shapes must have the same number of points.
+    """
+    case = from_opendss(master_path, shape=shape)  # the circuit stays compiled
+    dss = _dss()
+    multipliers = _shape_multipliers(dss)
+    lengths = {name: len(p) for name, (p, _, _) in multipliers.items()}
+    used = {h["meta"]["opendss"]["shape"].lower() for h in case["households"]
+            if h["meta"]["opendss"]["shape"]}
+    n_points = {lengths[name] for name in used}
+    if len(n_points) > 1:
+        listed = ", ".join(f"{name} ({lengths[name]})" for name in sorted(used))
+        raise InputError(f"{master_path}: the loads' shapes have different numbers of points "
+                         f"({listed}); import single steps with from_opendss(time_step=...)")
+    steps = n_points.pop() if n_points else 1
+    position = {node["id"]: i for i, node in enumerate(case["nodes"])}
+    p_kw = np.zeros((steps, len(position), 3))
+    q_kvar = np.zeros((steps, len(position), 3))
+    share = {"a": (1.0, 0.0, 0.0), "b": (0.0, 1.0, 0.0), "c": (0.0, 0.0, 1.0),
+             "abc": (1 / 3, 1 / 3, 1 / 3)}
+    for h in case["households"]:
+        name = h["meta"]["opendss"]["shape"]
+        if name is None:
+            p_mult = q_mult = np.ones(steps)
+        else:
+            p_mult, q_mult, use_actual = multipliers[name.lower()]
+            if use_actual:
+                raise InputError(f"OpenDSS {h['meta']['opendss']['element']}: its load shape "
+                                 f"{name} has UseActual=yes, which is not supported")
+            q_mult = p_mult if q_mult is None else q_mult
+        weights = np.asarray(share[h["phase"]])
+        row = position[h["node"]]
+        p_kw[:, row, :] -= np.outer(p_mult * h["p_load_kw"], weights)
+        q_kvar[:, row, :] -= np.outer(q_mult * h["q_load_kvar"], weights)
+    return p_kw, q_kvar
 
 
 # --- reading the circuit ---------------------------------------------------------------------
@@ -419,11 +462,10 @@ def _households(dss, node_of_bus, time_step, shape) -> list[dict]:
         delta = bool(dss.Loads.IsDelta())
         phase = _load_phase(element, terminal, bus_nodes, n_phases, delta)
         p_kw, q_kvar = float(dss.Loads.kW()), float(dss.Loads.kvar())
-        shape_name = None
+        shape_name = dss.Loads.Yearly() if shape == "yearly" else ""
+        if not shape_name:
+            shape_name = dss.Loads.Daily()
         if time_step is not None:
-            shape_name = dss.Loads.Yearly() if shape == "yearly" else ""
-            if not shape_name:
-                shape_name = dss.Loads.Daily()
             if shape_name:
                 p_mult, q_mult, use_actual = multipliers[shape_name.lower()]
                 if use_actual:
