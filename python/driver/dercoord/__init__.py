@@ -9,6 +9,7 @@ from dercoord.errors import Error, InputError, TopologyError
 from dercoord.case import Case
 from dercoord.importers.pandapower import from_pandapower
 from dercoord.importers.opendss import from_opendss
+from dercoord.phasing import assign_phases
 from dercoord.power_flow import power_flow, power_flow_batch
 from dercoord.step import PowerFlowStatus, SolveStatus, StepSession, run_step
 from dercoord.forecast import ForecastModel
@@ -19,6 +20,7 @@ from dercoord.writeback import apply_setpoints
 __all__ = [
     "__version__",
     "apply_setpoints",
+    "assign_phases",
     "Case",
     "Error",
     "InputError",
