@@ -99,11 +99,29 @@ void validate_step(const StepInfo& s, ProblemSink& sink) {
 void validate_case_data(const Case& c, ProblemSink& sink) {
   validate_households(c, sink);
   sink.attempt([&] { validate_limits(c.limits, "limits"); });  // limits.cpp: first problem only
+  if (c.limits.vuf_max_percent)
+    sink.require(std::isfinite(*c.limits.vuf_max_percent) && *c.limits.vuf_max_percent > 0.0,
+                 "limits.vuf_max_percent", "must be finite and > 0 (percent)");
   validate_costs(c.costs, sink);
   validate_step(c.step, sink);
   sink.require(std::isfinite(c.power_flow.tol_pu) && c.power_flow.tol_pu > 0.0, "power_flow.tol_pu",
                "must be finite and > 0");
   sink.require(c.power_flow.max_iter >= 1, "power_flow.max_iter", "must be >= 1");
+}
+
+std::string to_string(PhaseModel m) { return m == PhaseModel::Balanced ? "balanced" : "unbalanced"; }
+
+PhaseModel parse_phase_model(const std::string& text, const std::string& path) {
+  if (text == "balanced") return PhaseModel::Balanced;
+  if (text == "unbalanced") return PhaseModel::Unbalanced;
+  throw InputError(path, "must be \"balanced\" or \"unbalanced\", got \"" + text + "\"");
+}
+
+void require_balanced_phase_model(const Case& c, const std::string& who) {
+  if (c.phase_model == PhaseModel::Balanced) return;
+  throw InputError("phase_model", who + " decides on the balanced model; a case with "
+                   "\"phase_model\": \"unbalanced\" is solved by the power flow only "
+                   "(dercoord_cli --power-flow, CaseHandle.power_flow_3ph)");
 }
 
 void validate_case_data(const Case& c) {

@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -34,9 +35,72 @@ Node read_node(const json& j, const std::string& path, ProblemSink& sink) {
   return n;
 }
 
+/// A 3x3 array of numbers, symmetric within 1e-9 relative (phase-frame line data).
+Matrix3d to_symmetric_3x3(const json& v, const std::string& path) {
+  const char* shape = "must be a symmetric 3x3 array of numbers (rows of 3)";
+  if (!v.is_array() || v.size() != 3) throw InputError(path, std::string(shape) + ", got " + v.dump());
+  Matrix3d m;
+  for (std::size_t i = 0; i < 3; ++i) {
+    const json& row = v[i];
+    if (!row.is_array() || row.size() != 3)
+      throw InputError(path, std::string(shape) + ", got row " + std::to_string(i) + " = " + row.dump());
+    for (std::size_t k = 0; k < 3; ++k) m(i, k) = to_number(row[k], element_path(element_path(path, i), k));
+  }
+  for (int i = 0; i < 3; ++i)
+    for (int k = i + 1; k < 3; ++k)
+      if (std::abs(m(i, k) - m(k, i)) > 1e-9 * std::max(std::abs(m(i, k)), std::abs(m(k, i))))
+        throw InputError(path, std::string(shape) + ": entry [" + std::to_string(i) + "][" +
+                                   std::to_string(k) + "] differs from [" + std::to_string(k) +
+                                   "][" + std::to_string(i) + "]");
+  return m;
+}
+
+template <class T>
+void opt_value(const Fields& f, const char* key, std::optional<T>& out) {
+  T v{};
+  if (f.find(key) == nullptr) return;
+  const std::size_t before = f.sink().count();
+  f.opt(key, v);
+  if (f.sink().count() == before) out = v;
+}
+
+void opt_matrix(const Fields& f, const char* key, std::optional<Matrix3d>& out) {
+  if (const json* v = f.find(key)) f.sink().attempt([&] { out = to_symmetric_3x3(*v, f.path_of(key)); });
+}
+
+void opt_phase(const Fields& f, const char* key, std::optional<Phase>& out) {
+  std::optional<std::string> text;
+  opt_value(f, key, text);
+  if (text) f.sink().attempt([&] { out = parse_phase(*text, f.path_of(key)); });
+}
+
+/// The line's three-phase fields and their combination rules (docs/case_format.md).
+void read_line_phase_data(const Fields& f, Line& l) {
+  opt_value(f, "r0_ohm", l.r0_ohm);
+  opt_value(f, "x0_ohm", l.x0_ohm);
+  opt_value(f, "g0_us", l.g0_us);
+  opt_value(f, "b0_us", l.b0_us);
+  opt_matrix(f, "r_abc_ohm", l.r_abc_ohm);
+  opt_matrix(f, "x_abc_ohm", l.x_abc_ohm);
+  opt_matrix(f, "b_abc_us", l.b_abc_us);
+  ProblemSink& sink = f.sink();
+  const bool r_abc = f.find("r_abc_ohm") != nullptr, x_abc = f.find("x_abc_ohm") != nullptr;
+  if (r_abc != x_abc)
+    sink.input(f.path_of(r_abc ? "x_abc_ohm" : "r_abc_ohm"),
+               "required with " + std::string(r_abc ? "r_abc_ohm" : "x_abc_ohm") +
+                   " (the phase-frame impedance is given by both or neither)");
+  for (const char* seq : {"r0_ohm", "x0_ohm"})
+    if ((r_abc || x_abc) && f.find(seq) != nullptr)
+      sink.input(f.path_of(seq), "not allowed together with r_abc_ohm / x_abc_ohm (the phase-frame "
+                                 "impedance already holds the zero sequence)");
+  if (f.find("b_abc_us") != nullptr && !r_abc)
+    sink.input(f.path_of("b_abc_us"), "only allowed together with r_abc_ohm and x_abc_ohm");
+}
+
 Line read_line(const json& j, const std::string& path, ProblemSink& sink) {
   const Fields f(j, path,
-                 {"id", "from_node", "to_node", "r_ohm", "x_ohm", "g_us", "b_us", "i_max_a", "name"},
+                 {"id", "from_node", "to_node", "r_ohm", "x_ohm", "g_us", "b_us", "i_max_a", "name",
+                  "r0_ohm", "x0_ohm", "g0_us", "b0_us", "r_abc_ohm", "x_abc_ohm", "b_abc_us"},
                  sink);
   Line l;
   f.req("id", l.id);
@@ -48,13 +112,15 @@ Line read_line(const json& j, const std::string& path, ProblemSink& sink) {
   f.opt("b_us", l.b_us);
   f.req("i_max_a", l.i_max_a);
   f.opt("name", l.name);
+  read_line_phase_data(f, l);
   return l;
 }
 
 Transformer read_transformer(const json& j, const std::string& path, ProblemSink& sink) {
   const Fields f(j, path,
                  {"id", "hv_node", "lv_node", "sn_kva", "vn_hv_kv", "vn_lv_kv", "vk_percent",
-                  "vkr_percent", "pfe_kw", "i0_percent", "shift_deg", "tap_ratio", "name"},
+                  "vkr_percent", "pfe_kw", "i0_percent", "shift_deg", "tap_ratio", "name",
+                  "vector_group", "vk0_percent", "vkr0_percent"},
                  sink);
   Transformer t;
   f.req("id", t.id);
@@ -70,6 +136,11 @@ Transformer read_transformer(const json& j, const std::string& path, ProblemSink
   f.opt("shift_deg", t.shift_deg);
   f.opt("tap_ratio", t.tap_ratio);
   f.opt("name", t.name);
+  std::optional<std::string> group;
+  opt_value(f, "vector_group", group);
+  if (group) sink.attempt([&] { t.vector_group = parse_vector_group(*group, f.path_of("vector_group")); });
+  opt_value(f, "vk0_percent", t.vk0_percent);
+  opt_value(f, "vkr0_percent", t.vkr0_percent);
   return t;
 }
 
@@ -83,8 +154,9 @@ Slack read_slack(const json& j, const std::string& path, ProblemSink& sink) {
 }
 
 PvSystem read_pv(const json& j, const std::string& path, ProblemSink& sink) {
-  const Fields f(j, path, {"s_kva", "p_fore_kw", "pf_min", "q_sched_kvar"}, sink);
+  const Fields f(j, path, {"s_kva", "p_fore_kw", "pf_min", "q_sched_kvar", "phase"}, sink);
   PvSystem pv;
+  opt_phase(f, "phase", pv.phase);
   f.opt("s_kva", pv.s_kva);
   f.opt("p_fore_kw", pv.p_fore_kw);
   f.opt("pf_min", pv.pf_min);
@@ -94,8 +166,9 @@ PvSystem read_pv(const json& j, const std::string& path, ProblemSink& sink) {
 
 EvCharger read_ev(const json& j, const std::string& path, ProblemSink& sink) {
   const Fields f(j, path, {"s_kva", "p_sched_kw", "pf_min", "soc", "q_sched_kvar",
-                           "departure_step"}, sink);
+                           "departure_step", "phase"}, sink);
   EvCharger ev;
+  opt_phase(f, "phase", ev.phase);
   f.opt("s_kva", ev.s_kva);
   f.opt("p_sched_kw", ev.p_sched_kw);
   f.opt("pf_min", ev.pf_min);
@@ -106,8 +179,10 @@ EvCharger read_ev(const json& j, const std::string& path, ProblemSink& sink) {
 }
 
 HeatPump read_hp(const json& j, const std::string& path, ProblemSink& sink) {
-  const Fields f(j, path, {"p_max_kw", "p_set_kw", "pf", "temp_dev_degc", "temp_band_degc"}, sink);
+  const Fields f(j, path, {"p_max_kw", "p_set_kw", "pf", "temp_dev_degc", "temp_band_degc", "phase"},
+                 sink);
   HeatPump hp;
+  opt_phase(f, "phase", hp.phase);
   f.req("p_max_kw", hp.p_max_kw);
   f.opt("p_set_kw", hp.p_set_kw);
   f.opt("pf", hp.pf);
@@ -124,8 +199,12 @@ void read_device(const Fields& f, const char* key, std::optional<T>& out, ReadOn
 }
 
 Household read_household(const json& j, const std::string& path, ProblemSink& sink) {
-  const Fields f(j, path, {"id", "name", "node", "p_load_kw", "q_load_kvar", "pv", "ev", "hp"}, sink);
+  const Fields f(j, path, {"id", "name", "node", "p_load_kw", "q_load_kvar", "pv", "ev", "hp", "phase"},
+                 sink);
   Household h;
+  std::optional<Phase> phase;
+  opt_phase(f, "phase", phase);
+  if (phase) h.phase = *phase;
   f.req("id", h.id);
   f.opt("name", h.name);
   f.req("node", h.node);
@@ -145,7 +224,8 @@ void read_section(const Fields& top, const char* key, T& out, ReadFields read_fi
 }
 
 void read_limits(const json& j, const std::string& path, Limits& l, ProblemSink& sink) {
-  const Fields f(j, path, {"v_min_pu", "v_max_pu", "loading_max_percent"}, sink);
+  const Fields f(j, path, {"v_min_pu", "v_max_pu", "loading_max_percent", "vuf_max_percent"}, sink);
+  opt_value(f, "vuf_max_percent", l.vuf_max_percent);
   f.opt("v_min_pu", l.v_min_pu);
   f.opt("v_max_pu", l.v_max_pu);
   f.opt("loading_max_percent", l.loading_max_percent);
@@ -206,9 +286,13 @@ Case read_case_fields(const json& j, ProblemSink& sink) {
   if (!sink.attempt([&] { check_format_and_version(j); })) return c;  // not a case at all
   const Fields f(j, "",
                  {"format", "version", "name", "f_hz", "nodes", "slack", "lines", "transformers",
-                  "households", "limits", "costs", "step", "power_flow", "coordination"},
+                  "households", "limits", "costs", "step", "power_flow", "coordination",
+                  "phase_model"},
                  sink);
   f.opt("name", c.name);
+  std::optional<std::string> phase_model;
+  opt_value(f, "phase_model", phase_model);
+  if (phase_model) sink.attempt([&] { c.phase_model = parse_phase_model(*phase_model, "phase_model"); });
   f.opt("f_hz", c.network.f_hz);
   c.network.nodes = read_array<Node>(f, "nodes", true, read_node);
   sink.attempt([&] { c.network.slack = read_slack(f.require("slack"), "slack", sink); });

@@ -2,7 +2,27 @@
 
 #include <cmath>
 
+#include "dercoord/errors.hpp"
+
 namespace dercoord {
+
+std::string to_string(Phase p) {
+  switch (p) {
+    case Phase::A: return "a";
+    case Phase::B: return "b";
+    case Phase::C: return "c";
+    case Phase::ABC: return "abc";
+  }
+  return "unknown";
+}
+
+Phase parse_phase(const std::string& text, const std::string& path) {
+  if (text == "a") return Phase::A;
+  if (text == "b") return Phase::B;
+  if (text == "c") return Phase::C;
+  if (text == "abc") return Phase::ABC;
+  throw InputError(path, "must be \"a\", \"b\", \"c\" or \"abc\", got \"" + text + "\"");
+}
 
 double tan_of_power_factor(double pf) { return std::sqrt(std::max(0.0, 1.0 - pf * pf)) / pf; }
 

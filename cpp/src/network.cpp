@@ -5,6 +5,8 @@
 #include <deque>
 #include <unordered_map>
 
+#include <Eigen/Dense>
+
 #include "dercoord/errors.hpp"
 
 namespace dercoord {
@@ -47,6 +49,8 @@ void validate_node(const Node& n, const std::string& path, ProblemSink& sink) {
   require_range(sink, ok, n.vn_kv, kVnMinKv, kVnMaxKv, path + ".vn_kv", "kV");
 }
 
+void validate_line_phase_data(const Line& l, const std::string& path, ProblemSink& sink);
+
 void validate_line(const Line& l, const std::string& path, ProblemSink& sink) {
   const bool r_ok = sink.require(finite_non_negative(l.r_ohm), path + ".r_ohm", "must be finite and >= 0");
   const bool x_ok = sink.require(finite_non_negative(l.x_ohm), path + ".x_ohm", "must be finite and >= 0");
@@ -62,9 +66,69 @@ void validate_line(const Line& l, const std::string& path, ProblemSink& sink) {
   const bool i_ok = sink.require(finite_positive(l.i_max_a), path + ".i_max_a", "must be finite and > 0");
   require_range(sink, i_ok, l.i_max_a, kCurrentMinA, kCurrentMaxA, path + ".i_max_a", "A");
   sink.require(l.from_node != l.to_node, path + ".to_node", "equals from_node (a self-loop)");
+  validate_line_phase_data(l, path, sink);
+}
+
+/// An optional sequence value: finite and in [0, hi] when given.
+bool optional_in_range(ProblemSink& sink, const std::optional<double>& v, double hi,
+                       const std::string& path, const char* unit) {
+  if (!v) return true;
+  const bool ok = sink.require(finite_non_negative(*v), path, "must be finite and >= 0");
+  require_range(sink, ok, *v, 0.0, hi, path, unit);
+  return ok && *v <= hi;
+}
+
+/// The three-phase fields of a line (the reader has checked shapes and combinations).
+void validate_line_phase_data(const Line& l, const std::string& path, ProblemSink& sink) {
+  const bool r0_ok = optional_in_range(sink, l.r0_ohm, kImpedanceMaxOhm, path + ".r0_ohm", "ohm");
+  const bool x0_ok = optional_in_range(sink, l.x0_ohm, kImpedanceMaxOhm, path + ".x0_ohm", "ohm");
+  optional_in_range(sink, l.g0_us, kShuntMaxUs, path + ".g0_us", "uS");
+  optional_in_range(sink, l.b0_us, kShuntMaxUs, path + ".b0_us", "uS");
+  if ((l.r0_ohm || l.x0_ohm) && r0_ok && x0_ok)
+    sink.require(l.r0_ohm.value_or(l.r_ohm) > 0.0 || l.x0_ohm.value_or(l.x_ohm) > 0.0,
+                 path + (l.r0_ohm ? ".r0_ohm" : ".x0_ohm"),
+                 "the zero-sequence impedance r0_ohm + j x0_ohm is 0 (a zero-impedance branch)");
+  const auto check_matrix = [&](const std::optional<Matrix3d>& m, const char* field, double hi,
+                                const char* unit) {
+    if (!m) return true;
+    const bool ok = m->allFinite() && m->cwiseAbs().maxCoeff() <= hi;
+    return sink.require(ok, path + field, "every entry must be finite and within [-" +
+                                              number_text(hi) + ", " + number_text(hi) + "] " + unit);
+  };
+  const bool r_ok = check_matrix(l.r_abc_ohm, ".r_abc_ohm", kImpedanceMaxOhm, "ohm");
+  const bool x_ok = check_matrix(l.x_abc_ohm, ".x_abc_ohm", kImpedanceMaxOhm, "ohm");
+  check_matrix(l.b_abc_us, ".b_abc_us", kShuntMaxUs, "uS");
+  if (!(l.r_abc_ohm && l.x_abc_ohm && r_ok && x_ok)) return;
+  sink.require(l.r_abc_ohm->diagonal().minCoeff() >= 0.0, path + ".r_abc_ohm",
+               "the self resistances (diagonal) must be >= 0");
+  const Matrix3c z = l.r_abc_ohm->cast<Complex>() + Complex(0.0, 1.0) * l.x_abc_ohm->cast<Complex>();
+  // Relative to the largest entry: a phase impedance that cannot be inverted makes no branch.
+  const double scale = z.cwiseAbs().maxCoeff();
+  sink.require(scale > 0.0 && std::abs(z.determinant()) > 1e-12 * scale * scale * scale,
+               path + ".r_abc_ohm", "the phase impedance r_abc_ohm + j x_abc_ohm is singular");
+}
+
+/// The three-phase fields of a transformer: the zero-sequence short-circuit voltage, with the
+/// rules of vk_percent / vkr_percent.
+void validate_transformer_phase_data(const Transformer& t, const std::string& path, ProblemSink& sink) {
+  bool vk0_ok = true, vkr0_ok = true;
+  if (t.vk0_percent) {
+    vk0_ok = sink.require(finite_positive(*t.vk0_percent), path + ".vk0_percent", "must be finite and > 0");
+    require_range(sink, vk0_ok, *t.vk0_percent, 0.0, 100.0, path + ".vk0_percent", "percent");
+    vk0_ok = vk0_ok && *t.vk0_percent <= 100.0;
+  }
+  if (t.vkr0_percent)
+    vkr0_ok = sink.require(finite_non_negative(*t.vkr0_percent), path + ".vkr0_percent", "must be finite and >= 0");
+  if (!(t.vk0_percent || t.vkr0_percent) || !vk0_ok || !vkr0_ok) return;
+  const double vk0 = t.vk0_percent.value_or(t.vk_percent), vkr0 = t.vkr0_percent.value_or(t.vkr_percent);
+  if (std::isfinite(vk0) && std::isfinite(vkr0))
+    sink.require(vkr0 <= vk0, path + (t.vkr0_percent ? ".vkr0_percent" : ".vk0_percent"),
+                 t.vkr0_percent ? "must be <= vk0_percent (vk_percent when absent)"
+                                : "must be >= vkr0_percent (vkr_percent when absent)");
 }
 
 void validate_transformer(const Transformer& t, const std::string& path, ProblemSink& sink) {
+  validate_transformer_phase_data(t, path, sink);
   const bool sn_ok = sink.require(finite_positive(t.sn_kva), path + ".sn_kva", "must be finite and > 0");
   require_range(sink, sn_ok, t.sn_kva, kSnMinKva, kSnMaxKva, path + ".sn_kva", "kVA");
   const bool hv_ok = sink.require(finite_positive(t.vn_hv_kv), path + ".vn_hv_kv", "must be finite and > 0");
@@ -103,9 +167,11 @@ std::string node_name(const NetworkData& d, Index pos) {
   return element_path("nodes", pos) + " (id " + std::to_string(d.nodes[pos].id) + ")";
 }
 
+}  // namespace
+
 /// Series impedance and exact pi equivalent of pandapower's T model of a two-winding
 /// transformer, in per-unit of the system base referred to the LV node's nominal voltage.
-void transformer_pu(const Transformer& t, double vn_hv_node_kv, double vn_lv_node_kv,
+void detail::transformer_pu(const Transformer& t, double vn_hv_node_kv, double vn_lv_node_kv,
                     BranchPu& br) {
   // Rated LV voltage differing from the node's nominal voltage rescales the impedance base.
   const double lv_scale = (t.vn_lv_kv / vn_lv_node_kv) * (t.vn_lv_kv / vn_lv_node_kv);
@@ -138,6 +204,8 @@ void transformer_pu(const Transformer& t, double vn_hv_node_kv, double vn_lv_nod
   br.i_max_to_a = t.sn_kva / (std::sqrt(3.0) * t.vn_lv_kv);
 }
 
+namespace {
+
 void line_pu(const Line& l, double vn_kv, BranchPu& br) {
   const double z_base_ohm = vn_kv * vn_kv / kBaseMva;
   br.r_pu = l.r_ohm / z_base_ohm;
@@ -150,6 +218,14 @@ void line_pu(const Line& l, double vn_kv, BranchPu& br) {
 }
 
 }  // namespace
+
+std::string to_string(VectorGroup g) { return g == VectorGroup::Dyn ? "Dyn" : "YNyn"; }
+
+VectorGroup parse_vector_group(const std::string& text, const std::string& path) {
+  if (text == "Dyn") return VectorGroup::Dyn;
+  if (text == "YNyn") return VectorGroup::YNyn;
+  throw InputError(path, "must be \"Dyn\" or \"YNyn\", got \"" + text + "\"");
+}
 
 /// Every element becomes a branch in element order, oriented as the element itself: the Newton
 /// power flow needs no tree, and this keeps branch_of_element() the identity.
@@ -173,7 +249,7 @@ void Network::build_meshed_branches() {
     if (line)
       line_pu(d.lines[src], d.nodes[a].vn_kv, br);
     else
-      transformer_pu(d.transformers[src], d.nodes[a].vn_kv, d.nodes[b].vn_kv, br);
+      detail::transformer_pu(d.transformers[src], d.nodes[a].vn_kv, d.nodes[b].vn_kv, br);
     br.i_base_from_a = kBaseMva * 1000.0 / (std::sqrt(3.0) * vn_kv_[br.from]);
     br.i_base_to_a = kBaseMva * 1000.0 / (std::sqrt(3.0) * vn_kv_[br.to]);
     branch_of_element_[k] = static_cast<Index>(k);
@@ -403,7 +479,7 @@ bool Network::build_radial_branches(const std::vector<Index>& parent_element, Pr
                     "is fed from its LV side; the slack must be on the HV side of every transformer");
       continue;
     } else {
-      transformer_pu(d.transformers[e.source], d.nodes[parent_pos].vn_kv, d.nodes[child_pos].vn_kv, br);
+      detail::transformer_pu(d.transformers[e.source], d.nodes[parent_pos].vn_kv, d.nodes[child_pos].vn_kv, br);
     }
     br.i_base_from_a = kBaseMva * 1000.0 / (std::sqrt(3.0) * vn_kv_[br.from]);
     br.i_base_to_a = kBaseMva * 1000.0 / (std::sqrt(3.0) * vn_kv_[br.to]);

@@ -15,17 +15,8 @@ namespace {
 constexpr double kRadToDeg = 57.29577951308232;
 using SparseMatrixXd = Eigen::SparseMatrix<double, Eigen::ColMajor, int>;
 
-/// The four admittances of one branch's two-port, I = Y V with currents into the branch:
-/// the pi behind an ideal transformer V_internal = V_from / ratio on the from side, with
-/// power conservation through it (I_from = I_internal / conj(ratio)).
-struct TwoPort {
-  Complex ff, ft, tf, tt;
-};
-
 TwoPort two_port(const BranchPu& br) {
-  const Complex ys = 1.0 / br.z_pf_pu;
-  const Complex a = br.ratio;
-  return {(ys + br.y_from_pu) / std::norm(a), -ys / std::conj(a), -ys / a, ys + br.y_to_pu};
+  return pi_two_port(br.z_pf_pu, br.y_from_pu, br.y_to_pu, br.ratio);
 }
 
 /// Eigen's KLU with the pivot-reusing refactorisation KLU offers but the wrapper does not
@@ -75,11 +66,40 @@ SparseMatrixXc admittance_matrix(const Network& net) {
   return y;
 }
 
+VectorXc flat_start_voltages(const Network& net) {
+  const Index n = net.n_nodes();
+  const Slack& slack = net.data().slack;
+  VectorXc flat_pu = VectorXc::Zero(n);
+  std::vector<char> reached(n, 0);
+  std::vector<std::vector<Index>> incident(n);
+  const auto& branches = net.branches();
+  for (std::size_t b = 0; b < branches.size(); ++b) {
+    incident[branches[b].from].push_back(static_cast<Index>(b));
+    incident[branches[b].to].push_back(static_cast<Index>(b));
+  }
+  flat_pu[0] = std::polar(slack.vm_pu, slack.va_deg / kRadToDeg);
+  reached[0] = 1;
+  std::deque<Index> queue{0};
+  while (!queue.empty()) {
+    const Index u = queue.front();
+    queue.pop_front();
+    for (const Index b : incident[u]) {
+      const BranchPu& br = branches[b];
+      const Index w = br.from == u ? br.to : br.from;
+      if (reached[w]) continue;
+      flat_pu[w] = br.from == u ? flat_pu[u] / br.ratio : flat_pu[u] * br.ratio;
+      reached[w] = 1;
+      queue.push_back(w);
+    }
+  }
+  return flat_pu;
+}
+
 struct NewtonSolver::Impl {
-  const Network& net;
   SparseMatrixXc ybus;
-  Index n = 0;              // nodes
-  int n_unknowns = 0;       // 2 (n - 1)
+  Index n = 0;              // nodes (phase frame: phase nodes)
+  int n_fixed = 1;          // leading nodes of fixed voltage (the slack; its three phases)
+  int n_unknowns = 0;       // 2 (n - n_fixed)
   // Per non-slack Ybus entry k (column-major order, slack rows and columns skipped): its row,
   // column and the positions of dP/dtheta, dQ/dtheta, dP/d|V|, dQ/d|V| in the Jacobian values.
   struct Entry {
@@ -96,24 +116,24 @@ struct NewtonSolver::Impl {
   VectorXd vm, va;       // polar state per node
   VectorXd rhs;          // mismatch, then the Newton step
 
-  explicit Impl(const Network& network) : net(network), ybus(admittance_matrix(network)) {
-    n = net.n_nodes();
-    n_unknowns = 2 * (n - 1);
+  Impl(SparseMatrixXc admittance, int fixed, VectorXc flat)
+      : ybus(std::move(admittance)), n_fixed(fixed), flat_pu(std::move(flat)) {
+    n = static_cast<Index>(ybus.rows());
+    n_unknowns = 2 * (n - n_fixed);
     build_jacobian_pattern();
     if (n_unknowns > 0) {
       klu.analyzePattern(jacobian);
       if (klu.info() != Eigen::Success) throw Error("Newton power flow: KLU symbolic analysis failed");
       ++count_symbolic;
     }
-    build_flat_start();
     current_pu.resize(n);
     vm.resize(n);
     va.resize(n);
     rhs.resize(n_unknowns);
   }
 
-  /// Unknown index of node i's angle (its magnitude is the next one); the slack has none.
-  static int theta_of(int node) { return 2 * (node - 1); }
+  /// Unknown index of node i's angle (its magnitude is the next one); fixed nodes have none.
+  int theta_of(int node) const { return 2 * (node - n_fixed); }
 
   /// The Jacobian has the Ybus pattern without the slack, each entry a 2x2 block; with the
   /// unknowns interleaved per node, column theta_j holds rows P_i, Q_i of every i in Ybus
@@ -121,17 +141,17 @@ struct NewtonSolver::Impl {
   void build_jacobian_pattern() {
     jacobian.resize(n_unknowns, n_unknowns);
     std::vector<int> outer(n_unknowns + 1, 0);
-    for (int col = 1; col < n; ++col) {
+    for (int col = n_fixed; col < n; ++col) {
       int count = 0;
-      for (SparseMatrixXc::InnerIterator it(ybus, col); it; ++it) count += it.row() > 0 ? 2 : 0;
+      for (SparseMatrixXc::InnerIterator it(ybus, col); it; ++it) count += it.row() >= n_fixed ? 2 : 0;
       outer[theta_of(col) + 1] = outer[theta_of(col)] + count;
       outer[theta_of(col) + 2] = outer[theta_of(col) + 1] + count;
     }
     std::vector<int> inner(outer.back());
-    for (int col = 1; col < n; ++col) {
+    for (int col = n_fixed; col < n; ++col) {
       int slot = 0;
       for (SparseMatrixXc::InnerIterator it(ybus, col); it; ++it) {
-        if (it.row() == 0) continue;
+        if (it.row() < n_fixed) continue;
         const int j_theta = outer[theta_of(col)] + slot, j_vm = outer[theta_of(col) + 1] + slot;
         for (int q = 0; q < 2; ++q) inner[j_theta + q] = inner[j_vm + q] = theta_of(it.row()) + q;
         entries.push_back({static_cast<int>(it.row()), col,
@@ -146,35 +166,6 @@ struct NewtonSolver::Impl {
     std::fill(jacobian.valuePtr(), jacobian.valuePtr() + inner.size(), 0.0);
   }
 
-  /// Breadth-first from the slack over the branches, through each ideal transformer:
-  /// V_to = V_from / ratio (from the from side) or V_from = V_to * ratio (from the to side).
-  void build_flat_start() {
-    const Slack& slack = net.data().slack;
-    flat_pu = VectorXc::Zero(n);
-    std::vector<char> reached(n, 0);
-    std::vector<std::vector<Index>> incident(n);
-    const auto& branches = net.branches();
-    for (std::size_t b = 0; b < branches.size(); ++b) {
-      incident[branches[b].from].push_back(static_cast<Index>(b));
-      incident[branches[b].to].push_back(static_cast<Index>(b));
-    }
-    flat_pu[0] = std::polar(slack.vm_pu, slack.va_deg / kRadToDeg);
-    reached[0] = 1;
-    std::deque<Index> queue{0};
-    while (!queue.empty()) {
-      const Index u = queue.front();
-      queue.pop_front();
-      for (const Index b : incident[u]) {
-        const BranchPu& br = branches[b];
-        const Index w = br.from == u ? br.to : br.from;
-        if (reached[w]) continue;
-        flat_pu[w] = br.from == u ? flat_pu[u] / br.ratio : flat_pu[u] * br.ratio;
-        reached[w] = 1;
-        queue.push_back(w);
-      }
-    }
-  }
-
   /// Ybus V into current_pu, then the mismatch S(V) - S_spec into rhs; returns its max norm.
   double mismatch(const VectorXc& s_pu, const VectorXc& v_pu) {
     current_pu.setZero();
@@ -182,7 +173,7 @@ struct NewtonSolver::Impl {
       for (SparseMatrixXc::InnerIterator it(ybus, col); it; ++it)
         current_pu[it.row()] += it.value() * v_pu[col];
     double worst = 0.0;
-    for (int i = 1; i < n; ++i) {
+    for (int i = n_fixed; i < n; ++i) {
       const Complex ds = v_pu[i] * std::conj(current_pu[i]) - s_pu[i];
       rhs[theta_of(i)] = ds.real();
       rhs[theta_of(i) + 1] = ds.imag();
@@ -235,7 +226,7 @@ struct NewtonSolver::Impl {
   /// Applies the Newton step in rhs (solved for J dx = F, so x -= dx); returns max |dx|.
   double update(VectorXc& v_pu) {
     double change = 0.0;
-    for (int i = 1; i < n; ++i) {
+    for (int i = n_fixed; i < n; ++i) {
       const double d_theta = rhs[theta_of(i)], d_vm = rhs[theta_of(i) + 1];
       va[i] -= d_theta;
       vm[i] -= d_vm;
@@ -247,7 +238,7 @@ struct NewtonSolver::Impl {
   }
 
   bool plausible() const {
-    for (int i = 1; i < n; ++i)
+    for (int i = n_fixed; i < n; ++i)
       if (!(vm[i] > 1e-3 && vm[i] < 10.0) || !std::isfinite(va[i])) return false;  // NaN too
     return true;
   }
@@ -282,7 +273,15 @@ struct NewtonSolver::Impl {
   }
 };
 
-NewtonSolver::NewtonSolver(const Network& net) : impl_(std::make_unique<Impl>(net)) {}
+NewtonSolver::NewtonSolver(const Network& net)
+    : impl_(std::make_unique<Impl>(admittance_matrix(net), 1, flat_start_voltages(net))) {}
+NewtonSolver::NewtonSolver(SparseMatrixXc ybus, int n_fixed, VectorXc flat_start_pu) {
+  if (n_fixed < 1 || n_fixed > ybus.rows() || ybus.rows() != ybus.cols() ||
+      flat_start_pu.size() != ybus.rows())
+    throw Error("NewtonSolver: Ybus must be square, with one flat-start voltage per node and "
+                "1..n fixed nodes");
+  impl_ = std::make_unique<Impl>(std::move(ybus), n_fixed, std::move(flat_start_pu));
+}
 NewtonSolver::~NewtonSolver() = default;
 const VectorXc& NewtonSolver::flat_start_pu() const noexcept { return impl_->flat_pu; }
 NewtonOutcome NewtonSolver::solve(const VectorXc& s_pu, VectorXc& v_pu,

@@ -27,6 +27,12 @@ struct StepInfo {
   int t_max = 96;  ///< steps in the control period (departure at the end)
 };
 
+/// Which engines a case's power flow uses (docs/case_format.md, "Three-phase cases").
+enum class PhaseModel : std::uint8_t { Balanced = 0, Unbalanced = 1 };
+std::string to_string(PhaseModel m);
+/// "balanced" | "unbalanced"; throws InputError(path, ...) otherwise.
+PhaseModel parse_phase_model(const std::string& text, const std::string& path);
+
 struct Case {
   std::string name;
   NetworkData network;
@@ -35,7 +41,12 @@ struct Case {
   CostParams costs;
   StepInfo step;
   PowerFlowOptions power_flow;
+  PhaseModel phase_model = PhaseModel::Balanced;
 };
+
+/// Throws InputError("phase_model", ...) when the case is unbalanced: `who` (the real-time
+/// step) decides on the balanced model only.
+void require_balanced_phase_model(const Case& c, const std::string& who);
 
 /// Validate everything that is not the network (households, limits, costs, step, power-flow
 /// options); household nodes must be ids of `c.network.nodes`. Problems go to `sink`, with the

@@ -11,11 +11,19 @@
 
 namespace dercoord {
 
+/// Where a load or device is connected: one phase to neutral, or three-phase balanced (a
+/// third of its power on each phase).
+enum class Phase : std::uint8_t { A = 0, B = 1, C = 2, ABC = 3 };
+std::string to_string(Phase p);
+/// "a" | "b" | "c" | "abc"; throws InputError(path, ...) otherwise.
+Phase parse_phase(const std::string& text, const std::string& path);
+
 struct PvSystem {
   double s_kva = 4.5;          ///< inverter rating S_pv (kVA), > 0
   double p_fore_kw = 0.0;      ///< forecast of available active power this step (kW), 0 <= p <= s
   double pf_min = 0.9;         ///< minimum power factor cos(phi_max), in (0, 1]
   double q_sched_kvar = 0.0;   ///< reactive set-point the uncontrolled power flow uses (kvar)
+  std::optional<Phase> phase;  ///< absent: the household's phase
 };
 
 struct EvCharger {
@@ -27,6 +35,7 @@ struct EvCharger {
   /// This EV's departure T_dep in the step frame of StepInfo (first step it is gone, 1..);
   /// 0: not given, the case's `step.t_max` stands for it (every EV leaves at the period's end).
   int departure_step = 0;
+  std::optional<Phase> phase;   ///< absent: the household's phase
 };
 
 struct HeatPump {
@@ -35,6 +44,7 @@ struct HeatPump {
   double pf = 0.95;             ///< fixed power factor (lagging), in (0, 1]
   double temp_dev_degc = 0.0;   ///< tank temperature deviation from its reference (degC)
   double temp_band_degc = 5.0;  ///< allowed deviation either way (degC), > 0
+  std::optional<Phase> phase;   ///< absent: the household's phase
 };
 
 struct Household {
@@ -46,6 +56,7 @@ struct Household {
   std::optional<PvSystem> pv;
   std::optional<EvCharger> ev;
   std::optional<HeatPump> hp;
+  Phase phase = Phase::ABC;    ///< the base load's phase (and the devices' default)
 };
 
 /// Set-points of one household (engineering units, natural signs as above).

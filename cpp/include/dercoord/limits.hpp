@@ -1,5 +1,6 @@
 #pragma once
 /// Voltage and loading limits, and the check that lists every violation of a power-flow result.
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -11,6 +12,9 @@ struct Limits {
   double v_min_pu = 0.9;               ///< lower voltage limit (pu), applies to every non-slack node
   double v_max_pu = 1.1;               ///< upper voltage limit (pu)
   double loading_max_percent = 100.0;  ///< branch loading limit (% of rating)
+  /// Voltage unbalance factor limit |V2| / |V1| per node (%), > 0; absent: no limit. Only the
+  /// unbalanced power flow checks it.
+  std::optional<double> vuf_max_percent;
 };
 
 /// Throws InputError(path_prefix + ".v_min_pu", ...) etc. when the limits are not usable.

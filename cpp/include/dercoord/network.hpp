@@ -24,6 +24,7 @@
 /// branch in element order (lines, then transformers), each oriented as the element itself
 /// (from_node / hv_node is `from`); it has no sweep arrays and no children. The sweep and the
 /// coordination model call `require_radial()`, which names a branch on a loop.
+#include <array>
 #include <optional>
 #include <string>
 #include <unordered_map>
@@ -48,9 +49,22 @@ struct Line {
   double x_ohm = 0.0;   ///< series reactance (ohm), >= 0
   double g_us = 0.0;    ///< total shunt conductance (microsiemens), >= 0
   double b_us = 0.0;    ///< total shunt susceptance (microsiemens), >= 0 (capacitive)
-  double i_max_a = 0.0; ///< thermal rating (A), > 0
+  double i_max_a = 0.0; ///< thermal rating (A), > 0, per conductor
   std::string name;
+  // Three-phase data (docs/case_format.md, "Three-phase (unbalanced) cases"); only the
+  // unbalanced engines read them. Absent sequence data default to the positive sequence.
+  std::optional<double> r0_ohm, x0_ohm;  ///< zero-sequence series impedance (ohm), >= 0
+  std::optional<double> g0_us, b0_us;    ///< zero-sequence shunt (microsiemens), >= 0
+  /// Phase-frame series impedance (ohm, symmetric, neutral Kron-reduced): both or neither.
+  std::optional<Matrix3d> r_abc_ohm, x_abc_ohm;
+  std::optional<Matrix3d> b_abc_us;      ///< phase-frame shunt susceptance (microsiemens)
 };
+
+/// Winding connection of a two-winding transformer (HV, LV); the clock angle is shift_deg.
+enum class VectorGroup : std::uint8_t { Dyn = 0, YNyn = 1 };
+std::string to_string(VectorGroup g);
+/// "Dyn" | "YNyn"; throws InputError(path, ...) otherwise.
+VectorGroup parse_vector_group(const std::string& text, const std::string& path);
 
 struct Transformer {
   Id id = 0;
@@ -66,6 +80,9 @@ struct Transformer {
   double shift_deg = 0.0;     ///< phase shift HV -> LV (deg); Dyn5 = 150
   double tap_ratio = 1.0;     ///< off-nominal ratio on the HV side (pu), > 0
   std::string name;
+  VectorGroup vector_group = VectorGroup::Dyn;  ///< only the unbalanced engines read it
+  std::optional<double> vk0_percent;   ///< zero-sequence short-circuit voltage (%); vk_percent
+  std::optional<double> vkr0_percent;  ///< its real part (%); vkr_percent when absent
 };
 
 struct Slack {
@@ -105,6 +122,18 @@ struct BranchPu {
   double i_max_from_a = 0.0;   ///< rating expressed at the from end (A); loading = max over ends
   double i_max_to_a = 0.0;     ///< rating expressed at the to end (A)
 };
+
+/// The admittances of one branch's two-port, I = Y V with currents into the branch at each
+/// end: the pi (series z, shunts y_from, y_to) behind an ideal transformer V_internal =
+/// V_from / ratio on the from side, with power conservation through it (I_from = I_internal /
+/// conj(ratio)).
+struct TwoPort {
+  Complex ff, ft, tf, tt;
+};
+inline TwoPort pi_two_port(Complex z, Complex y_from, Complex y_to, Complex ratio) {
+  const Complex ys = 1.0 / z;
+  return {(ys + y_from) / std::norm(ratio), -ys / std::conj(ratio), -ys / ratio, ys + y_to};
+}
 
 /// The branch data the sweep touches, as contiguous arrays (branch b feeds internal node b + 1).
 /// Kept beside `BranchPu` because the sweep's inner loop is memory-bound on large feeders.
@@ -195,5 +224,11 @@ class Network {
   std::unordered_map<Id, Index> node_position_;
   std::string loop_branch_;  // empty when radial
 };
+
+namespace detail {
+/// Per-unit pi of a transformer (network.cpp), from vk_percent / vkr_percent and the
+/// magnetising data; the phase frame calls it again with the zero-sequence vk0 / vkr0.
+void transformer_pu(const Transformer& t, double vn_hv_node_kv, double vn_lv_node_kv, BranchPu& br);
+}  // namespace detail
 
 }  // namespace dercoord

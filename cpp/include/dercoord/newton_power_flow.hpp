@@ -31,6 +31,10 @@ using SparseMatrixXc = Eigen::SparseMatrix<Complex, Eigen::ColMajor, int>;
 /// The bus admittance matrix (pu) in internal node order (`Network::order()`).
 SparseMatrixXc admittance_matrix(const Network& net);
 
+/// The flat start (internal order): the slack voltage carried breadth-first through every
+/// branch's ideal transformer (ratio and shift), V_to = V_from / ratio.
+VectorXc flat_start_voltages(const Network& net);
+
 /// What one Newton solve did.
 struct NewtonOutcome {
   PowerFlowStatus status = PowerFlowStatus::Diverged;
@@ -44,14 +48,18 @@ struct NewtonOutcome {
 class NewtonSolver {
  public:
   explicit NewtonSolver(const Network& net);
+  /// The same machinery on any bus admittance matrix whose first `n_fixed` nodes have a fixed
+  /// voltage (the phase frame: the slack's three phases, phase_network.hpp); `flat_start_pu`
+  /// holds one start voltage per node. The unknowns are the other nodes' polar voltages.
+  NewtonSolver(SparseMatrixXc ybus, int n_fixed, VectorXc flat_start_pu);
   ~NewtonSolver();
   NewtonSolver(const NewtonSolver&) = delete;
   NewtonSolver& operator=(const NewtonSolver&) = delete;
 
-  /// Flat start: slack voltage carried through the ideal transformers (ratio and shift).
+  /// Flat start: flat_start_voltages(net), or the one given to the constructor.
   const VectorXc& flat_start_pu() const noexcept;
-  /// Solve for injections `s_pu` (internal order, generation positive; entry 0, the slack's, is
-  /// ignored) starting from `v_pu` (internal order), which is overwritten with the iterate.
+  /// Solve for injections `s_pu` (internal order, generation positive; the fixed nodes' entries
+  /// are ignored) starting from `v_pu` (internal order), which is overwritten with the iterate.
   NewtonOutcome solve(const VectorXc& s_pu, VectorXc& v_pu, const PowerFlowOptions& opt);
 
   /// Diagnostics (tests, bench): KLU symbolic analyses, full and pivot-reusing factorisations.

@@ -19,6 +19,9 @@ using VectorXd = Eigen::VectorXd;
 using VectorXi = Eigen::Matrix<Index, Eigen::Dynamic, 1>;
 using VectorXc = Eigen::VectorXcd;
 /// Time-series matrices are steps x elements, row-major to match numpy's C order (zero-copy).
+using Matrix3d = Eigen::Matrix3d;
+using Matrix3c = Eigen::Matrix3cd;
+using Vector3c = Eigen::Vector3cd;
 using RowMatrixXd = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 
 /// System power base of the per-unit system (MVA). Internal only.
