@@ -8,7 +8,10 @@
 // V_to = M V_from + N J_to, I_from = P V_from + Q J_to, J_to being what the far node draws.
 #include <algorithm>
 #include <cmath>
+#include <type_traits>
 #include <vector>
+
+#include <Eigen/LU>
 
 #include "dercoord/network.hpp"
 #include "dercoord/power_flow.hpp"

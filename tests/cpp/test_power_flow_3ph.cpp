@@ -1,0 +1,422 @@
+// Tests of the unbalanced power flow (power_flow_3ph.hpp) against independent references:
+// the balanced engines (a balanced load), a closed-form single-phase load on one line, the
+// symmetries of a transposed network, a dense fixed-point solve of a meshed network, and each
+// engine against the other.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <vector>
+
+#include <Eigen/Dense>
+
+#include "dercoord/newton_power_flow.hpp"
+#include "dercoord/power_flow_3ph.hpp"
+#include "network_fixtures.hpp"
+
+namespace {
+
+using namespace dercoord;
+using dercoord::test::vec;
+
+constexpr double kPi = 3.14159265358979323846;
+
+PowerFlowOptions method(PowerFlowMethod m) {
+  PowerFlowOptions o;
+  o.method = m;
+  o.tol_pu = 1e-12;
+  return o;
+}
+
+/// nodes x 3 injections with the node's balanced total split in thirds.
+RowMatrixXd thirds(const VectorXd& total) {
+  RowMatrixXd out(total.size(), 3);
+  for (Eigen::Index i = 0; i < total.size(); ++i) out.row(i).setConstant(total[i] / 3.0);
+  return out;
+}
+
+/// The phase of a node in element order `pos` carrying (p, q) kW / kvar, the rest zero.
+RowMatrixXd single(Index n, Index pos, int phase, double p) {
+  RowMatrixXd out = RowMatrixXd::Zero(n, 3);
+  out(pos, phase) = p;
+  return out;
+}
+
+/// A 0.4 kV feeder with sequence data: slack -- l0 -- 1 -- l1 -- 2, and 1 -- l2 -- 3.
+NetworkData lv_feeder() {
+  NetworkData d;
+  d.nodes = {{0, 0.4, ""}, {1, 0.4, ""}, {2, 0.4, ""}, {3, 0.4, ""}};
+  d.lines = {{0, 0, 1, 0.05, 0.02, 0.0, 0.5, 250.0, ""},
+             {1, 1, 2, 0.10, 0.03, 0.0, 0.3, 150.0, ""},
+             {2, 1, 3, 0.08, 0.02, 0.0, 0.2, 150.0, ""}};
+  for (Line& l : d.lines) {
+    l.r0_ohm = 4.0 * l.r_ohm;
+    l.x0_ohm = 3.0 * l.x_ohm;
+    l.b0_us = 0.6 * l.b_us;
+  }
+  d.slack = {0, 1.0, 0.0};
+  return d;
+}
+
+/// 20 kV slack -- Dyn5 transformer -- LV busbar -- the lv_feeder's lines.
+NetworkData transformer_lv_feeder(VectorGroup group, double shift_deg) {
+  NetworkData d = test::transformer_feeder();
+  d.transformers[0].vector_group = group;
+  d.transformers[0].shift_deg = shift_deg;
+  d.transformers[0].vk0_percent = 5.0;
+  d.transformers[0].vkr0_percent = 1.0;
+  const NetworkData lv = lv_feeder();
+  for (Node n : lv.nodes) {
+    n.id += 200;
+    if (n.id != 200) d.nodes.push_back(n);
+  }
+  for (Line l : lv.lines) {
+    l.from_node += 200;
+    l.to_node += 200;
+    d.lines.push_back(l);
+  }
+  return d;
+}
+
+TEST(PowerFlow3ph, BalancedLoadEqualsTheBalancedEnginesOnEveryFixture) {
+  const std::vector<std::pair<NetworkData, VectorXd>> cases = {
+      {test::two_bus(), vec({0.0, -30.0})},
+      {test::three_bus(), vec({0.0, -20.0, -35.0})},
+      {test::transformer_feeder(), vec({0.0, -150.0})},
+      {transformer_lv_feeder(VectorGroup::Dyn, 150.0), vec({0.0, -20.0, 5.0, -30.0, -12.0})}};
+  for (const auto& [data, p] : cases) {
+    const Network net = Network::build(data);
+    const PhaseNetwork pnet(net);
+    const VectorXd q = -0.3 * p;
+    for (PowerFlowMethod m : {PowerFlowMethod::Sweep, PowerFlowMethod::Newton}) {
+      const PowerFlowResult ref = solve_power_flow_auto(net, p, q, method(m));
+      const PowerFlowResult3 r = solve_power_flow_3ph(pnet, thirds(p), thirds(q), method(m));
+      ASSERT_TRUE(ref.converged() && r.converged()) << to_string(m);
+      EXPECT_EQ(r.method_used, m);
+      for (Index i = 0; i < net.n_nodes(); ++i) {
+        for (int ph = 0; ph < 3; ++ph) EXPECT_NEAR(r.vm_pu(i, ph), ref.vm_pu[i], 1e-9) << i;
+        EXPECT_NEAR(r.va_deg(i, 0), ref.va_deg[i], 1e-7) << i;
+        EXPECT_NEAR(r.va_deg(i, 1), ref.va_deg[i] - 120.0, 1e-7) << i;
+        EXPECT_NEAR(r.va_deg(i, 2), ref.va_deg[i] + 120.0, 1e-7) << i;
+        EXPECT_LT(r.vuf_percent[i], 1e-7) << i;
+      }
+      for (Index e = 0; e < net.n_branches(); ++e)
+        for (int ph = 0; ph < 3; ++ph) {
+          EXPECT_NEAR(r.i_from_a(e, ph), ref.i_from_a[e], 1e-6) << e;
+          EXPECT_NEAR(r.loading_percent(e, ph), ref.loading_percent[e], 1e-6) << e;
+          EXPECT_NEAR(3.0 * r.p_to_kw(e, ph), ref.p_to_kw[e], 1e-6) << e;
+        }
+      EXPECT_NEAR(r.losses_kw, ref.losses_kw, 1e-7);
+      EXPECT_NEAR(r.p_slack_kw, ref.p_slack_kw, 1e-7);
+      EXPECT_NEAR(r.q_slack_kvar, ref.q_slack_kvar, 1e-7);
+    }
+  }
+}
+
+TEST(PowerFlow3ph, SinglePhaseLoadOnOneLineMatchesTheClosedForm) {
+  // Slack -- line (Z1 = 0.2 + j0.08, Z0 = 0.6 + j0.3 ohm) -- 8 kW + 2 kvar on phase b.
+  NetworkData d = test::two_bus();
+  d.lines[0].r_ohm = 0.2;
+  d.lines[0].x_ohm = 0.08;
+  d.lines[0].r0_ohm = 0.6;
+  d.lines[0].x0_ohm = 0.3;
+  const Network net = Network::build(d);
+  const PhaseNetwork pnet(net);
+  RowMatrixXd p = single(2, 1, 1, -8.0), q = single(2, 1, 1, -2.0);
+  // By hand, in volts and ohm: only phase b carries current I = conj(S / V_b), so
+  // V_b = Vs_b - Zs I and the other phases drop by Zm I.
+  const Complex z1(0.2, 0.08), z0(0.6, 0.3);
+  const Complex zs = (z0 + 2.0 * z1) / 3.0, zm = (z0 - z1) / 3.0;
+  const double v_base = 400.0 / std::sqrt(3.0);
+  const Complex s(8000.0, 2000.0);
+  const Complex a = std::polar(1.0, 2.0 * kPi / 3.0);
+  const Complex vs[3] = {v_base, v_base * a * a, v_base * a};
+  Complex vb = vs[1];
+  for (int it = 0; it < 200; ++it) vb = vs[1] - zs * std::conj(s / vb);
+  const Complex i = std::conj(s / vb);
+  const Complex v[3] = {vs[0] - zm * i, vb, vs[2] - zm * i};
+  for (PowerFlowMethod m : {PowerFlowMethod::Sweep, PowerFlowMethod::Newton}) {
+    const PowerFlowResult3 r = solve_power_flow_3ph(pnet, p, q, method(m));
+    ASSERT_TRUE(r.converged());
+    for (int ph = 0; ph < 3; ++ph) {
+      EXPECT_NEAR(r.vm_pu(1, ph), std::abs(v[ph]) / v_base, 1e-9) << ph;
+      double expected_deg = std::arg(v[ph]) * 180.0 / kPi;
+      if (ph == 1 && expected_deg > 0.0) expected_deg -= 360.0;
+      EXPECT_NEAR(r.va_deg(1, ph), expected_deg, 1e-7) << ph;
+    }
+    EXPECT_NEAR(r.i_from_a(0, 1), std::abs(i), 1e-6);
+    EXPECT_NEAR(r.i_from_a(0, 0), 0.0, 1e-9);
+    EXPECT_NEAR(r.losses_kw, std::norm(i) * zs.real() / 1000.0, 1e-9);
+    EXPECT_NEAR(r.p_slack_kw, 8.0 + r.losses_kw, 1e-9);
+  }
+}
+
+/// Loads of the lv feeder behind a transformer, node positions 2..5, phases given.
+void unbalanced_loads(RowMatrixXd& p, RowMatrixXd& q, int rotate) {
+  p = RowMatrixXd::Zero(5, 3);
+  q = RowMatrixXd::Zero(5, 3);
+  const auto put = [&](Index pos, int ph, double pk, double qk) {
+    p(pos, (ph + rotate) % 3) += pk;
+    q(pos, (ph + rotate) % 3) += qk;
+  };
+  put(1, 0, -12.0, -3.0);
+  put(2, 1, -9.0, -1.0);
+  put(2, 2, 4.0, 0.5);  // PV on c
+  put(3, 0, -7.0, -2.0);
+  put(4, 1, -11.0, -4.0);
+}
+
+TEST(PowerFlow3ph, RelabellingThePhasesRotatesTheVoltages) {
+  for (VectorGroup g : {VectorGroup::Dyn, VectorGroup::YNyn}) {
+    const double shift = g == VectorGroup::Dyn ? 150.0 : 0.0;
+    const Network net = Network::build(transformer_lv_feeder(g, shift));
+    const PhaseNetwork pnet(net);
+    RowMatrixXd p, q, p1, q1;
+    unbalanced_loads(p, q, 0);
+    unbalanced_loads(p1, q1, 1);  // a -> b -> c -> a
+    const PowerFlowResult3 r = solve_power_flow_3ph(pnet, p, q, method(PowerFlowMethod::Sweep));
+    const PowerFlowResult3 s = solve_power_flow_3ph(pnet, p1, q1, method(PowerFlowMethod::Sweep));
+    ASSERT_TRUE(r.converged() && s.converged());
+    EXPECT_GT(r.vuf_percent.maxCoeff(), 0.1);  // the case is unbalanced
+    for (Index i = 0; i < net.n_nodes(); ++i) {
+      for (int ph = 0; ph < 3; ++ph) {
+        EXPECT_NEAR(s.vm_pu(i, (ph + 1) % 3), r.vm_pu(i, ph), 1e-10) << i << ph;
+        // Phase b lags a by 120 deg in the positive sequence: the relabelled angle is 120 behind.
+        const double turned = s.va_deg(i, (ph + 1) % 3) - (r.va_deg(i, ph) - 120.0);
+        EXPECT_NEAR(std::remainder(turned, 360.0), 0.0, 1e-7) << i << ph;
+      }
+      EXPECT_NEAR(s.vuf_percent[i], r.vuf_percent[i], 1e-9);
+    }
+    EXPECT_NEAR(s.losses_kw, r.losses_kw, 1e-9);
+  }
+}
+
+TEST(PowerFlow3ph, NodePermutationDoesNotChangeTheResult) {
+  const NetworkData d = transformer_lv_feeder(VectorGroup::Dyn, 150.0);
+  NetworkData shuffled = d;
+  const std::vector<int> perm = {3, 0, 4, 1, 2};  // shuffled.nodes[k] = d.nodes[perm[k]]
+  for (std::size_t k = 0; k < perm.size(); ++k) shuffled.nodes[k] = d.nodes[perm[k]];
+  std::reverse(shuffled.lines.begin(), shuffled.lines.end());
+  const Network a = Network::build(d), b = Network::build(shuffled);
+  const PhaseNetwork pa(a), pb(b);
+  RowMatrixXd p, q;
+  unbalanced_loads(p, q, 0);
+  RowMatrixXd pp(5, 3), qp(5, 3);
+  for (std::size_t k = 0; k < perm.size(); ++k) {
+    pp.row(k) = p.row(perm[k]);
+    qp.row(k) = q.row(perm[k]);
+  }
+  const PowerFlowResult3 r = solve_power_flow_3ph(pa, p, q);
+  const PowerFlowResult3 s = solve_power_flow_3ph(pb, pp, qp);
+  ASSERT_TRUE(r.converged() && s.converged());
+  for (std::size_t k = 0; k < perm.size(); ++k)
+    for (int ph = 0; ph < 3; ++ph) {
+      EXPECT_NEAR(s.vm_pu(k, ph), r.vm_pu(perm[k], ph), 1e-12);
+      EXPECT_NEAR(s.va_deg(k, ph), r.va_deg(perm[k], ph), 1e-10);
+    }
+  const Index nl = a.n_lines();  // lines reversed, the transformer last in both
+  for (Index e = 0; e < nl; ++e)
+    for (int ph = 0; ph < 3; ++ph) EXPECT_NEAR(s.i_from_a(nl - 1 - e, ph), r.i_from_a(e, ph), 1e-9);
+  EXPECT_NEAR(s.losses_kw, r.losses_kw, 1e-10);
+}
+
+TEST(PowerFlow3ph, SweepEqualsNewtonOnUnbalancedRadialCases) {
+  for (VectorGroup g : {VectorGroup::Dyn, VectorGroup::YNyn}) {
+    const Network net = Network::build(transformer_lv_feeder(g, g == VectorGroup::Dyn ? 330.0 : 0.0));
+    const PhaseNetwork pnet(net);
+    RowMatrixXd p, q;
+    unbalanced_loads(p, q, 0);
+    p *= 2.5;  // heavily unbalanced
+    const PowerFlowResult3 s = solve_power_flow_3ph(pnet, p, q, method(PowerFlowMethod::Sweep));
+    const PowerFlowResult3 n = solve_power_flow_3ph(pnet, p, q, method(PowerFlowMethod::Newton));
+    ASSERT_TRUE(s.converged() && n.converged());
+    EXPECT_GT(s.vuf_percent.maxCoeff(), 1.0);
+    EXPECT_LT((s.vm_pu - n.vm_pu).cwiseAbs().maxCoeff(), 1e-9);
+    EXPECT_LT((s.va_deg - n.va_deg).cwiseAbs().maxCoeff(), 1e-7);
+    EXPECT_LT((s.i_to_a - n.i_to_a).cwiseAbs().maxCoeff(), 1e-6);
+    EXPECT_NEAR(s.losses_kw, n.losses_kw, 1e-8);
+    EXPECT_NEAR(s.p_slack_kw, p.sum() * -1.0 + s.losses_kw, 1e-8);
+  }
+}
+
+TEST(PowerFlow3ph, DynBlocksTheZeroSequenceAndYnynPassesIt) {
+  for (VectorGroup g : {VectorGroup::Dyn, VectorGroup::YNyn}) {
+    const Network net = Network::build(transformer_lv_feeder(g, 0.0));
+    const PhaseNetwork pnet(net);
+    const PowerFlowResult3 r = solve_power_flow_3ph(pnet, single(5, 2, 0, -30.0), RowMatrixXd::Zero(5, 3));
+    ASSERT_TRUE(r.converged());
+    const Index t = net.n_lines();  // the transformer
+    // Phase powers on the HV side: a Dyn spreads a single-phase LV load over two HV phases.
+    const double hv_b = r.i_from_a(t, 1), hv_c = r.i_from_a(t, 2);
+    if (g == VectorGroup::Dyn) {
+      EXPECT_GT(hv_c, 0.3 * r.i_from_a(t, 0));
+    } else {
+      EXPECT_LT(hv_b, 0.02 * r.i_from_a(t, 0));  // only the magnetising current
+      EXPECT_LT(hv_c, 0.02 * r.i_from_a(t, 0));
+    }
+  }
+}
+
+TEST(PowerFlow3ph, BatchEqualsSingleSolvesAndCountsFailures) {
+  const Network net = Network::build(transformer_lv_feeder(VectorGroup::Dyn, 150.0));
+  const PhaseNetwork pnet(net);
+  RowMatrixXd p, q;
+  unbalanced_loads(p, q, 0);
+  const int steps = 4;
+  RowMatrixXd bp(steps, 15), bq(steps, 15);
+  for (int t = 0; t < steps; ++t) {
+    const double scale = t == 2 ? 400.0 : 0.5 + 0.5 * t;  // step 2 is beyond the nose
+    bp.row(t) = Eigen::Map<const Eigen::RowVectorXd>(p.data(), 15) * scale;
+    bq.row(t) = Eigen::Map<const Eigen::RowVectorXd>(q.data(), 15) * scale;
+  }
+  const PowerFlowBatchResult3 b = solve_power_flow_3ph_batch(pnet, bp, bq);
+  EXPECT_EQ(b.n_not_converged, 1);
+  EXPECT_NE(b.status[2], PowerFlowStatus::Converged);
+  EXPECT_TRUE(std::isnan(b.vm_pu(2, 3)));
+  EXPECT_EQ(b.method_used[2], PowerFlowMethod::Newton);  // the auto fallback ran
+  for (int t : {0, 1, 3}) {
+    const double scale = 0.5 + 0.5 * t;
+    const PowerFlowResult3 s = solve_power_flow_3ph(pnet, p * scale, q * scale);
+    ASSERT_TRUE(s.converged());
+    EXPECT_EQ(b.status[t], PowerFlowStatus::Converged);
+    for (Index i = 0; i < 5; ++i) {
+      for (int ph = 0; ph < 3; ++ph) EXPECT_NEAR(b.vm_pu(t, 3 * i + ph), s.vm_pu(i, ph), 1e-9);
+      EXPECT_NEAR(b.vuf_percent(t, i), s.vuf_percent[i], 1e-7);
+    }
+    EXPECT_NEAR(b.losses_kw[t], s.losses_kw, 1e-8);
+    EXPECT_NEAR(b.loading_percent(t, 3 * 3 + 1), s.loading_percent(3, 1), 1e-7);
+  }
+}
+
+/// 0.4 kV ring slack - 1 - 2 - slack with sequence data.
+NetworkData ring() {
+  NetworkData d;
+  d.nodes = {{0, 0.4, ""}, {1, 0.4, ""}, {2, 0.4, ""}};
+  d.lines = {{10, 0, 1, 0.04, 0.02, 0.0, 0.0, 300.0, ""},
+             {11, 1, 2, 0.06, 0.03, 0.0, 0.0, 300.0, ""},
+             {12, 2, 0, 0.05, 0.025, 0.0, 0.0, 300.0, ""}};
+  for (Line& l : d.lines) {
+    l.r0_ohm = 3.0 * l.r_ohm;
+    l.x0_ohm = 3.5 * l.x_ohm;
+  }
+  d.slack = {0, 1.0, 0.0};
+  return d;
+}
+
+TEST(PowerFlow3ph, MeshedUnbalancedRingMatchesADenseFixedPoint) {
+  const NetworkData d = ring();
+  const Network net = Network::build(d, Topology::AllowMeshed);
+  const PhaseNetwork pnet(net);
+  RowMatrixXd p = RowMatrixXd::Zero(3, 3), q = RowMatrixXd::Zero(3, 3);
+  p(1, 0) = -25.0;
+  p(2, 1) = -15.0;
+  p(2, 2) = -5.0;
+  q(1, 0) = -5.0;
+  const PowerFlowResult3 r = solve_power_flow_3ph(pnet, p, q);
+  ASSERT_TRUE(r.converged());
+  EXPECT_EQ(r.method_used, PowerFlowMethod::Newton);
+  EXPECT_THROW(solve_power_flow_3ph(pnet, p, q, method(PowerFlowMethod::Sweep)), TopologyError);
+  // Reference: dense Ybus in volts and siemens from Zs, Zm written out here, and the fixed
+  // point V_n = Y_nn^-1 (I_n - Y_n0 V_0) with I = conj(S / V) per phase.
+  Eigen::MatrixXcd y = Eigen::MatrixXcd::Zero(9, 9);
+  for (const Line& l : d.lines) {
+    const Complex z1(l.r_ohm, l.x_ohm), z0(*l.r0_ohm, *l.x0_ohm);
+    const Complex zs = (z0 + 2.0 * z1) / 3.0, zm = (z0 - z1) / 3.0;
+    Eigen::Matrix3cd z;
+    z << zs, zm, zm, zm, zs, zm, zm, zm, zs;
+    const Eigen::Matrix3cd yl = z.inverse();
+    const int a = 3 * static_cast<int>(l.from_node), b = 3 * static_cast<int>(l.to_node);
+    y.block<3, 3>(a, a) += yl;
+    y.block<3, 3>(b, b) += yl;
+    y.block<3, 3>(a, b) -= yl;
+    y.block<3, 3>(b, a) -= yl;
+  }
+  const double v_base = 400.0 / std::sqrt(3.0);
+  const Complex al = std::polar(1.0, 2.0 * kPi / 3.0);
+  Eigen::Vector3cd v0(v_base, v_base * al * al, v_base * al);
+  Eigen::VectorXcd v(6);
+  v << v0, v0;
+  const Eigen::MatrixXcd ynn_inv = y.block(3, 3, 6, 6).inverse();
+  for (int it = 0; it < 300; ++it) {
+    Eigen::VectorXcd i(6);
+    for (int k = 0; k < 6; ++k) {
+      const Complex s(p(1 + k / 3, k % 3) * 1000.0, q(1 + k / 3, k % 3) * 1000.0);
+      i[k] = std::conj(s / v[k]);
+    }
+    v = ynn_inv * (i - y.block(3, 0, 6, 3) * v0);
+  }
+  for (int k = 0; k < 6; ++k) EXPECT_NEAR(r.vm_pu(1 + k / 3, k % 3), std::abs(v[k]) / v_base, 1e-9) << k;
+  EXPECT_NEAR(r.p_slack_kw, 45.0 + r.losses_kw, 1e-9);
+}
+
+TEST(PowerFlow3ph, PhaseFrameYbusOfABalancedNetworkHasTheBalancedPositiveSequence) {
+  const Network net = Network::build(transformer_lv_feeder(VectorGroup::Dyn, 150.0));
+  const PhaseNetwork pnet(net);
+  const SparseMatrixXc y3 = pnet.admittance_matrix();
+  const SparseMatrixXc y1 = admittance_matrix(net);
+  const VectorXc flat = pnet.flat_start_pu();
+  // A positive-sequence set (the flat start) sees the balanced Ybus: (Y3 V)_a = (Y1 V1).
+  const VectorXc i3 = y3 * flat;
+  VectorXc v1(net.n_nodes());
+  for (Index k = 0; k < net.n_nodes(); ++k) v1[k] = flat[3 * k];
+  const VectorXc i1 = y1 * v1;
+  for (Index k = 0; k < net.n_nodes(); ++k) EXPECT_LT(std::abs(i3[3 * k] - i1[k]), 1e-9) << k;
+}
+
+TEST(PowerFlow3ph, LimitsArePerPhaseAndUnbalanceIsChecked) {
+  const Network net = Network::build(transformer_lv_feeder(VectorGroup::Dyn, 150.0));
+  const PhaseNetwork pnet(net);
+  const PowerFlowResult3 r = solve_power_flow_3ph(pnet, single(5, 2, 0, -60.0), RowMatrixXd::Zero(5, 3));
+  ASSERT_TRUE(r.converged());
+  Limits lim;
+  lim.v_min_pu = r.vm_pu(2, 0) + 1e-6;  // only phase a of node 2's area is below
+  lim.v_max_pu = 1.5;
+  lim.vuf_max_percent = 0.5 * r.vuf_percent[2];
+  lim.loading_max_percent = 0.5 * r.loading_percent(0, 0);  // lines[0] feeds node 201
+  const std::vector<PhaseViolation> v = check_limits_3ph(net, r, lim);
+  bool under_a = false, unbalance = false, overload_a = false, any_b_overload = false;
+  for (const PhaseViolation& x : v) {
+    if (x.kind == PhaseViolationKind::UnderVoltage && x.element == 2 && x.phase == 0) under_a = true;
+    if (x.kind == PhaseViolationKind::UnderVoltage) EXPECT_EQ(x.phase, 0);
+    if (x.kind == PhaseViolationKind::Unbalance && x.element == 2) unbalance = x.phase == -1;
+    if (x.kind == PhaseViolationKind::Overloading && x.element == 0 && x.phase == 0) overload_a = true;
+    if (x.kind == PhaseViolationKind::Overloading && x.element == 0 && x.phase == 1) any_b_overload = true;
+  }
+  EXPECT_TRUE(under_a);
+  EXPECT_TRUE(unbalance);
+  EXPECT_TRUE(overload_a);
+  EXPECT_FALSE(any_b_overload);
+  EXPECT_EQ(element_kind(net, PhaseViolation{PhaseViolationKind::Overloading, net.n_lines(), 1, 0, 0, 0}),
+            "transformer");
+}
+
+TEST(PowerFlow3ph, BadInjectionsAreInputErrorsNamingTheArray) {
+  const Network net = Network::build(test::two_bus());
+  const PhaseNetwork pnet(net);
+  RowMatrixXd p = RowMatrixXd::Zero(2, 3), q = RowMatrixXd::Zero(2, 2);
+  EXPECT_THROW(solve_power_flow_3ph(pnet, p, q), InputError);
+  RowMatrixXd q3 = RowMatrixXd::Zero(2, 3);
+  p(1, 2) = std::nan("");
+  try {
+    solve_power_flow_3ph(pnet, p, q3);
+    ADD_FAILURE();
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.path(), "p_kw[1]");
+  }
+}
+
+TEST(PowerFlow3ph, NonConvergenceIsAStatusWithNaNNumbers) {
+  const Network net = Network::build(test::two_bus());
+  const PhaseNetwork pnet(net);
+  for (PowerFlowMethod m : {PowerFlowMethod::Sweep, PowerFlowMethod::Newton, PowerFlowMethod::Auto}) {
+    const PowerFlowResult3 r = solve_power_flow_3ph(pnet, single(2, 1, 0, -2000.0), RowMatrixXd::Zero(2, 3), method(m));
+    EXPECT_FALSE(r.converged()) << to_string(m);
+    EXPECT_GT(r.iterations, 0);
+    EXPECT_TRUE(std::isnan(r.vm_pu(1, 0)));
+    if (m == PowerFlowMethod::Auto) {
+      EXPECT_EQ(r.method_used, PowerFlowMethod::Newton);
+      EXPECT_NE(r.method_reason.find("the sweep did not converge"), std::string::npos);
+    }
+  }
+}
+
+}  // namespace
