@@ -1,9 +1,12 @@
 #include "dercoord/result_json.hpp"
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include "dercoord/case.hpp"
 #include "dercoord/coordination.hpp"
+#include "dercoord/power_flow_3ph.hpp"
 #include "dercoord/step.hpp"
 
 namespace dercoord {
@@ -226,6 +229,103 @@ json power_flow_result_to_json(const Network& net, const PowerFlowResult& pf,
     out["transformers"] = nullptr;
   }
   out["summary"] = summary_json(net, pf, violations);
+  return out;
+}
+
+json phase_violation_json(const Network& net, const PhaseViolation& v) {
+  return {{"kind", to_string(v.kind)}, {"element", element_kind(net, v)}, {"id", v.id},
+          {"phase", v.phase < 0 ? json(nullptr) : json(phase_name(v.phase))},
+          {"value", v.value}, {"limit", v.limit}};
+}
+
+namespace {
+
+json phases(const RowMatrixXd& m, Eigen::Index row) { return {m(row, 0), m(row, 1), m(row, 2)}; }
+
+json node_results_3ph(const Network& net, const PowerFlowResult3& pf) {
+  json nodes = json::object();
+  const auto& d = net.data();
+  for (std::size_t i = 0; i < d.nodes.size(); ++i) {
+    const auto k = static_cast<Eigen::Index>(i);
+    nodes[std::to_string(d.nodes[i].id)] = {{"vm_pu", phases(pf.vm_pu, k)},
+                                            {"va_deg", phases(pf.va_deg, k)},
+                                            {"vuf_percent", pf.vuf_percent[k]}};
+  }
+  return nodes;
+}
+
+json branch_result_3ph(const PowerFlowResult3& pf, Eigen::Index b) {
+  return {{"i_from_a", phases(pf.i_from_a, b)},     {"i_to_a", phases(pf.i_to_a, b)},
+          {"loading_percent", phases(pf.loading_percent, b)},
+          {"p_from_kw", phases(pf.p_from_kw, b)},   {"q_from_kvar", phases(pf.q_from_kvar, b)},
+          {"p_to_kw", phases(pf.p_to_kw, b)},       {"q_to_kvar", phases(pf.q_to_kvar, b)}};
+}
+
+void branch_results_3ph(const Network& net, const PowerFlowResult3& pf, json& out) {
+  const auto& d = net.data();
+  json lines = json::object(), transformers = json::object();
+  for (std::size_t i = 0; i < d.lines.size(); ++i)
+    lines[std::to_string(d.lines[i].id)] = branch_result_3ph(pf, static_cast<Eigen::Index>(i));
+  for (std::size_t i = 0; i < d.transformers.size(); ++i)
+    transformers[std::to_string(d.transformers[i].id)] =
+        branch_result_3ph(pf, static_cast<Eigen::Index>(d.lines.size() + i));
+  out["lines"] = std::move(lines);
+  out["transformers"] = std::move(transformers);
+}
+
+/// Extremes over the non-slack nodes' phases (the ones the limits apply to); null when none.
+void summary_extremes_3ph(const Network& net, const PowerFlowResult3& pf, json& s) {
+  const Index slack = net.order()[0];
+  double vm_min = std::numeric_limits<double>::infinity(), vm_max = -vm_min, vuf_max = -vm_min;
+  for (Index i = 0; i < net.n_nodes(); ++i) {
+    if (i == slack) continue;
+    vm_min = std::min(vm_min, pf.vm_pu.row(i).minCoeff());
+    vm_max = std::max(vm_max, pf.vm_pu.row(i).maxCoeff());
+    vuf_max = std::max(vuf_max, pf.vuf_percent[i]);
+  }
+  s["min_vm_pu"] = number(vm_min);
+  s["max_vm_pu"] = number(vm_max);
+  s["max_vuf_percent"] = number(vuf_max);
+  s["max_loading_percent"] =
+      pf.loading_percent.size() > 0 ? json(pf.loading_percent.maxCoeff()) : json(nullptr);
+}
+
+json summary_json_3ph(const Network& net, const PowerFlowResult3& pf,
+                      const std::vector<PhaseViolation>& violations) {
+  json s = {{"status", to_string(pf.status)}, {"converged", pf.converged()},
+            {"iterations", pf.iterations}};
+  if (!pf.converged()) {
+    for (const char* k : {"losses_kw", "p_slack_kw", "q_slack_kvar", "min_vm_pu", "max_vm_pu",
+                          "max_vuf_percent", "max_loading_percent", "violations"})
+      s[k] = nullptr;
+  } else {
+    s["losses_kw"] = pf.losses_kw;
+    s["p_slack_kw"] = pf.p_slack_kw;
+    s["q_slack_kvar"] = pf.q_slack_kvar;
+    summary_extremes_3ph(net, pf, s);
+    json list = json::array();
+    for (const PhaseViolation& v : violations) list.push_back(phase_violation_json(net, v));
+    s["violations"] = std::move(list);
+  }
+  s["method"] = to_string(pf.method_used);
+  s["method_reason"] = pf.method_reason;
+  return s;
+}
+
+}  // namespace
+
+json power_flow_3ph_result_to_json(const Network& net, const PowerFlowResult3& pf,
+                                   const std::vector<PhaseViolation>& violations) {
+  json out = {{"format", kPowerFlowResultFormat}, {"version", 1}, {"phase_model", "unbalanced"}};
+  if (pf.converged()) {
+    out["nodes"] = node_results_3ph(net, pf);
+    branch_results_3ph(net, pf, out);
+  } else {
+    out["nodes"] = nullptr;
+    out["lines"] = nullptr;
+    out["transformers"] = nullptr;
+  }
+  out["summary"] = summary_json_3ph(net, pf, violations);
   return out;
 }
 

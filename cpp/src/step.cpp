@@ -88,6 +88,7 @@ namespace detail {
 
 StepResult run_step_on(const Network& net, const Case& c, const StepOptions& opt,
                        const StructureSource* structure) {
+  require_balanced_phase_model(c, "the real-time step");
   const auto t_start = Clock::now();
   StepResult r;
   const bool warm_given = !opt.warm_start.empty();

@@ -97,7 +97,9 @@ void scheduled_node_injections(const Network& net, const std::vector<Household>&
   }
 }
 
-StepSession::StepSession(Network net, Case c) : net_(std::move(net)), case_(std::move(c)) {}
+StepSession::StepSession(Network net, Case c) : net_(std::move(net)), case_(std::move(c)) {
+  require_balanced_phase_model(case_, "the real-time step (StepSession)");
+}
 
 StepResult StepSession::step(const StepInputs& in, const StepOptions& opt) {
   // Checked on a copy of the households first: a bad input leaves the session as it was.

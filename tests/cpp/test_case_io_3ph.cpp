@@ -215,3 +215,66 @@ TEST(CaseIo3ph, CollectModeListsEveryThreePhaseProblem) {
 }
 
 }  // namespace
+
+// The entry points: the real-time step refuses an unbalanced case, the power-flow document
+// carries a value per phase.
+#include "dercoord/power_flow_3ph.hpp"
+#include "dercoord/step.hpp"
+#include "dercoord/step_session.hpp"
+
+namespace {
+
+using namespace dercoord;
+
+TEST(Entry3ph, TheRealTimeStepRefusesAnUnbalancedCaseNamingPhaseModel) {
+  json j = base_case();
+  j["phase_model"] = "unbalanced";
+  const ValidatedCase v = read_validated_case(j);
+  for (int which = 0; which < 2; ++which) {
+    try {
+      if (which == 0) run_step(v.network, v.case_data);
+      else StepSession(v.network, v.case_data);
+      ADD_FAILURE() << "accepted";
+    } catch (const InputError& e) {
+      EXPECT_EQ(e.path(), "phase_model");
+      EXPECT_NE(e.reason().find("balanced model"), std::string::npos);
+    }
+  }
+  const ValidatedCase balanced = read_validated_case(base_case());
+  EXPECT_NO_THROW(run_step(balanced.network, balanced.case_data));
+}
+
+TEST(Entry3ph, PowerFlowDocumentHasPhaseArraysAndPhasedViolations) {
+  json j = base_case();
+  j["phase_model"] = "unbalanced";
+  j["households"][0]["phase"] = "c";
+  j["households"][0]["p_load_kw"] = 20.0;
+  j["limits"] = {{"v_min_pu", 0.99}, {"vuf_max_percent", 0.01}};
+  const ValidatedCase v = read_validated_case(j);
+  std::vector<HouseholdSetpoint> sp;
+  for (const Household& h : v.case_data.households) sp.push_back(scheduled_setpoint(h));
+  RowMatrixXd p, q;
+  phase_node_injections(v.network, v.case_data.households, sp, p, q);
+  // Everything on phase c of node 3 (position 2): 3 kW PV - 20 kW load - 2 kW EV - HP 0 kW.
+  EXPECT_DOUBLE_EQ(p(2, 2), -19.0);
+  EXPECT_EQ(p(2, 0), 0.0);
+  const PhaseNetwork pnet(v.network);
+  const PowerFlowResult3 r = solve_power_flow_3ph(pnet, p, q);
+  ASSERT_TRUE(r.converged());
+  const json doc = power_flow_3ph_result_to_json(v.network, r, check_limits_3ph(v.network, r, v.case_data.limits));
+  EXPECT_EQ(doc["phase_model"], "unbalanced");
+  ASSERT_EQ(doc["nodes"]["3"]["vm_pu"].size(), 3u);
+  EXPECT_EQ(doc["nodes"]["3"]["vm_pu"][2].get<double>(), r.vm_pu(2, 2));
+  EXPECT_EQ(doc["lines"]["0"]["p_to_kw"].size(), 3u);
+  EXPECT_EQ(doc["transformers"]["0"]["i_from_a"].size(), 3u);
+  EXPECT_EQ(doc["summary"]["max_vuf_percent"].get<double>(), r.vuf_percent.maxCoeff());
+  bool unbalance = false, phased_voltage = false;
+  for (const json& x : doc["summary"]["violations"]) {
+    if (x["kind"] == "unbalance") unbalance = x["phase"].is_null();
+    if (x["kind"] == "under_voltage") phased_voltage = x["phase"].is_string();
+  }
+  EXPECT_TRUE(unbalance);
+  EXPECT_TRUE(phased_voltage);
+}
+
+}  // namespace

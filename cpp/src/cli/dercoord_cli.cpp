@@ -30,6 +30,7 @@
 #include "dercoord/limits.hpp"
 #include "dercoord/network.hpp"
 #include "dercoord/power_flow.hpp"
+#include "dercoord/power_flow_3ph.hpp"
 #include "dercoord/result_json.hpp"
 #include "dercoord/step.hpp"
 #include "dercoord/step_io.hpp"
@@ -532,6 +533,24 @@ nlohmann::json run_case(const dercoord::Case& c, const dercoord::Network& net, b
   return out;
 }
 
+/// The unbalanced power flow (phase_model "unbalanced"): every device on its phase at its
+/// schedule, then the per-phase limit check.
+nlohmann::json run_case_3ph(const dercoord::Case& c, const dercoord::Network& net, bool& converged) {
+  std::vector<dercoord::HouseholdSetpoint> setpoints;
+  setpoints.reserve(c.households.size());
+  for (const auto& h : c.households) setpoints.push_back(dercoord::scheduled_setpoint(h));
+  dercoord::RowMatrixXd p_kw, q_kvar;
+  dercoord::phase_node_injections(net, c.households, setpoints, p_kw, q_kvar);
+  const dercoord::PhaseNetwork pnet(net);
+  const dercoord::PowerFlowResult3 pf = dercoord::solve_power_flow_3ph(pnet, p_kw, q_kvar, c.power_flow);
+  converged = pf.converged();
+  const auto violations = converged ? dercoord::check_limits_3ph(net, pf, c.limits)
+                                    : std::vector<dercoord::PhaseViolation>{};
+  nlohmann::json out = dercoord::power_flow_3ph_result_to_json(net, pf, violations);
+  out["case"] = c.name;
+  return out;
+}
+
 /// The coordination options of the case file's "coordination" object, with the command
 /// line's on top; each object is read once. A bad value from the file is bad input; one from
 /// the command line a usage error.
@@ -574,7 +593,13 @@ nlohmann::json run_step_case(const dercoord::ValidatedCase& loaded, const CliOpt
   std::optional<dercoord::PrimalDualPoint> warm;
   if (o.warm_start_path) warm = load_solver_point(*o.warm_start_path, max_bytes);
   if (warm) opt.warm_start = std::move(*warm);
-  const dercoord::StepResult r = dercoord::run_step(net, c, opt);
+  dercoord::StepResult r;
+  try {
+    r = dercoord::run_step(net, c, opt);
+  } catch (const dercoord::InputError& e) {
+    if (e.path() != "phase_model") throw;
+    throw BadInput(o.case_path + ": " + e.what());
+  }
   converged = r.before.status == dercoord::PowerFlowStatus::Converged;
   nlohmann::json out = dercoord::step_result_to_json(net, c, r);
   out["case"] = c.name;
@@ -613,8 +638,10 @@ int run(const std::vector<std::string>& args) {
   dercoord::ValidatedCase loaded = load_case(o.case_path, max_bytes);
   apply_overrides(o, loaded.case_data);
   bool converged = false;
+  const bool unbalanced = loaded.case_data.phase_model == dercoord::PhaseModel::Unbalanced;
   emit(o.step ? run_step_case(loaded, o, outputs, max_bytes, converged)
-              : run_case(loaded.case_data, loaded.network, converged),
+       : unbalanced ? run_case_3ph(loaded.case_data, loaded.network, converged)
+                    : run_case(loaded.case_data, loaded.network, converged),
        outputs.result);
   return converged ? kExitOk : kExitNotConverged;
 }
