@@ -5,6 +5,7 @@
 
 #include "dercoord/case.hpp"
 #include "dercoord/network.hpp"
+#include "dercoord/phase_network.hpp"
 
 namespace dercoord::bindings {
 
@@ -14,6 +15,8 @@ struct CaseHandle {
   nlohmann::json coordination_raw;  // the case's "coordination" object, read by run_step
   VectorXd scheduled_p_kw;          // node injections at the schedules (case node order)
   VectorXd scheduled_q_kvar;
+  RowMatrixXd scheduled_p3_kw;      // nodes x 3: the same per phase (phase_node_injections)
+  RowMatrixXd scheduled_q3_kvar;
 
   static CaseHandle from_json_text(const std::string& text);
 };

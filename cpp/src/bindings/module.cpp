@@ -7,6 +7,7 @@
 #include <tuple>
 
 #include "case_handle.hpp"
+#include "phase_bindings.hpp"
 #include "step_convert.hpp"
 #include "dercoord/case_io.hpp"
 #include "dercoord/errors.hpp"
@@ -19,6 +20,50 @@ using namespace dercoord;
 using bindings::CaseHandle;
 
 void bind_step(py::module_& m);  // step_bindings.cpp
+
+namespace dercoord::bindings {
+
+/// The Python type of `v`, for messages.
+std::string type_name(const py::handle& v) { return py::str(py::type::of(v).attr("__name__")); }
+
+/// The case's power-flow options with the call's overrides (None keeps the case's value).
+/// Each argument's type is checked here: pybind11's own casts fail with an opaque
+/// "RuntimeError: Unable to cast ..." that names no argument.
+PowerFlowOptions pf_options(const CaseHandle& h, py::object tol_pu, py::object max_iter,
+                            py::object method, py::object verify) {
+  PowerFlowOptions opt = h.case_.power_flow;
+  if (!tol_pu.is_none()) {
+    const bool real = (py::isinstance<py::float_>(tol_pu) || py::isinstance<py::int_>(tol_pu)) &&
+                      !py::isinstance<py::bool_>(tol_pu);
+    if (!real) throw InputError("power_flow.tol_pu", "must be a number, got " + type_name(tol_pu));
+    opt.tol_pu = tol_pu.cast<double>();
+  }
+  if (!max_iter.is_none()) {
+    if (!py::isinstance<py::int_>(max_iter) || py::isinstance<py::bool_>(max_iter))
+      throw InputError("power_flow.max_iter", "must be an integer, got " + type_name(max_iter));
+    int overflow = 0;
+    const long long v = PyLong_AsLongLongAndOverflow(max_iter.ptr(), &overflow);
+    if (overflow != 0 || v < 1 || v > 1000000000LL)
+      throw InputError("power_flow.max_iter", "must be in [1, 1000000000], got " +
+                                                  std::string(py::str(max_iter)));
+    opt.max_iter = static_cast<int>(v);
+  }
+  if (!method.is_none()) {
+    if (!py::isinstance<py::str>(method))
+      throw InputError("power_flow.method", "must be a string (auto, sweep or newton), got " + type_name(method));
+    opt.method = parse_power_flow_method(method.cast<std::string>(), "power_flow.method");
+  }
+  if (!verify.is_none()) {
+    if (!py::isinstance<py::bool_>(verify))
+      throw InputError("power_flow.verify", "must be True or False, got " + type_name(verify));
+    opt.verify = verify.cast<bool>();
+  }
+  return opt;
+}
+
+}  // namespace dercoord::bindings
+
+using bindings::pf_options;
 
 namespace {
 
@@ -66,44 +111,6 @@ py::array_t<Id> id_array(const std::vector<Id>& ids) {
   py::array_t<Id> a(static_cast<py::ssize_t>(ids.size()));
   std::copy(ids.begin(), ids.end(), a.mutable_data());
   return a;
-}
-
-/// The Python type of `v`, for messages.
-std::string type_name(const py::handle& v) { return py::str(py::type::of(v).attr("__name__")); }
-
-/// The case's power-flow options with the call's overrides (None keeps the case's value).
-/// Each argument's type is checked here: pybind11's own casts fail with an opaque
-/// "RuntimeError: Unable to cast ..." that names no argument.
-PowerFlowOptions pf_options(const CaseHandle& h, py::object tol_pu, py::object max_iter,
-                            py::object method, py::object verify) {
-  PowerFlowOptions opt = h.case_.power_flow;
-  if (!tol_pu.is_none()) {
-    const bool real = (py::isinstance<py::float_>(tol_pu) || py::isinstance<py::int_>(tol_pu)) &&
-                      !py::isinstance<py::bool_>(tol_pu);
-    if (!real) throw InputError("power_flow.tol_pu", "must be a number, got " + type_name(tol_pu));
-    opt.tol_pu = tol_pu.cast<double>();
-  }
-  if (!max_iter.is_none()) {
-    if (!py::isinstance<py::int_>(max_iter) || py::isinstance<py::bool_>(max_iter))
-      throw InputError("power_flow.max_iter", "must be an integer, got " + type_name(max_iter));
-    int overflow = 0;
-    const long long v = PyLong_AsLongLongAndOverflow(max_iter.ptr(), &overflow);
-    if (overflow != 0 || v < 1 || v > 1000000000LL)
-      throw InputError("power_flow.max_iter", "must be in [1, 1000000000], got " +
-                                                  std::string(py::str(max_iter)));
-    opt.max_iter = static_cast<int>(v);
-  }
-  if (!method.is_none()) {
-    if (!py::isinstance<py::str>(method))
-      throw InputError("power_flow.method", "must be a string (auto, sweep or newton), got " + type_name(method));
-    opt.method = parse_power_flow_method(method.cast<std::string>(), "power_flow.method");
-  }
-  if (!verify.is_none()) {
-    if (!py::isinstance<py::bool_>(verify))
-      throw InputError("power_flow.verify", "must be True or False, got " + type_name(verify));
-    opt.verify = verify.cast<bool>();
-  }
-  return opt;
 }
 
 PyPowerFlowResult handle_power_flow(const CaseHandle& h, std::optional<Eigen::Ref<const VectorXd>> p,
@@ -272,6 +279,7 @@ void bind_case_handle(py::module_& m) {
            "from the previous one; method / verify as for power_flow.")
       .def_property_readonly("limits",
                              [](const CaseHandle& s) { return bindings::limits_dict(s.case_.limits); });
+  bindings::bind_phase_methods(m, h);
 }
 
 using ProblemTuple = std::tuple<std::string, std::string, std::string>;
@@ -319,6 +327,7 @@ CaseHandle CaseHandle::from_json_text(const std::string& text) {
   sched.reserve(h.case_.households.size());
   for (const Household& hh : h.case_.households) sched.push_back(scheduled_setpoint(hh));
   node_injections(h.net, h.case_.households, sched, h.scheduled_p_kw, h.scheduled_q_kvar);
+  phase_node_injections(h.net, h.case_.households, sched, h.scheduled_p3_kw, h.scheduled_q3_kvar);
   return h;
 }
 
