@@ -420,3 +420,36 @@ TEST(PowerFlow3ph, NonConvergenceIsAStatusWithNaNNumbers) {
 }
 
 }  // namespace
+
+// The templated sweep with scalar blocks is the balanced sweep's algorithm: on the balanced
+// two-ports (pi_two_port of each BranchPu) it reproduces solve_power_flow.
+#include "../../cpp/src/sweep_core.hpp"
+
+namespace {
+
+TEST(SweepCore, ScalarBlocksReproduceTheBalancedSweep) {
+  const Network net = Network::build(transformer_lv_feeder(VectorGroup::Dyn, 150.0));
+  const VectorXd p = vec({0.0, -20.0, 5.0, -30.0, -12.0}), q = -0.2 * p;
+  PowerFlowOptions opt;
+  opt.tol_pu = 1e-13;
+  const PowerFlowResult ref = solve_power_flow(net, p, q, opt);
+  ASSERT_TRUE(ref.converged());
+  detail::SweepBranches<Complex> arrays;
+  for (const BranchPu& br : net.branches()) {
+    const TwoPort y = pi_two_port(br.z_pf_pu, br.y_from_pu, br.y_to_pu, br.ratio);
+    detail::add_sweep_branch(arrays, br.from, y.ff, y.ft, y.tf, y.tt);
+  }
+  detail::SweepState<Complex> w(net.n_nodes());
+  const VectorXc flat = flat_start_voltages(net);
+  for (Index k = 0; k < net.n_nodes(); ++k) {
+    w.v[k] = flat[k];
+    w.s[k] = Complex(p[net.order()[k]], q[net.order()[k]]) * 1e-3;
+    w.loaded[k] = k > 0;
+  }
+  const detail::SweepCoreOutcome out = detail::run_sweep(arrays, w, opt);
+  ASSERT_EQ(out.status, PowerFlowStatus::Converged);
+  for (Index k = 0; k < net.n_nodes(); ++k)
+    EXPECT_NEAR(std::abs(w.v[k]), ref.vm_pu[net.order()[k]], 1e-11) << k;
+}
+
+}  // namespace
