@@ -512,3 +512,26 @@ TEST_F(CliTest, NumbersMustBePlainDecimalsAndOptionsAppearOnce) {
     EXPECT_EQ(run(a).code, 0) << args[0] << " " << args[1];
   }
 }
+
+namespace {
+
+const std::string kUnbalanced = std::string(DERCOORD_TEST_DATA_DIR) + "/cases/three_bus_unbalanced/case.json";
+
+TEST_F(CliTest, UnbalancedCaseGetsThePerPhasePowerFlowAndTheStepRefusesIt) {
+  const CliRun r = run({"--power-flow", kUnbalanced, "--method", "newton"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  const json j = json::parse(r.out);
+  EXPECT_EQ(j["phase_model"], "unbalanced");
+  EXPECT_EQ(j["summary"]["method"], "newton");
+  ASSERT_EQ(j["nodes"]["4"]["vm_pu"].size(), 3u);
+  EXPECT_GT(j["nodes"]["4"]["vuf_percent"].get<double>(), 0.05);
+  // The source supplies the households' net load (14 kW) plus the losses.
+  EXPECT_NEAR(j["summary"]["p_slack_kw"].get<double>() - j["summary"]["losses_kw"].get<double>(),
+              2.5 - 3.2 + 7.4 + 1.8 + 2.5 + 3.0, 1e-7);
+  const CliRun step = run({kUnbalanced});
+  EXPECT_EQ(step.code, 1);
+  expect_one_error_line(step, "phase_model: the real-time step decides on the balanced model");
+  EXPECT_TRUE(step.out.empty());
+}
+
+}  // namespace
