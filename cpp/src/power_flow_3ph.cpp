@@ -241,13 +241,15 @@ class Engines {
   }
   const std::string& reason() const noexcept { return reason_; }
 
-  /// One step from `v_pu` (overwritten): the first engine, a retry from the flat start, and
-  /// in auto on a radial network newton when the sweep did not converge.
-  EngineOutcome solve(const VectorXc& s_pu, VectorXc& v_pu, PowerFlowMethod& used, std::string& why) {
+  /// One step from `v_pu` (overwritten): the first engine, a retry from the flat start when
+  /// `v_pu` was a warm start, and in auto on a radial network newton when the sweep did not
+  /// converge.
+  EngineOutcome solve(const VectorXc& s_pu, VectorXc& v_pu, bool warm, PowerFlowMethod& used,
+                      std::string& why) {
     used = first_;
     why.clear();
     EngineOutcome out = run(first_, s_pu, v_pu);
-    if (out.status != PowerFlowStatus::Converged) {
+    if (out.status != PowerFlowStatus::Converged && warm) {
       v_pu = net_.flat_start_pu();  // a bad warm start must not poison the step
       out = run(first_, s_pu, v_pu);
     }
@@ -344,7 +346,7 @@ PowerFlowResult3 solve_power_flow_3ph(const PhaseNetwork& net, const Eigen::Ref<
   VectorXc v_pu = net.flat_start_pu();
   PowerFlowResult3 r;
   std::string why;
-  const EngineOutcome out = engines.solve(s_pu, v_pu, r.method_used, why);
+  const EngineOutcome out = engines.solve(s_pu, v_pu, false, r.method_used, why);
   r.status = out.status;
   r.iterations = out.iterations;
   r.max_mismatch_pu = out.max_mismatch_pu;
@@ -368,7 +370,7 @@ PowerFlowBatchResult3 solve_power_flow_3ph_batch(const PhaseNetwork& net,
     phase_injections_pu(net.network(), [&](Index pos, int ph) { return p_kw(t, 3 * pos + ph); },
                         [&](Index pos, int ph) { return q_kvar(t, 3 * pos + ph); }, s_pu);
     step.method_used = PowerFlowMethod::Sweep;
-    const EngineOutcome out = engines.solve(s_pu, v_pu, step.method_used, why);
+    const EngineOutcome out = engines.solve(s_pu, v_pu, t > 0, step.method_used, why);
     step.status = out.status;
     step.iterations = out.iterations;
     if (!why.empty()) ++r.n_fallbacks;

@@ -116,3 +116,8 @@ def test_the_real_time_step_refuses_an_unbalanced_case(unbalanced):
     with pytest.raises(InputError) as e:
         dercoord.run_step(unbalanced)
     assert e.value.path == "phase_model"
+
+
+def test_the_unbalance_limit_is_in_the_limits_only_when_set(unbalanced):
+    assert unbalanced.handle.limits["vuf_max_percent"] == 2.0
+    assert "vuf_max_percent" not in Case.load(CASES / "three_bus" / "case.json").handle.limits

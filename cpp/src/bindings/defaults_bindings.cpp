@@ -16,6 +16,8 @@ py::dict limits_dict(const Limits& l) {
   d["v_min_pu"] = l.v_min_pu;
   d["v_max_pu"] = l.v_max_pu;
   d["loading_max_percent"] = l.loading_max_percent;
+  // Only when set: an absent limit is no limit, and a case without it reads as it always did.
+  if (l.vuf_max_percent) d["vuf_max_percent"] = *l.vuf_max_percent;
   return d;
 }
 
