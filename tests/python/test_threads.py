@@ -123,7 +123,7 @@ def longest_pause_of_python_thread(call) -> tuple[float, float]:
     return span["s"], gap
 
 
-@pytest.mark.parametrize("which", ["power_flow_batch", "run_step"])
+@pytest.mark.parametrize("which", ["power_flow_batch", "run_step", "power_flow_3ph_batch"])
 def test_long_calls_release_the_gil(which):
     handle = _core.CaseHandle.from_json(json.dumps(ev_feeder(16, 5)))
     p, q = handle.scheduled_injections()
@@ -134,12 +134,18 @@ def test_long_calls_release_the_gil(which):
     handle.power_flow_batch(np.tile(p, (1000, 1)), np.tile(q, (1000, 1)))
     steps = int(1000 * max(1.0, 0.1 / max(time.perf_counter() - started, 1e-6)))
     big_p, big_q = np.tile(p, (steps, 1)), np.tile(q, (steps, 1))
+    # The phase frame costs more per step than the balanced sweep: a tenth of the steps.
+    p3, q3 = handle.scheduled_injections_3ph()
+    big_p3 = np.repeat(p3[None], max(steps // 10, 200), axis=0)
+    big_q3 = np.repeat(q3[None], max(steps // 10, 200), axis=0)
     # The step on a feeder big enough to take >= ~0.02 s with the LDL' solver.
     step_handle = _core.CaseHandle.from_json(json.dumps(ev_feeder(120, 5)))
     long_calls = {
         "power_flow_batch": lambda: [handle.power_flow_batch(big_p, big_q)
                                      for _ in range(n_calls)],
         "run_step": lambda: [_core.run_step(step_handle) for _ in range(n_calls)],
+        "power_flow_3ph_batch": lambda: [handle.power_flow_3ph_batch(big_p3, big_q3)
+                                         for _ in range(n_calls)],
     }
     duration, gap = longest_pause_of_python_thread(long_calls[which])
     per_call = duration / n_calls
