@@ -88,7 +88,8 @@ Matrix3c phase_from_sequence(Complex zero, Complex positive, Complex negative) {
 Complex positive_sequence(const Vector3c& v) { return (v[0] + kA * v[1] + kA * kA * v[2]) / 3.0; }
 Complex negative_sequence(const Vector3c& v) { return (v[0] + kA * kA * v[1] + kA * v[2]) / 3.0; }
 
-PhaseNetwork::PhaseNetwork(const Network& net) : net_(net) {
+PhaseNetwork::PhaseNetwork(const Network& network) : net_(network) {
+  const Network& net = net_;
   const NetworkData& d = net.data();
   const auto& order = net.order();
   branches_.reserve(net.branches().size());

@@ -49,7 +49,8 @@ Complex negative_sequence(const Vector3c& v_abc);
 
 class PhaseNetwork {
  public:
-  /// The 3x3 blocks of every branch of `net` (which is kept by reference: it must outlive this).
+  /// The 3x3 blocks of every branch of `net`, which is copied: a PhaseNetwork stands alone
+  /// (immutable, safe to share between threads, as Network).
   explicit PhaseNetwork(const Network& net);
 
   const Network& network() const noexcept { return net_; }
@@ -66,7 +67,7 @@ class PhaseNetwork {
   const VectorXd& flat_angle_rad() const noexcept { return flat_angle_rad_; }
 
  private:
-  const Network& net_;
+  Network net_;
   std::vector<PhaseBranch> branches_;
   VectorXc flat_pu_;
   VectorXd flat_angle_rad_;

@@ -1,6 +1,8 @@
 #pragma once
 // The Python-side owner of one case: the validated case, its network (built once) and the
 // schedules' node injections, so repeated solves pay for nothing but the sweep.
+#include <memory>
+
 #include <nlohmann/json.hpp>
 
 #include "dercoord/case.hpp"
@@ -17,6 +19,7 @@ struct CaseHandle {
   VectorXd scheduled_q_kvar;
   RowMatrixXd scheduled_p3_kw;      // nodes x 3: the same per phase (phase_node_injections)
   RowMatrixXd scheduled_q3_kvar;
+  std::shared_ptr<const PhaseNetwork> phase_net;  // the phase frame, built once
 
   static CaseHandle from_json_text(const std::string& text);
 };

@@ -322,12 +322,13 @@ void bind_case_problems(py::module_& m) {
 
 CaseHandle CaseHandle::from_json_text(const std::string& text) {
   ValidatedCase v = parse_validated_case(text);
-  CaseHandle h{std::move(v.case_data), std::move(v.network), std::move(v.coordination_raw), {}, {}};
+  CaseHandle h{std::move(v.case_data), std::move(v.network), std::move(v.coordination_raw), {}, {}, {}, {}, {}};
   std::vector<HouseholdSetpoint> sched;
   sched.reserve(h.case_.households.size());
   for (const Household& hh : h.case_.households) sched.push_back(scheduled_setpoint(hh));
   node_injections(h.net, h.case_.households, sched, h.scheduled_p_kw, h.scheduled_q_kvar);
   phase_node_injections(h.net, h.case_.households, sched, h.scheduled_p3_kw, h.scheduled_q3_kvar);
+  h.phase_net = std::make_shared<const PhaseNetwork>(h.net);
   return h;
 }
 

@@ -100,8 +100,7 @@ std::vector<ViolationRow> violation_rows(const Network& net, const std::vector<P
 PyPowerFlowResult3 solve_one(const CaseHandle& h, const RowMatrixXd& p, const RowMatrixXd& q,
                              const PowerFlowOptions& opt) {
   PyPowerFlowResult3 r;
-  const PhaseNetwork pnet(h.net);
-  r.pf = solve_power_flow_3ph(pnet, p, q, opt);
+  r.pf = solve_power_flow_3ph(*h.phase_net, p, q, opt);
   r.n_lines = h.net.n_lines();
   r.n_transformers = h.net.n_transformers();
   if (r.pf.converged()) r.violations = violation_rows(h.net, check_limits_3ph(h.net, r.pf, h.case_.limits));
@@ -261,8 +260,7 @@ void bind_phase_methods(py::module_& m, py::class_<CaseHandle>& h) {
              r.n_transformers = s.net.n_transformers();
              {
                py::gil_scoped_release release;
-               const PhaseNetwork pnet(s.net);
-               r.pf = solve_power_flow_3ph_batch(pnet, pm, qm, opt);
+               r.pf = solve_power_flow_3ph_batch(*s.phase_net, pm, qm, opt);
              }
              return r;
            },
