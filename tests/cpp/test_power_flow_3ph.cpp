@@ -453,3 +453,35 @@ TEST(SweepCore, ScalarBlocksReproduceTheBalancedSweep) {
 }
 
 }  // namespace
+
+namespace {
+
+TEST(PowerFlow3ph, ParallelDynTransformersEqualOneOfTheirCombinedRating) {
+  // Two identical Dyn5 units in parallel (a meshed network, Newton) against one unit of twice
+  // the rating, iron losses and no-load current in kW / % of the rating alike (radial, sweep).
+  NetworkData two = transformer_lv_feeder(VectorGroup::Dyn, 150.0), one = two;
+  Transformer second = two.transformers[0];
+  second.id = 2;
+  two.transformers.push_back(second);
+  one.transformers[0].sn_kva *= 2.0;
+  one.transformers[0].pfe_kw *= 2.0;
+  const Network meshed = Network::build(two, Topology::AllowMeshed), radial = Network::build(one);
+  ASSERT_FALSE(meshed.is_radial());
+  const PhaseNetwork pm(meshed), pr(radial);
+  RowMatrixXd p, q;
+  unbalanced_loads(p, q, 0);
+  p *= 3.0;
+  const PowerFlowResult3 a = solve_power_flow_3ph(pm, p, q, method(PowerFlowMethod::Auto));
+  const PowerFlowResult3 b = solve_power_flow_3ph(pr, p, q, method(PowerFlowMethod::Sweep));
+  ASSERT_TRUE(a.converged() && b.converged());
+  EXPECT_EQ(a.method_used, PowerFlowMethod::Newton);
+  EXPECT_LT((a.vm_pu - b.vm_pu).cwiseAbs().maxCoeff(), 1e-9);
+  const Index t = meshed.n_lines();
+  for (int ph = 0; ph < 3; ++ph) {
+    EXPECT_NEAR(a.i_to_a(t, ph) + a.i_to_a(t + 1, ph), b.i_to_a(t, ph), 1e-6);
+    EXPECT_NEAR(a.loading_percent(t, ph), b.loading_percent(t, ph), 1e-6);  // same per unit
+  }
+  EXPECT_NEAR(a.losses_kw, b.losses_kw, 1e-8);
+}
+
+}  // namespace
