@@ -19,10 +19,14 @@ of the load's ``kV`` it becomes a constant impedance, which dercoord's loads nev
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import opendssdirect as dss
 
-IEEE_EU_LV = "/work/shared/data/ieee_eu_lv_opendss/Master.dss"
+#: The official IEEE European LV test feeder (OpenDSS files, BSD-3-Clause), shipped in examples/.
+IEEE_EU_LV = str(Path(__file__).resolve().parents[2] / "examples" / "ieee_eu_lv_opendss"
+                 / "Master.dss")
 
 
 def compile_model(master: str = IEEE_EU_LV) -> None:

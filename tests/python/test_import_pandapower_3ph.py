@@ -18,9 +18,6 @@ import numpy as np
 import pandapower as pp
 import pytest
 
-pytest.importorskip("power_grid_model")
-pytest.importorskip("power_grid_model_io")
-
 from dercoord.errors import InputError  # noqa: E402
 from dercoord.importers.pandapower import from_pandapower  # noqa: E402
 from dercoord.importers.pandapower._households import phase_parts  # noqa: E402

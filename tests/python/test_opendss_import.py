@@ -1,6 +1,6 @@
 """dercoord.from_opendss against OpenDSS itself and against power-grid-model.
 
-The IEEE European LV test feeder (``/work/shared/data/ieee_eu_lv_opendss``, the official
+The IEEE European LV test feeder (``examples/ieee_eu_lv_opendss``, the official
 OpenDSS files) is imported with ``from_opendss(master, time_step)``; the case dict is solved
 by power-grid-model's asymmetric power flow (``pgm_reference``, built from the dict alone) and
 compared with OpenDSS's own solution of the original files (``opendss_reference``).
@@ -24,9 +24,6 @@ import re
 import numpy as np
 import pytest
 
-pytest.importorskip("opendssdirect")
-pytest.importorskip("power_grid_model")
-
 import dercoord  # noqa: E402
 from dercoord.errors import InputError  # noqa: E402
 from opendss_reference import IEEE_EU_LV, solve_opendss  # noqa: E402
@@ -36,9 +33,6 @@ FEEDER_DIR = os.path.dirname(IEEE_EU_LV)
 MINUTE_566 = 565  # 0-based load-shape index of OpenDSS's minute 566
 OTHER_STEPS = [0, 119, 299, 419, 479, 599, 719, 899, 1079, 1199, 1319, 1439]
 TOL_PU = 1e-6
-
-pytestmark = pytest.mark.skipif(not os.path.isfile(IEEE_EU_LV),
-                                reason=f"the IEEE European LV feeder files are not at {FEEDER_DIR}")
 
 
 def _max_dv(case: dict, vm_pu: np.ndarray, reference: dict) -> tuple[float, str]:

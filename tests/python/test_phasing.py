@@ -94,7 +94,6 @@ def test_bad_options_are_named():
 
 @pytest.mark.parametrize("method", ["round_robin", "random"])
 def test_phased_simbench_grid_pgm_vs_hand_check(simbench_grid, method):
-    pytest.importorskip("power_grid_model")
     from pgm_reference import phase_injections, solve_pgm
 
     case = copy.deepcopy(simbench_grid(GRID).case)

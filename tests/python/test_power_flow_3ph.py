@@ -12,21 +12,11 @@ import os
 import numpy as np
 import pytest
 
-pytest.importorskip("power_grid_model")
-pytest.importorskip("opendssdirect")
-
 import dercoord  # noqa: E402
 from dercoord import _core  # noqa: E402
 from opendss_reference import IEEE_EU_LV  # noqa: E402
 from dercoord.power_flow import PowerFlow3phResult  # noqa: E402
 from pgm_reference import build_pgm, phase_injections  # noqa: E402
-
-pytestmark = [
-    pytest.mark.skipif(not hasattr(_core.CaseHandle, "power_flow_3ph"),
-                       reason="this build of dercoord._core has no three-phase power flow "
-                              "(CaseHandle.power_flow_3ph) yet"),
-    pytest.mark.skipif(not os.path.isfile(IEEE_EU_LV), reason="IEEE EU LV feeder files missing"),
-]
 
 STEP = 565  # OpenDSS's minute 566
 

@@ -93,10 +93,10 @@ def test_the_document_table_is_read():
     assert fields["top"] == {"phase_model"} and "phase" in fields["pv"]
 
 
-@pytest.mark.skipif(not os.path.isfile("/work/shared/data/ieee_eu_lv_opendss/Master.dss"),
-                    reason="IEEE EU LV feeder files missing")
 def test_from_opendss_case_fields():
-    check_case(dercoord.from_opendss("/work/shared/data/ieee_eu_lv_opendss/Master.dss", 565))
+    from opendss_reference import IEEE_EU_LV
+
+    check_case(dercoord.from_opendss(IEEE_EU_LV, 565))
 
 
 def test_from_pandapower_case_fields():
