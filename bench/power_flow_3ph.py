@@ -162,7 +162,7 @@ def bench_ieee(repeat: int) -> None:
           f"single-phase loads, minute {MINUTE}; batch: {steps} minutes of its load shapes")
     from opendss_reference import solve_opendss
 
-    ref = solve_opendss(MINUTE)
+    ref = solve_opendss(MINUTE - 1)  # 0-based load-shape point
     names = [n["name"].lower() for n in case_dict["nodes"]]
     have = [i for i, name in enumerate(names) if name in ref]
     ref_vm = np.array([ref[names[i]] for i in have])

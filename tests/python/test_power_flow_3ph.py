@@ -174,3 +174,56 @@ def test_phase_model_keyword_and_bad_shapes(feeder):
                             q_kvar=np.zeros(len(feeder["nodes"])))
     with pytest.raises(dercoord.InputError, match="phase_model must be"):
         dercoord.power_flow(case, phase_model="three")
+
+
+OTHER_STEPS = [0, 119, 299, 419, 479, 599, 719, 899, 1079, 1199, 1319, 1439]
+
+
+def test_engine_against_opendss_at_twelve_more_minutes():
+    """The same at twelve other minutes of the day (0-based load-shape points), 1e-6 pu: the
+    whole day's load shapes in one batch, each checked against OpenDSS solving its own files."""
+    from dercoord.importers.opendss import load_shape_injections
+    from opendss_reference import solve_opendss
+
+    case = dercoord.from_opendss(IEEE_EU_LV)
+    p, q = load_shape_injections(IEEE_EU_LV)
+    batch = dercoord.power_flow_batch(case, p[OTHER_STEPS], q[OTHER_STEPS], index=OTHER_STEPS)
+    assert batch.n_not_converged == 0
+    names = [n["name"].lower() for n in case["nodes"]]
+    worst = 0.0
+    for row, step in enumerate(OTHER_STEPS):
+        reference = solve_opendss(step)
+        vm = dict(zip(names, batch.vm_pu[row]))
+        worst = max(worst, max(np.nanmax(np.abs(vm[b] - v)) for b, v in reference.items()))
+    assert worst < 1e-6
+
+
+#: Three SimBench LV grids of different kinds, 100 % scenario snapshots with phases dealt.
+SIMBENCH_3PH = ["1-LV-rural1--2-sw", "1-LV-semiurb4--2-sw", "1-LV-urban6--2-sw"]
+
+
+@pytest.mark.parametrize("code", SIMBENCH_3PH)
+@pytest.mark.parametrize("method", ["round_robin", "random"])
+def test_phased_simbench_grids_against_pgm(simbench_grid, code, method):
+    """SimBench grids (imported from pandapower) with every household's load, EV and PV
+    single-phase on a dealt phase and heat pumps three-phase, a winter-evening operating point:
+    ours (sweep and Newton) against PGM's asymmetric Newton, every node and phase, 1e-6 pu.
+
+    The transformers' magnetising branch is set to zero on both sides: dercoord places it in the
+    middle of the T, as pandapower does (its balanced engine equals pandapower to 1e-11 pu with
+    it), and PGM's transformer model differs from that by ~3e-6 pu in the LV voltages on these
+    grids; with it the check would compare two transformer models, not two power flows."""
+    import coordination_cases
+
+    case = coordination_cases.winter_evening(code)
+    for t in case["transformers"]:
+        t["pfe_kw"] = 0.0
+        t["i0_percent"] = 0.0
+    phased = dercoord.assign_phases(case, method=method, seed=3)
+    node, _, _ = _pgm(phased)
+    for engine in ("sweep", "newton"):
+        result = dercoord.power_flow(phased, method=engine)
+        assert result.converged
+        assert np.abs(np.asarray(result.vm_pu) - node["u_pu"]).max() < 1e-6, engine
+    # Not a balanced operating point in disguise: the phases differ.
+    assert np.ptp(node["u_pu"][1:], axis=1).max() > 1e-3
