@@ -57,6 +57,7 @@ def test_res_bus_3ph_against_pgm(feeder):
     assert np.abs(vm - node["u_pu"]).max() < 1e-6
     dva = (va - np.degrees(node["u_angle"]) + 180) % 360 - 180
     assert np.abs(dva).max() < 1e-4
+    assert ((va > -180) & (va <= 180)).all()  # pandapower's range, behind the Dyn1 shift too
     assert np.abs(bus["unbalance_percent"].to_numpy() - _vuf_percent(node)).max() < 1e-4
 
 

@@ -521,10 +521,11 @@ class PowerFlow3phResult:
 
     @cached_property
     def res_bus_3ph(self) -> pd.DataFrame:
-        """Per node (index = node id): ``vm_{a,b,c}_pu``, ``va_{a,b,c}_degree``,
-        ``unbalance_percent``."""
+        """Per node (index = node id): ``vm_{a,b,c}_pu``, ``va_{a,b,c}_degree`` (in
+        (-180, 180], as pandapower reports them; ``va_deg`` keeps phases b and c 120 deg behind
+        and ahead of a), ``unbalance_percent``."""
         self._require_converged("res_bus_3ph")
-        vm, va = self.vm_pu, self.va_deg
+        vm, va = self.vm_pu, 180.0 - np.mod(180.0 - self.va_deg, 360.0)
         columns = {}
         for k, p in enumerate(PHASES):
             columns[f"vm_{p}_pu"] = vm[:, k]
