@@ -98,6 +98,64 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fleet(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from dercoord.fleet import fleet
+    from dercoord.scenario import ScenarioParameters
+    from dercoord.study import Study, check_study
+
+    out = _check_out(args.out)
+    _check_day(args.day)
+    if args.workers is not None and args.scheduler is not None:
+        raise UsageError("--workers cannot be combined with --scheduler (the cluster has its own)")
+    template = Study.from_toml(args.study) if args.study is not None else Study()
+    template = dataclasses.replace(
+        template, start_hour=args.start if args.start is not None else template.start_hour,
+        n_steps=args.steps if args.steps is not None else template.n_steps)
+    if args.seed is not None:
+        template = dataclasses.replace(template, params=dataclasses.replace(
+            template.params, seed=args.seed))
+    check_study(template)
+    log.warning("Fleet %s: every LV feeder's year scan and closed-loop window, without and with "
+                "coordination, on Dask; results in %s ...", args.source, out)
+    result = fleet(args.source, out, study=template, day=args.day, feeders=args.feeders,
+                   workers=args.workers, scheduler=args.scheduler, scan_days=args.scan_days,
+                   mv_view=not args.no_mv, figures=not args.no_figures,
+                   progress=not args.quiet, cache_dir=args.cache_dir)
+    k = result.kpis
+    ok = k[k["status"] == "ok"]
+    stats = result.stats
+    print(f"  {result.source.name}: {len(k)} feeders ({len(ok)} finished, {len(k) - len(ok)} "
+          f"failed), {int(ok['households'].sum()) if len(ok) else 0} households, "
+          f"{stats.get('workers')} workers")
+    print(f"  window: {result.day or 'each feeder its own worst winter day'} from "
+          f"{template.start_hour:g} h, {template.n_steps} steps")
+    for stage in ("scan", "loop"):
+        if stage in stats:
+            s = stats[stage]
+            print(f"  {stage}: {s['computed']} computed, {s['reused']} reused from earlier runs, "
+                  f"{s['failed']} failed")
+    t = result.timings_s
+    print("  time: " + ", ".join(f"{name[:-2]} {seconds:.1f} s" for name, seconds in t.items()))
+    for name, error in k.loc[k["status"] != "ok", "error"].items():
+        print(f"  failed: {name}: {error}")
+    if len(ok):
+        print(f"  feeders with a violation: {int((ok['violating_steps_uncontrolled'] > 0).sum())} "
+              f"uncontrolled, {int((ok['violating_steps_controlled'] > 0).sum())} coordinated; "
+              f"lowest LV voltage {ok['min_vm_pu_uncontrolled'].min():.4f} -> "
+              f"{ok['min_vm_pu_controlled'].min():.4f} pu, highest loading "
+              f"{ok['max_loading_percent_uncontrolled'].max():.1f} -> "
+              f"{ok['max_loading_percent_controlled'].max():.1f} %")
+    if result.mv is not None:
+        from dercoord.mv_view import kpi_lines
+
+        print(kpi_lines(result.mv.kpis))
+    print(f"  report: {out / 'summary.json'} (tables: {out}/*.csv, *.parquet; per feeder: "
+          f"{out / 'feeders'}/)")
+    return 0
+
+
 def _study_of_args(args: argparse.Namespace):
     """The study of the command line (a study file, or the options), checked before any work."""
     import dataclasses
@@ -249,6 +307,39 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--cache-dir", default=None,
                      help="pickle cache for SimBench nets (a directory only you write to)")
     sim.set_defaults(run=_simulate)
+    fl = sub.add_parser(
+        "fleet", formatter_class=formatter,
+        help="every LV feeder of an MV grid (or a folder of feeders) on Dask, and the MV view",
+        description="Every LV feeder of a SimBench MV+LV dataset (one per MV/LV transformer) or "
+                    "of a folder of study files / pandapower grid files: year scan and the "
+                    "closed-loop window without and with coordination, one Dask task per feeder, "
+                    "each feeder written as it finishes (a re-run skips finished ones); then the "
+                    f"MV power flow of the window with the feeders' P/Q; {SIMULATE_DEVICES}.")
+    fl.add_argument("source", help="SimBench MV+LV code (e.g. 1-MVLV-semiurb-all-0-sw) or a "
+                                   "folder of .toml / .json / .p feeder files")
+    fl.add_argument("--out", default="out/fleet", help="output folder (kept across runs)")
+    fl.add_argument("--scheduler", default=None,
+                    help="address of a running Dask scheduler (default: a LocalCluster)")
+    fl.add_argument("--workers", type=_positive_int, default=None,
+                    help="worker processes of the LocalCluster (default: one per core)")
+    fl.add_argument("--feeders", default=None,
+                    help="a subset: a count (the first N) or comma-separated feeder names")
+    fl.add_argument("--study", default=None,
+                    help="a study file whose options every feeder gets (its grid is replaced)")
+    fl.add_argument("--day", default=None,
+                    help="YYYY-MM-DD (default: the MV grid's worst winter day of the "
+                         "uncontrolled MV+LV year scan)")
+    fl.add_argument("--start", type=float, default=None, help="window start (hour; 8)")
+    fl.add_argument("--steps", type=_positive_int, default=None,
+                    help="window length (15-minute steps; 96)")
+    fl.add_argument("--seed", type=int, default=None, help="seed of the random draws (0)")
+    fl.add_argument("--scan-days", type=_positive_int, default=None,
+                    help="use only the first N days of the SimBench profiles (a shorter scan)")
+    fl.add_argument("--no-mv", action="store_true", help="skip the MV view")
+    fl.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    fl.add_argument("--cache-dir", default=None,
+                    help="pickle cache for SimBench nets (a directory only you write to)")
+    fl.set_defaults(run=_fleet)
     return parser
 
 

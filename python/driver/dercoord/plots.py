@@ -394,3 +394,117 @@ def socp_vs_power_flow(run: LoopResult):
     fig.suptitle(f"slot {run.time_index[k]}: SOCP vs power flow (last re-check round)")
     fig.tight_layout()
     return fig
+
+
+# ------------------------------------------------------------------------------ fleet figures
+
+
+def write_fleet_figures(result, out_dir: Path) -> list[Path]:
+    """The fleet's figures (``dercoord.fleet.FleetResult``): KPI distributions across feeders;
+    with an MV view, the substation load curve, the MV voltage profile along the feeders and
+    the map of the feeders coloured by violating steps, before and after coordination."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    figures = {"fleet_kpi_distributions": lambda: fleet_kpi_distributions(result.kpis)}
+    if result.mv is not None:
+        figures["fleet_substation_load"] = lambda: fleet_substation_load(result.mv)
+        figures["fleet_mv_voltage_profile"] = lambda: fleet_mv_voltage_profile(result.mv)
+    if result.source.geo:
+        figures["fleet_map"] = lambda: fleet_map(result.kpis, result.source.geo)
+    plt = _pyplot()
+    written = []
+    for name, make in figures.items():
+        fig = make()
+        path = out_dir / f"{name}.png"
+        temporary = out_dir / f".{name}.tmp.png"
+        fig.savefig(temporary, dpi=110)
+        plt.close(fig)
+        temporary.replace(path)
+        written.append(path)
+    return written
+
+
+def fleet_kpi_distributions(kpis):
+    """Histograms across feeders: lowest voltage, highest loading, violating steps, before and
+    after coordination."""
+    plt = _pyplot()
+    ok = kpis[kpis["status"] == "ok"]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    panels = (("min_vm_pu", "lowest voltage in the window (pu)"),
+              ("max_loading_percent", "highest branch loading (%)"),
+              ("violating_steps", "steps with a violation"))
+    for ax, (kpi, label) in zip(axes, panels):
+        u = ok[f"{kpi}_uncontrolled"].to_numpy(float)
+        c = ok[f"{kpi}_controlled"].to_numpy(float)
+        bins = np.histogram_bin_edges(np.concatenate([u, c]), bins=20)
+        ax.hist(u, bins=bins, alpha=0.6, label="uncontrolled", color="C3")
+        ax.hist(c, bins=bins, alpha=0.6, label="coordinated", color="C0")
+        ax.set_xlabel(label)
+        ax.set_ylabel("feeders")
+    axes[0].legend()
+    fig.suptitle(f"{len(ok)} LV feeders: KPIs of the window")
+    fig.tight_layout()
+    return fig
+
+
+def fleet_substation_load(view):
+    """The substation's active power (HV side of the HV/MV transformers) and the LV feeders'
+    total over the window, uncontrolled and coordinated."""
+    plt = _pyplot()
+    fig, (ax, ax_lv) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    for run, color, label in (("uncontrolled", "C3", "uncontrolled"),
+                              ("controlled", "C0", "coordinated")):
+        s = view.steps[view.steps["run"] == run]
+        ax.plot(s["time"], s["substation_p_kw"] / 1000.0, color=color, label=label)
+        ax_lv.plot(s["time"], s["lv_p_kw"] / 1000.0, color=color, label=label)
+    ax.axhline(0.0, color="0.6", lw=0.6)
+    ax.set_ylabel("substation import (MW)")
+    ax_lv.set_ylabel("LV feeders' total (MW)")
+    ax.legend()
+    k = view.kpis
+    ax.set_title(f"substation peak {k['substation_peak_kw']['uncontrolled'] / 1000:.3f} -> "
+                 f"{k['substation_peak_kw']['controlled'] / 1000:.3f} MW; LV total peak "
+                 f"{k['lv_total_peak_kw']['uncontrolled'] / 1000:.3f} -> "
+                 f"{k['lv_total_peak_kw']['controlled'] / 1000:.3f} MW")
+    fig.autofmt_xdate()
+    fig.tight_layout()
+    return fig
+
+
+def fleet_mv_voltage_profile(view):
+    """MV bus voltages against their distance from the substation along the lines: the lowest
+    over the window, uncontrolled and coordinated."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    km = view.distance_km
+    for run, color, label, marker in (("uncontrolled", "C3", "uncontrolled", "o"),
+                                      ("controlled", "C0", "coordinated", "x")):
+        vm = view.vm_pu[run]
+        ax.scatter(km.loc[vm.columns], vm.min(axis=0), s=14, color=color, marker=marker,
+                   label=f"{label}: lowest over the window")
+    ax.set_xlabel("distance from the substation along the MV lines (km)")
+    ax.set_ylabel("MV voltage (pu)")
+    ax.legend()
+    ax.set_title("MV voltage profile along the feeders")
+    fig.tight_layout()
+    return fig
+
+
+def fleet_map(kpis, geo: dict):
+    """The feeders at their buses' mean position, coloured by violating steps, before and
+    after coordination."""
+    plt = _pyplot()
+    ok = kpis[kpis["status"] == "ok"]
+    names = [n for n in ok.index if n in geo]
+    xy = np.array([geo[n] for n in names])
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5), sharex=True, sharey=True)
+    vmax = max(1.0, float(ok.loc[names, "violating_steps_uncontrolled"].max()))
+    for ax, run, title in ((axes[0], "uncontrolled", "uncontrolled"),
+                           (axes[1], "controlled", "coordinated")):
+        values = ok.loc[names, f"violating_steps_{run}"].to_numpy(float)
+        sc = ax.scatter(xy[:, 0], xy[:, 1], c=values, cmap="Reds", vmin=0, vmax=vmax, s=40,
+                        edgecolors="0.3", linewidths=0.4)
+        ax.set_title(f"{title}: {int((values > 0).sum())} feeders with violations")
+        _format_map_axes(ax, xy)
+    fig.colorbar(sc, ax=axes, label="steps with a violation")
+    return fig
