@@ -1,81 +1,135 @@
-"""How many feeders one machine coordinates per 15-minute slot: real-time steps of many
-feeders at once, serial and in a thread pool (run_step releases the GIL; the default LDL'
-linear solver has no lock, docs/threading.md).
+"""The fleet benchmark: one SimBench MV+LV study (every LV feeder's year scan and closed-loop
+day, the MV view) on a LocalCluster of 1 and of 2 worker processes, in one run.
 
-The fleet: every SimBench LV snapshot of tests/python/coordination_cases that violates a limit
-(winter evening and summer noon of the 18 grids: 15 coordinated cases, 44-129 nodes), repeated
---copies times. Each feeder's case handle is built once (the per-slot work is the step).
-Prints the wall time of the whole fleet serially and with 1..N threads, the throughput in
-coordinated steps per second, and the fleet a 15-minute slot would hold at that rate, next to
-the paper's 4 s per optimisation (225 feeders per slot per core). Checks that every threaded
-result equals its serial one (same objective to the last bit: the solves are deterministic).
+Prints per worker count: wall time per stage (split, year scans, MV year scan, closed loops,
+MV view), feeder-days per second (a feeder-day: one feeder's closed-loop window, uncontrolled
+and coordinated), the speed-up over 1 worker, and a line extrapolating the stages that grow with
+the fleet to 10,000 and 100,000 feeders. The Dask overhead per task is measured apart: a batch
+of tasks that ship a feeder's net and return at once, against the mean compute of a feeder's
+task. Each worker count runs into a fresh folder (nothing reused). The thread-pool measurement
+of many real-time steps per slot is bench/fleet_threads.py.
 
-Usage: python bench/fleet.py [--copies 4] [--threads 1 2]
+Usage: python bench/fleet.py [--code 1-MVLV-semiurb-all-0-sw] [--workers 1 2] [--feeders N]
+       [--scan-days D] [--out bench/results/<machine>/<date>-fleet.md]
 """
 from __future__ import annotations
 
 import argparse
-import json
+import datetime
 import os
+import shutil
 import sys
+import tempfile
 import time
-from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.join(HERE, "..", "tests", "python"))
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
 
-import coordination_cases as cases  # noqa: E402
-
-from dercoord import _core  # noqa: E402
-from machine import describe_machine  # noqa: E402  (bench/machine.py)
-
-CODES = [f"1-LV-{g}--{s}-sw" for g in ["rural1", "rural2", "rural3", "semiurb4", "semiurb5", "urban6"]
-         for s in (0, 1, 2)]
-SLOT_S = 900.0
-PAPER_SOLVE_S = 4.0
+from machine import describe_machine  # noqa: E402
 
 
-def coordinated_handles() -> list:
-    handles = []
-    for code in CODES:
-        for make in (cases.winter_evening, cases.summer_noon):
-            handle = _core.CaseHandle.from_json(json.dumps(make(code)))
-            if _core.run_step(handle)["coordinated"]:
-                handles.append(handle)
-    return handles
+def _noop(feeder) -> int:
+    return len(feeder.name)
 
 
-def objective(handle) -> float:
-    return _core.run_step(handle)["objective_eur_per_h"]["total"]
+def overhead_per_task_s(workers: int, source, n_tasks: int = 200) -> float:
+    """Wall time per task of ``n_tasks`` trivial tasks, each shipping one feeder, x workers."""
+    from dask.distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                      dashboard_address=":0", memory_limit=0) as cluster, Client(cluster) as c:
+        feeders = [source.feeders[i % len(source.feeders)] for i in range(n_tasks)]
+        c.gather(c.map(_noop, feeders[:20], pure=False))   # warm up
+        started = time.perf_counter()
+        c.gather(c.map(_noop, feeders, pure=False))
+        return (time.perf_counter() - started) * workers / n_tasks
+
+
+def run(code: str, workers: int, feeders, scan_days, cache_dir, keep=None) -> dict:
+    import dercoord
+    from dercoord.fleet import fleet
+
+    if keep is not None:
+        shutil.rmtree(keep, ignore_errors=True)   # fresh: nothing reused
+    out = Path(keep) if keep is not None else Path(tempfile.mkdtemp(prefix=f"fleet-bench-{workers}-"))
+    try:
+        started = time.perf_counter()
+        result = fleet(code, out, study=dercoord.Study(), feeders=feeders, workers=workers,
+                       scan_days=scan_days, figures=False, progress=True, cache_dir=cache_dir)
+        wall = time.perf_counter() - started
+    finally:
+        if keep is None:
+            shutil.rmtree(out, ignore_errors=True)
+    ok = result.kpis[result.kpis["status"] == "ok"]
+    return {"workers": workers, "wall_s": wall, "timings": result.timings_s,
+            "feeders": len(result.kpis), "ok": len(ok),
+            "compute_loop_s_mean": float(ok["time_total_s"].mean()),
+            "mv": result.mv.kpis if result.mv is not None else None}
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--copies", type=int, default=4)
-    ap.add_argument("--threads", type=int, nargs="*", default=[1, 2])
+    ap.add_argument("--code", default="1-MVLV-semiurb-all-0-sw")
+    ap.add_argument("--workers", type=int, nargs="*", default=[1, 2])
+    ap.add_argument("--feeders", type=int, default=None, help="the first N feeders (default all)")
+    ap.add_argument("--scan-days", type=int, default=None)
+    ap.add_argument("--cache-dir", default=str(Path(tempfile.gettempdir()) / "dercoord-simbench"))
+    ap.add_argument("--out", default=None, help="also write the report here (markdown)")
+    ap.add_argument("--keep", default=None,
+                    help="keep the folder of the run with the most workers here (e.g. for "
+                         "docs/fleet_semiurb.py --out DIR, which then reuses every feeder)")
     args = ap.parse_args()
-    handles = coordinated_handles()
-    fleet = handles * args.copies
-    print(f"machine: {describe_machine()}; fleet: {len(handles)} coordinated SimBench snapshots "
-          f"x {args.copies} = {len(fleet)} feeder steps")
-    started = time.perf_counter()
-    serial = [objective(h) for h in fleet]
-    serial_s = time.perf_counter() - started
-    print("| threads | wall s | steps/s | feeders per 15-min slot | x serial | paper's 4 s per solve, same cores |")
-    print("|---|---|---|---|---|---|")
-    print(f"| serial | {serial_s:.2f} | {len(fleet) / serial_s:.1f} | "
-          f"{SLOT_S * len(fleet) / serial_s:,.0f} | 1.00 | {SLOT_S / PAPER_SOLVE_S:,.0f} |")
-    for n in args.threads:
-        started = time.perf_counter()
-        with ThreadPoolExecutor(max_workers=n) as pool:
-            threaded = list(pool.map(objective, fleet))
-        wall = time.perf_counter() - started
-        if threaded != serial:
-            print(f"threaded results differ from serial ones with {n} threads", file=sys.stderr)
-            return 1
-        print(f"| {n} | {wall:.2f} | {len(fleet) / wall:.1f} | {SLOT_S * len(fleet) / wall:,.0f} | "
-              f"{serial_s / wall:.2f} | {n * SLOT_S / PAPER_SOLVE_S:,.0f} |")
-    print(f"\nload at the end: {os.getloadavg()[0]:.1f}")
+    if max(args.workers) > 2:
+        print("note: this machine's benchmark uses at most 2 worker processes", file=sys.stderr)
+    from dercoord.fleet import source_of
+
+    lines = [f"# Fleet benchmark: {args.code}", "",
+             f"machine: {describe_machine()}; {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC",
+             f"command: python bench/fleet.py --workers {' '.join(map(str, args.workers))}"
+             + (f" --feeders {args.feeders}" if args.feeders else "")
+             + (f" --scan-days {args.scan_days}" if args.scan_days else ""), ""]
+    source = source_of(args.code, cache_dir=args.cache_dir, scan_days=args.scan_days)
+    most = max(args.workers)
+    runs = [run(args.code, w, args.feeders, args.scan_days, args.cache_dir,
+                args.keep if w == most else None) for w in args.workers]
+    base = min(runs, key=lambda r: r["workers"])
+    lines += ["| workers | feeders | wall s | split s | year scans s | MV year scan s | closed loops s "
+              "| MV view s | feeder-days/s | speed-up | 10,000 feeders h | 100,000 feeders h |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in runs:
+        t = r["timings"]
+        growing = t.get("scan_s", 0.0) + t["loop_s"] + t.get("mv_view_s", 0.0)
+        per_feeder = growing / r["feeders"]
+        fixed = t["split_s"] + t.get("mv_scan_s", 0.0)
+        lines.append(
+            f"| {r['workers']} | {r['feeders']} | {r['wall_s']:.1f} | {t['split_s']:.1f} | "
+            f"{t.get('scan_s', 0):.1f} | {t.get('mv_scan_s', 0):.2f} | {t['loop_s']:.1f} | "
+            f"{t.get('mv_view_s', 0):.1f} | {r['feeders'] / growing:.2f} | "
+            f"{base['wall_s'] / r['wall_s']:.2f} | {(fixed + 1e4 * per_feeder) / 3600:.1f} | "
+            f"{(fixed + 1e5 * per_feeder) / 3600:.1f} |")
+    lines += ["", "Extrapolation: split and MV year scan as measured (they grow with the MV grid, "
+              "not here), year scans + closed loops + MV view linear in the feeders at the "
+              "measured rate; the MV view's fixed point grows with the feeders too (one LV "
+              "batch per feeder and round)."]
+    per_task = overhead_per_task_s(max(args.workers), source)
+    compute = next(r for r in runs if r["workers"] == most)["compute_loop_s_mean"]
+    lines += ["", f"Dask overhead per task ({max(args.workers)} workers, 200 tasks shipping one "
+              f"feeder each): {per_task * 1000:.1f} ms; a feeder's closed-loop task computes "
+              f"{compute:.2f} s on average (its scenario, year scan and both runs): overhead "
+              f"{100 * per_task / compute:.2f} % of it."]
+    if runs[0]["mv"]:
+        k = runs[0]["mv"]
+        lines.append(f"MV view: substation peak {k['substation_peak_kw']['uncontrolled']:.1f} -> "
+                     f"{k['substation_peak_kw']['controlled']:.1f} kW; fixed point "
+                     f"{k['fixed_point']['controlled']['rounds']} rounds.")
+    lines.append(f"\nload at the end: {os.getloadavg()[0]:.1f} (measured under load: other "
+                 "processes shared the 2 cores)")
+    text = "\n".join(lines)
+    print(text)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(text + "\n")
     return 0
 
 

@@ -117,12 +117,24 @@ def _fleet(args: argparse.Namespace) -> int:
         template = dataclasses.replace(template, params=dataclasses.replace(
             template.params, seed=args.seed))
     check_study(template)
+    from dercoord.fleet import select_feeders, source_of
+
+    source = select_feeders(source_of(args.source, cache_dir=args.cache_dir,
+                                      scan_days=args.scan_days), args.feeders)
+    client = None
+    if args.scheduler is not None:   # reachable? (before any work)
+        from dercoord.fleet import _client
+
+        client, _ = _client(args.scheduler, None)
     log.warning("Fleet %s: every LV feeder's year scan and closed-loop window, without and with "
                 "coordination, on Dask; results in %s ...", args.source, out)
-    result = fleet(args.source, out, study=template, day=args.day, feeders=args.feeders,
-                   workers=args.workers, scheduler=args.scheduler, scan_days=args.scan_days,
-                   mv_view=not args.no_mv, figures=not args.no_figures,
-                   progress=not args.quiet, cache_dir=args.cache_dir)
+    try:
+        result = fleet(source, out, study=template, day=args.day, workers=args.workers,
+                       client=client, mv_view=not args.no_mv, figures=not args.no_figures,
+                       progress=_progress_wanted(args), cache_dir=args.cache_dir)
+    finally:
+        if client is not None:
+            client.close()
     k = result.kpis
     ok = k[k["status"] == "ok"]
     stats = result.stats

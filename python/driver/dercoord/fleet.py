@@ -32,6 +32,7 @@ import os
 import sys
 import time
 import traceback
+import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -71,7 +72,18 @@ class FeederInput:
         if self.path is not None and self.path.endswith(".toml"):
             return Study.from_toml(self.path)   # a study file holds all its own options
         net = _read_net(self.path) if self.path is not None else _with_shapes(self.net, shapes)
-        return dataclasses.replace(template, grid=self.name, net=net, source={})
+        params = dataclasses.replace(template.params,
+                                     seed=feeder_seed(template.params.seed, self.name))
+        return dataclasses.replace(template, grid=self.name, net=net, params=params, source={})
+
+
+def feeder_seed(seed: int, name: str) -> int:
+    """The seed of feeder ``name``'s draws (devices' shapes, EV arrivals) from the study's seed:
+    SimBench's MV+LV feeders are copies of a few LV grids with the same loads, and one seed for
+    all would give every copy the same draws. Running a feeder alone with this seed gives its
+    fleet result."""
+    digest = hashlib.sha256(f"{int(seed)}:{name}".encode()).digest()
+    return int.from_bytes(digest[:4], "little")
 
 
 def _with_shapes(net, shapes):
@@ -254,8 +266,19 @@ def hv_side(handle, p_kw: np.ndarray, q_kvar: np.ndarray) -> tuple[np.ndarray, n
     transformer is its only branch)."""
     batch = handle.power_flow_batch(p_kw, q_kvar)
     trafo = handle.n_lines   # branches: lines first, then the feeder's one transformer
-    return (np.asarray(batch.p_from_kw)[:, trafo].copy(),
-            np.asarray(batch.q_from_kvar)[:, trafo].copy(), batch)
+    p_hv = np.asarray(batch.p_from_kw)[:, trafo].copy()
+    q_hv = np.asarray(batch.q_from_kvar)[:, trafo].copy()
+    return (*lossless_where_not_converged(p_hv, q_hv, p_kw, q_kvar), batch)
+
+
+def lossless_where_not_converged(p_hv, q_hv, p_kw, q_kvar):
+    """A step whose LV power flow does not converge (a voltage collapse of an uncontrolled
+    feeder) has no HV-side power: the feeder's demand without losses stands in for it, so that
+    the MV power flow can still be solved (the steps are counted: ``not_converged_steps``)."""
+    failed = ~np.isfinite(p_hv) | ~np.isfinite(q_hv)
+    p_hv[failed] = -np.asarray(p_kw).sum(axis=1)[failed]
+    q_hv[failed] = -np.asarray(q_kvar).sum(axis=1)[failed]
+    return p_hv, q_hv
 
 
 def _guarded(function):
@@ -287,19 +310,27 @@ def _quiet():
 
 
 def _scan(feeder: FeederInput, shapes, template) -> dict:
-    """The feeder's scenario and uncontrolled year scan; its HV-side P/Q of every step."""
-    from dercoord.scan import year_scan
-    from dercoord.scenario import uncontrolled_injections
+    """The feeder's scenario, uncontrolled over the whole profile year: its HV-side P/Q of
+    every step. The EVs charge uncontrolled in day-windows from the study's start hour, drawn
+    as :func:`dercoord.scan.year_scan` draws them (``window_sessions`` from the start hour's
+    step, ``uncontrolled_ev_kw``); one batched power flow (the feeder's own year scan, with
+    its ranking of days, is part of the closed-loop stage's ``simulate``)."""
+    from dercoord.scenario import uncontrolled_ev_kw, uncontrolled_injections
+    from dercoord.sessions import window_sessions
 
     _quiet()
     study = feeder.study(template, shapes)
     scenario = study.scenario()
-    scan, ev_kw = year_scan(scenario, study.start_hour)
+    step_h = scenario.params.step_h
+    first = int(round(study.start_hour / step_h))
+    ev_kw = np.zeros_like(scenario.base_p_kw)
+    sessions = window_sessions(scenario, first, scenario.n_steps - first)
+    ev_kw[first:] = uncontrolled_ev_kw(sessions, scenario.n_steps - first, step_h)
     p, q = uncontrolled_injections(scenario, slice(None), ev_kw)
-    p_hv, q_hv, _ = hv_side(scenario.case.handle, np.ascontiguousarray(p),
-                            np.ascontiguousarray(q))
+    p_hv, q_hv, batch = hv_side(scenario.case.handle, np.ascontiguousarray(p),
+                                np.ascontiguousarray(q))
     return {"p_hv_kw": p_hv, "q_hv_kvar": q_hv, "start": str(scenario.time_index[0]),
-            "scan_violating_steps": int((scan.steps["n_violations"] > 0).sum())}
+            "not_converged_steps": int(batch.n_not_converged)}
 
 
 def _loop(feeder: FeederInput, shapes, template, day) -> dict:
@@ -330,14 +361,22 @@ def _atomic_parquet(table, path: Path) -> None:
     import pyarrow.parquet as pq
 
     temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    pq.write_table(table, temporary)
-    os.replace(temporary, path)
+    try:
+        pq.write_table(table, temporary)
+        os.replace(temporary, path)
+    except BaseException:   # an interrupt mid-write leaves no partial file
+        temporary.unlink(missing_ok=True)
+        raise
 
 
 def _atomic_text(text: str, path: Path) -> None:
     temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    temporary.write_text(text)
-    os.replace(temporary, path)
+    try:
+        temporary.write_text(text)
+        os.replace(temporary, path)
+    except BaseException:
+        temporary.unlink(missing_ok=True)
+        raise
 
 
 def _file(folder: Path, kind: str, name: str, digest: str, suffix: str = ".parquet") -> Path:
@@ -350,7 +389,7 @@ def write_scan(folder: Path, digest: str, out: dict) -> None:
     table = pa.table({"p_hv_kw": out["p_hv_kw"], "q_hv_kvar": out["q_hv_kvar"]})
     meta = {"format": FORMAT, "feeder": out["name"], "inputs_sha256": digest,
             "start": out["start"], "seconds": out["seconds"],
-            "scan_violating_steps": out["scan_violating_steps"]}
+            "not_converged_steps": out["not_converged_steps"]}
     table = table.replace_schema_metadata({"dercoord": json.dumps(meta)})
     _atomic_parquet(table, _file(folder, "scans", out["name"], digest))
 
@@ -467,13 +506,13 @@ def _client(scheduler: str | None, workers: int | None):
 
     if scheduler is not None:
         try:
-            return Client(scheduler, timeout="10s"), None
+            return Client(scheduler, timeout="5s"), None
         except (OSError, TimeoutError, ValueError) as exc:
             raise InputError(f"--scheduler: cannot reach {scheduler} ({type(exc).__name__})") \
                 from None
     n = workers or os.cpu_count() or 1
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR,
+                           dashboard_address=":0", silence_logs=logging.ERROR,
                            memory_limit=0)
     return Client(cluster), cluster
 
@@ -490,9 +529,10 @@ def _run_stage(client, stage: str, todo: list, submit, on_result, progress: _Pro
             progress.update()
             if on_feeder is not None:
                 on_feeder(stage, out["name"], out["status"])
-    finally:
-        for future in futures:
-            future.cancel()
+    finally:   # on an interrupt: drop what is still queued or running (one call)
+        pending = [f for f in futures if not f.done()]
+        if pending:
+            client.cancel(pending)
 
 
 def fleet(source, out_dir, *, study=None, day: str | None = None, feeders=None,
@@ -522,6 +562,8 @@ def fleet(source, out_dir, *, study=None, day: str | None = None, feeders=None,
     out = Path(out_dir)
     for kind in ("scans", "feeders", "failed"):
         (out / kind).mkdir(parents=True, exist_ok=True)
+        for stale in (out / kind).glob(".*.tmp"):   # a killed earlier run's partial write
+            stale.unlink(missing_ok=True)
     shapes_sha = src.shapes.sha256 if src.shapes is not None else ""
     stats = {}
     own_client = client is None
@@ -546,6 +588,8 @@ def fleet(source, out_dir, *, study=None, day: str | None = None, feeders=None,
                 raise Error(f"the year scan of feeder {failed[0]} failed ({scans[failed[0]]['error']})"
                             "; give --day to run the others")
             day = choose_mv_day(src.mv, scans, template)
+            stats["scan"]["lv_steps_not_converged"] = int(sum(
+                s.get("not_converged_steps", 0) for s in scans.values()))
             timings["mv_scan_s"] = time.perf_counter() - stage_started
             log.info("common window: %s (the MV grid's worst winter day)", day)
         stage_started = time.perf_counter()
@@ -583,12 +627,13 @@ def _stage_scan(client, src, template, shapes_future, shapes_sha, out, retries, 
         else:
             todo.append(f)
     stats = {"reused": len(scans), "computed": len(todo), "failed": 0}
+    run_id = uuid.uuid4().hex[:8]   # a new key per run: a cancelled task never answers for it
     bar = _Progress(len(todo), "year scans", 35136 if scan_days_of(src) is None
                     else scan_days_of(src) * 96, progress)
 
     def submit(f):
         return client.submit(scan_task, f, shapes_future, template, retries=retries,
-                             key=f"scan-{f.name}-{digests[f.name][:16]}", pure=False)
+                             key=f"scan-{f.name}-{digests[f.name][:16]}-{run_id}", pure=False)
 
     def on_result(result):
         scans[result["name"]] = result
@@ -623,11 +668,12 @@ def _stage_loop(client, src, template, shapes_future, shapes_sha, day, out, retr
         else:
             todo.append(f)
     stats = {"reused": len(results), "computed": len(todo), "failed": 0}
+    run_id = uuid.uuid4().hex[:8]
     bar = _Progress(len(todo), "closed loops", 2 * template.n_steps, progress)
 
     def submit(f):
         return client.submit(loop_task, f, shapes_future, template, day, retries=retries,
-                             key=f"loop-{f.name}-{digests[f.name][:16]}", pure=False)
+                             key=f"loop-{f.name}-{digests[f.name][:16]}-{run_id}", pure=False)
 
     def on_result(result):
         results[result["name"]] = result

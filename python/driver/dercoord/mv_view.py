@@ -129,9 +129,12 @@ def lv_at_slack(case: Case, p_kw: np.ndarray, q_kvar: np.ndarray, slack_vm_pu: n
     handle = case.handle
     batch = handle.power_flow_batch(np.ascontiguousarray(p_kw * scale[:, None]),
                                     np.ascontiguousarray(q_kvar * scale[:, None]))
+    from dercoord.fleet import lossless_where_not_converged
+
     trafo = handle.n_lines
     p_hv = np.asarray(batch.p_from_kw)[:, trafo] * ratio ** 2
     q_hv = np.asarray(batch.q_from_kvar)[:, trafo] * ratio ** 2
+    p_hv, q_hv = lossless_where_not_converged(p_hv, q_hv, p_kw, q_kvar)
     return p_hv, q_hv, np.asarray(batch.vm_pu) * ratio[:, None], batch
 
 
@@ -151,7 +154,9 @@ def fixed_point(model: MvModel, rows: slice, cases: dict, injections: dict,
         p_hv, q_hv, lv_min = {}, {}, {}
         for name, case in cases.items():
             p_hv[name], q_hv[name], vm, _ = lv_at_slack(case, *injections[name], slack[name])
-            lv_min[name] = vm[:, non_slack(case)].min(axis=1)
+            with np.errstate(invalid="ignore"):
+                lv_min[name] = np.nanmin(np.where(np.isfinite(vm), vm, np.nan)[:, non_slack(case)],
+                                         axis=1, initial=np.inf)
         batch = mv_power_flow(model, rows, p_hv, q_hv)
         vm_mv = np.asarray(batch.vm_pu)
         new = {name: vm_mv[:, model.feeder_position[name]].copy() for name in cases}

@@ -24,6 +24,7 @@ import copy
 import functools
 import hashlib
 import io
+import logging
 import pickle
 from dataclasses import dataclass, field
 
@@ -247,7 +248,13 @@ def _mv_grid(net, lv_buses, feeder_bus: dict) -> MvGrid:
     mv.name = "MV"
     with_profiles = _subnet(net, mv_buses)
     with_profiles["profiles"] = net.profiles
-    absolute = absolute_profiles(with_profiles)   # the MV elements only (the LV ones: GBs)
+    simbench_log = logging.getLogger("simbench")
+    level = simbench_log.level
+    simbench_log.setLevel(logging.ERROR)   # "profile column missing" for empty gen tables
+    try:
+        absolute = absolute_profiles(with_profiles)   # the MV elements only (the LV ones: GBs)
+    finally:
+        simbench_log.setLevel(level)
     profiles = {}
     for (table, column), frame in absolute.items():
         if table in ("load", "sgen") and column in ("p_mw", "q_mvar"):

@@ -497,7 +497,7 @@ def fleet_map(kpis, geo: dict):
     ok = kpis[kpis["status"] == "ok"]
     names = [n for n in ok.index if n in geo]
     xy = np.array([geo[n] for n in names])
-    fig, axes = plt.subplots(1, 2, figsize=(12, 5), sharex=True, sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5))
     vmax = max(1.0, float(ok.loc[names, "violating_steps_uncontrolled"].max()))
     for ax, run, title in ((axes[0], "uncontrolled", "uncontrolled"),
                            (axes[1], "controlled", "coordinated")):
