@@ -23,12 +23,20 @@ HERE = Path(__file__).resolve().parent
 CODE = "1-MVLV-semiurb-all-0-sw"
 
 
-def markdown(frame: pd.DataFrame, floatfmt: str = "{:,.4g}") -> str:
+def _number(value) -> str:
+    if isinstance(value, float):
+        if value == int(value) and abs(value) < 1e6 and abs(value) >= 1000:
+            return f"{value:,.0f}"
+        return f"{value:,.0f}" if abs(value) >= 1000 else f"{value:.4g}"
+    return str(value)
+
+
+def markdown(frame: pd.DataFrame) -> str:
     cols = list(frame.columns)
     lines = ["| " + " | ".join([frame.index.name or ""] + cols) + " |",
              "|" + "---|" * (len(cols) + 1)]
     for index, row in frame.iterrows():
-        cells = [floatfmt.format(v) if isinstance(v, float) else str(v) for v in row]
+        cells = [_number(v) for v in row]
         lines.append("| " + " | ".join([str(index)] + cells) + " |")
     return "\n".join(lines)
 
@@ -78,7 +86,7 @@ def main() -> int:
     text = f"""# The whole {CODE} study
 
 Made by `python docs/fleet_semiurb.py` (dercoord {summary['dercoord_version']}, {args.workers}
-worker processes on a shared 2-core machine: other processes compiled C++ meanwhile, so the
+worker process(es) on a shared 2-core machine: other processes compiled C++ meanwhile, so the
 times are measured under load). Tables: [fleet_semiurb/](fleet_semiurb/) (`mv_kpis.csv`,
 `feeder_kpis.csv`, `mv_steps.csv`, `mv_feeders.csv`, `summary.json`); how it works:
 [fleet.md](fleet.md).
@@ -90,7 +98,9 @@ times are measured under load). Tables: [fleet_semiurb/](fleet_semiurb/) (`mv_kp
 - Time of this run (stages as computed in it; a stage read back from an earlier run's files
   takes ~0 s): split {t['split_s']:.0f} s, year scans {t.get('scan_s', 0):.0f} s, MV year scan
   {t.get('mv_scan_s', 0):.1f} s, closed loops {t['loop_s']:.0f} s, MV view {t['mv_view_s']:.1f} s,
-  total {t['total_s']:.0f} s; computed / reused: {summary['stages']}.
+  total {t['total_s']:.0f} s; computed / reused: {summary['stages']}. (When this run read
+  finished feeders back from an earlier run with the same inputs, the from-scratch time is in
+  fleet.md and benchmarks.md.)
 - LV: feeders with a violation {lv['feeders_violating_uncontrolled']} uncontrolled ->
   {lv['feeders_violating_controlled']} coordinated; violating feeder-steps
   {lv['violating_feeder_steps_uncontrolled']} -> {lv['violating_feeder_steps_controlled']};

@@ -512,7 +512,7 @@ def _client(scheduler: str | None, workers: int | None):
                 from None
     n = workers or os.cpu_count() or 1
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=":0", silence_logs=logging.ERROR,
+                           dashboard_address=":0", silence_logs=logging.CRITICAL,
                            memory_limit=0)
     return Client(cluster), cluster
 

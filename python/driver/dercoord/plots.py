@@ -417,7 +417,7 @@ def write_fleet_figures(result, out_dir: Path) -> list[Path]:
         fig = make()
         path = out_dir / f"{name}.png"
         temporary = out_dir / f".{name}.tmp.png"
-        fig.savefig(temporary, dpi=110)
+        fig.savefig(temporary, dpi=110, bbox_inches="tight")
         plt.close(fig)
         temporary.replace(path)
         written.append(path)
