@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import os
+import pickle
 import shutil
 import sys
 import tempfile
@@ -29,21 +30,31 @@ sys.path.insert(0, str(HERE))
 from machine import describe_machine  # noqa: E402
 
 
-def _noop(feeder) -> int:
-    return len(feeder.name)
+def _noop(feeder=None) -> int:
+    return 0 if feeder is None else len(pickle.loads(feeder).name)
 
 
-def overhead_per_task_s(workers: int, source, n_tasks: int = 200) -> float:
-    """Wall time per task of ``n_tasks`` trivial tasks, each shipping one feeder, x workers."""
-    from dask.distributed import Client, LocalCluster
+def overhead_per_task_s(workers: int, source, n_tasks: int = 200) -> tuple[float, float]:
+    """Wall time per task x workers of ``n_tasks`` trivial tasks submitted one by one as the
+    fleet submits them: (without data, each shipping one feeder's net)."""
+    import logging
 
+    from dask.distributed import Client, LocalCluster, wait
+
+    from dercoord.fleet import _packed
+
+    out = []
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      dashboard_address=":0", memory_limit=0) as cluster, Client(cluster) as c:
-        feeders = [source.feeders[i % len(source.feeders)] for i in range(n_tasks)]
-        c.gather(c.map(_noop, feeders[:20], pure=False))   # warm up
-        started = time.perf_counter()
-        c.gather(c.map(_noop, feeders, pure=False))
-        return (time.perf_counter() - started) * workers / n_tasks
+                      dashboard_address=":0", memory_limit=0,
+                      silence_logs=logging.CRITICAL) as cluster, Client(cluster) as c:
+        for ship in (False, True):
+            feeders = [source.feeders[i % len(source.feeders)] for i in range(n_tasks)]
+            packed = [_packed(f) if ship else None for f in feeders]   # as the fleet ships them
+            wait([c.submit(_noop, f, pure=False) for f in packed[:20]])
+            started = time.perf_counter()
+            wait([c.submit(_noop, f, pure=False) for f in packed])
+            out.append((time.perf_counter() - started) * workers / n_tasks)
+    return tuple(out)
 
 
 def run(code: str, workers: int, feeders, scan_days, cache_dir, keep=None) -> dict:
@@ -53,6 +64,7 @@ def run(code: str, workers: int, feeders, scan_days, cache_dir, keep=None) -> di
     if keep is not None:
         shutil.rmtree(keep, ignore_errors=True)   # fresh: nothing reused
     out = Path(keep) if keep is not None else Path(tempfile.mkdtemp(prefix=f"fleet-bench-{workers}-"))
+    load_before = os.getloadavg()[0]
     try:
         started = time.perf_counter()
         result = fleet(code, out, study=dercoord.Study(), feeders=feeders, workers=workers,
@@ -63,6 +75,7 @@ def run(code: str, workers: int, feeders, scan_days, cache_dir, keep=None) -> di
             shutil.rmtree(out, ignore_errors=True)
     ok = result.kpis[result.kpis["status"] == "ok"]
     return {"workers": workers, "wall_s": wall, "timings": result.timings_s,
+            "load": (load_before, os.getloadavg()[0]),
             "feeders": len(result.kpis), "ok": len(ok),
             "compute_loop_s_mean": float(ok["time_total_s"].mean()),
             "mv": result.mv.kpis if result.mv is not None else None}
@@ -95,8 +108,9 @@ def main() -> int:
                 args.keep if w == most else None) for w in args.workers]
     base = min(runs, key=lambda r: r["workers"])
     lines += ["| workers | feeders | wall s | split s | year scans s | MV year scan s | closed loops s "
-              "| MV view s | feeder-days/s | speed-up | 10,000 feeders h | 100,000 feeders h |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "| MV view s | feeder-days/s | speed-up | 10,000 feeders h | 100,000 feeders h "
+              "| load before / after |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in runs:
         t = r["timings"]
         growing = t.get("scan_s", 0.0) + t["loop_s"] + t.get("mv_view_s", 0.0)
@@ -107,17 +121,19 @@ def main() -> int:
             f"{t.get('scan_s', 0):.1f} | {t.get('mv_scan_s', 0):.2f} | {t['loop_s']:.1f} | "
             f"{t.get('mv_view_s', 0):.1f} | {r['feeders'] / growing:.2f} | "
             f"{base['wall_s'] / r['wall_s']:.2f} | {(fixed + 1e4 * per_feeder) / 3600:.1f} | "
-            f"{(fixed + 1e5 * per_feeder) / 3600:.1f} |")
+            f"{(fixed + 1e5 * per_feeder) / 3600:.1f} | {r['load'][0]:.1f} / {r['load'][1]:.1f} |")
     lines += ["", "Extrapolation: split and MV year scan as measured (they grow with the MV grid, "
               "not here), year scans + closed loops + MV view linear in the feeders at the "
               "measured rate; the MV view's fixed point grows with the feeders too (one LV "
               "batch per feeder and round)."]
-    per_task = overhead_per_task_s(max(args.workers), source)
+    bare, shipped = overhead_per_task_s(max(args.workers), source)
     compute = next(r for r in runs if r["workers"] == most)["compute_loop_s_mean"]
-    lines += ["", f"Dask overhead per task ({max(args.workers)} workers, 200 tasks shipping one "
-              f"feeder each): {per_task * 1000:.1f} ms; a feeder's closed-loop task computes "
-              f"{compute:.2f} s on average (its scenario, year scan and both runs): overhead "
-              f"{100 * per_task / compute:.2f} % of it."]
+    lines += ["", f"Dask overhead per task ({max(args.workers)} workers, 200 trivial tasks "
+              f"submitted one by one, wall x workers / tasks): {bare * 1000:.1f} ms without "
+              f"data, {shipped * 1000:.1f} ms shipping one feeder's net each (~70 kB "
+              f"pickled, shipped as one pickle); a feeder's closed-loop task computes {compute:.2f} s on average (its "
+              f"scenario, year scan and both runs): overhead {100 * shipped / compute:.2f} % "
+              "of it (a feeder has two tasks, scan and loop: twice that of the loop task)."]
     if runs[0]["mv"]:
         k = runs[0]["mv"]
         lines.append(f"MV view: substation peak {k['substation_peak_kw']['uncontrolled']:.1f} -> "
