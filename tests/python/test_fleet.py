@@ -359,6 +359,31 @@ def test_a_killed_worker_is_replaced_and_every_feeder_finishes(source, tmp_path)
     assert (result.kpis["status"] == "ok").all() and len(result.kpis) == len(FEEDERS)
 
 
+def test_a_folder_of_study_files_runs_each_study_as_a_feeder(client, tmp_path):
+    """Each study file of a folder is one feeder with its own options and data; its fleet KPIs
+    equal its own simulate()."""
+    import shutil
+
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parents[2] / "examples" / "kerber_dorfnetz"
+    folder = tmp_path / "feeders"
+    folder.mkdir()
+    for name in ("grid.json", "loads.csv", "devices.csv", "ev_sessions.csv"):
+        shutil.copy(example / name, folder / name)
+    text = (example / "study.toml").read_text().replace("steps = 96", "steps = 12")
+    (folder / "north.toml").write_text(text)
+    (folder / "south.toml").write_text(text.replace("seed = 3", "seed = 4"))
+    result = fl.fleet(folder, tmp_path / "out", client=client, progress=False, figures=True)
+    assert list(result.kpis.index) == ["north", "south"] and result.mv is None
+    for name in ("north", "south"):
+        alone = fl.feeder_kpis(dercoord.simulate(dercoord.Study.from_toml(folder / f"{name}.toml"),
+                                                 progress=False))
+        for key, value in alone.items():
+            if not key.startswith(TIMING):
+                assert result.kpis.loc[name, key] == value, (name, key)
+
+
 # ------------------------------------------------------------------------------- the command
 
 

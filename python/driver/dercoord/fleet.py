@@ -137,15 +137,23 @@ def source_of(source, *, cache_dir=None, scan_days: int | None = None) -> MvlvSo
         return MvlvSource(text, inputs, mv, shapes, _feeder_geo(net, feeders))
     path = Path(text)
     if path.is_dir():
-        files = sorted(p for p in path.iterdir() if p.suffix in (".toml", ".json", ".p"))
+        # Study files, if any, are the feeders (their grid and data files sit beside them);
+        # else every pandapower grid file is one.
+        files = sorted(p for p in path.iterdir() if p.suffix == ".toml") or sorted(
+            p for p in path.iterdir() if p.suffix in (".json", ".p"))
         if not files:
             raise InputError(f"{path}: no study file (.toml) or pandapower grid file "
                              "(.json, .p) in the folder")
         names = [p.stem for p in files]
         if len(set(names)) != len(names):
             raise InputError(f"{path}: two feeder files share the name of {names}")
-        inputs = [FeederInput(p.stem, path=str(p.resolve()),
-                              data_sha256=hashlib.sha256(p.read_bytes()).hexdigest())
+        # A study file's hash covers the folder's other files too (the data it reads).
+        shared = hashlib.sha256()
+        if files[0].suffix == ".toml":
+            for other in sorted(p for p in path.iterdir() if p.is_file() and p.suffix != ".toml"):
+                shared.update(other.name.encode() + other.read_bytes())
+        inputs = [FeederInput(p.stem, path=str(p.resolve()), data_sha256=hashlib.sha256(
+                      p.read_bytes() + shared.digest()).hexdigest())
                   for p in files]
         return MvlvSource(path.name, inputs)
     raise InputError(f"{text!r} is neither a SimBench MV+LV code (e.g. 1-MVLV-semiurb-all-0-sw) "
@@ -341,7 +349,9 @@ def _loop(feeder: FeederInput, shapes, template, day) -> dict:
     from dercoord.study import simulate
 
     _quiet()
-    study = dataclasses.replace(feeder.study(template, shapes), day=day)
+    study = feeder.study(template, shapes)
+    if day is not None:   # the common window; else the study's own day or worst winter day
+        study = dataclasses.replace(study, day=day)
     result = simulate(study, progress=False)
     handle = result.scenario.case.handle
     out = {"kpis": feeder_kpis(result), "node_ids": list(map(int, handle.node_ids)),
