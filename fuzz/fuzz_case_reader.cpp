@@ -1,4 +1,5 @@
-// libFuzzer harness: JSON text -> parse_case -> Network::build -> power flow at the schedules;
+// libFuzzer harness: JSON text -> parse_case -> Network::build -> power flow at the schedules
+// (the unbalanced one too when the case asks for it: PhaseNetwork, per-phase injections);
 // the same text as a solver point file (dercoord_cli --warm-start). Bad input must end in a
 // dercoord::Error; anything else (another exception, a sanitizer report, a converged result
 // with non-finite numbers) is a finding.
@@ -19,6 +20,8 @@
 #include "dercoord/case.hpp"
 #include "dercoord/case_io.hpp"
 #include "dercoord/errors.hpp"
+#include "dercoord/phase_network.hpp"
+#include "dercoord/power_flow_3ph.hpp"
 #include "dercoord/step_io.hpp"
 #include "fuzz_common.hpp"
 
@@ -37,6 +40,12 @@ void read_build_solve(const std::string& text) {
   // The case may ask for 2^31 sweeps; a slow input is not a finding, so cap the work.
   opt.max_iter = std::min(opt.max_iter, 200);
   fuzz::check_power_flow(net, solve_power_flow(net, p_kw, q_kvar, opt));
+  if (c.phase_model == PhaseModel::Unbalanced) {
+    const PhaseNetwork phases(net);
+    RowMatrixXd p3, q3;
+    phase_node_injections(net, c.households, schedules, p3, q3);
+    fuzz::check_power_flow_3ph(net, solve_power_flow_3ph(phases, p3, q3, opt));
+  }
 }
 
 void read_solver_point(const std::string& text) {
