@@ -72,20 +72,18 @@ def solve_opendss(minute: int | None, master: str = IEEE_EU_LV, *, wide_load_lim
 
 
 def bus_voltages_pu() -> dict[str, np.ndarray]:
-    out = {}
-    for bus in dss.Circuit.AllBusNames():
-        dss.Circuit.SetActiveBus(bus)
-        values = np.full(3, np.nan)
-        mag_ang = dss.Bus.puVmagAngle()
-        for k, node in enumerate(dss.Bus.Nodes()):
-            if 1 <= node <= 3:
-                values[node - 1] = mag_ang[2 * k]
-        out[bus.lower()] = values
-    return out
+    """{bus name (lower case): |V| per phase a, b, c in pu of the bus's kVBase} of the last
+    solution; NaN for a phase the bus lacks."""
+    return _per_phase(0)
 
 
 def bus_angles_deg() -> dict[str, np.ndarray]:
     """Like ``bus_voltages_pu`` for the angles (deg) of the last solution."""
+    return _per_phase(1)
+
+
+def _per_phase(part: int) -> dict[str, np.ndarray]:
+    """Magnitude (part 0) or angle (part 1) of ``Bus.puVmagAngle`` per phase of every bus."""
     out = {}
     for bus in dss.Circuit.AllBusNames():
         dss.Circuit.SetActiveBus(bus)
@@ -93,6 +91,6 @@ def bus_angles_deg() -> dict[str, np.ndarray]:
         mag_ang = dss.Bus.puVmagAngle()
         for k, node in enumerate(dss.Bus.Nodes()):
             if 1 <= node <= 3:
-                values[node - 1] = mag_ang[2 * k + 1]
+                values[node - 1] = mag_ang[2 * k + part]
         out[bus.lower()] = values
     return out

@@ -361,7 +361,34 @@ def _branch_columns(result: PowerFlowResult, rows: slice, ends: tuple[str, str],
     return columns
 
 
-class PowerFlowBatchResult:
+class _BatchSteps:
+    """What both batch results share: the core result, the case, the step index and the
+    per-step status."""
+
+    def __init__(self, core, case: Case, index=None):
+        self.core = core
+        self.case = case
+        self.index = pd.RangeIndex(len(core.status), name="step") if index is None \
+            else pd.Index(index)
+        if len(self.index) != len(core.status):
+            raise InputError(f"power_flow_batch: index has {len(self.index)} labels for "
+                             f"{len(core.status)} steps")
+
+    def __repr__(self) -> str:
+        return (f"{type(self).__name__}(steps={len(self)}, "
+                f"n_not_converged={self.n_not_converged})")
+
+    def __len__(self) -> int:
+        return len(self.core.status)
+
+    status = property(lambda self: list(self.core.status), doc="Status per step (str).")
+    iterations = property(lambda self: np.asarray(self.core.iterations),
+                          doc="Iterations per step.")
+    n_not_converged = property(lambda self: int(self.core.n_not_converged),
+                               doc="Steps that did not converge.")
+
+
+class PowerFlowBatchResult(_BatchSteps):
     """Many solved steps (wraps ``dercoord._core.PowerFlowBatchResult``).
 
     Arrays (rows = steps): ``vm_pu``, ``va_deg`` (steps x nodes); ``loading_percent``,
@@ -376,26 +403,6 @@ class PowerFlowBatchResult:
     _NODE_QUANTITIES = ("vm_pu", "va_deg")
     _BRANCH_QUANTITIES = ("loading_percent", "i_from_a", "i_to_a", "p_from_kw", "q_from_kvar")
 
-    def __init__(self, core, case: Case, index=None):
-        self.core = core
-        self.case = case
-        self.index = pd.RangeIndex(len(core.status), name="step") if index is None \
-            else pd.Index(index)
-        if len(self.index) != len(core.status):
-            raise InputError(f"power_flow_batch: index has {len(self.index)} labels for "
-                             f"{len(core.status)} steps")
-
-    def __repr__(self) -> str:
-        return (f"PowerFlowBatchResult(steps={len(self.status)}, "
-                f"n_not_converged={self.n_not_converged})")
-
-    def __len__(self) -> int:
-        return len(self.core.status)
-
-    status = property(lambda self: list(self.core.status), doc="Status per step (str).")
-    iterations = property(lambda self: np.asarray(self.core.iterations), doc="Sweeps per step.")
-    n_not_converged = property(lambda self: int(self.core.n_not_converged),
-                               doc="Steps that did not converge.")
     vm_pu = property(lambda self: self.core.vm_pu, doc="steps x nodes (pu).")
     va_deg = property(lambda self: self.core.va_deg, doc="steps x nodes (deg).")
     loading_percent = property(lambda self: self.core.loading_percent, doc="steps x branches (%).")
@@ -584,7 +591,7 @@ class PowerFlow3phResult:
         return columns
 
 
-class PowerFlow3phBatchResult:
+class PowerFlow3phBatchResult(_BatchSteps):
     """Many solved three-phase steps (wraps the core's ``power_flow_3ph_batch`` result).
 
     Arrays (rows = steps): ``vm_pu`` (steps, nodes, 3), ``vuf_percent`` (steps, nodes),
@@ -599,26 +606,6 @@ class PowerFlow3phBatchResult:
     steps that did not converge are NaN.
     """
 
-    def __init__(self, core, case: Case, index=None):
-        self.core = core
-        self.case = case
-        self.index = pd.RangeIndex(len(core.status), name="step") if index is None \
-            else pd.Index(index)
-        if len(self.index) != len(core.status):
-            raise InputError(f"power_flow_batch: index has {len(self.index)} labels for "
-                             f"{len(core.status)} steps")
-
-    def __repr__(self) -> str:
-        return (f"PowerFlow3phBatchResult(steps={len(self)}, "
-                f"n_not_converged={self.n_not_converged})")
-
-    def __len__(self) -> int:
-        return len(self.core.status)
-
-    status = property(lambda self: list(self.core.status), doc="Status per step (str).")
-    iterations = property(lambda self: np.asarray(self.core.iterations), doc="Per step.")
-    n_not_converged = property(lambda self: int(self.core.n_not_converged),
-                               doc="Steps that did not converge.")
     vm_pu = property(lambda self: np.asarray(self.core.vm_pu), doc="(steps, nodes, 3) pu.")
     vuf_percent = property(lambda self: np.asarray(self.core.vuf_percent),
                            doc="(steps, nodes) voltage unbalance factor (%).")

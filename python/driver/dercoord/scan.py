@@ -99,8 +99,14 @@ def _step_table(batch, non_slack_nodes: np.ndarray, limits: dict,
                 index: pd.DatetimeIndex) -> pd.DataFrame:
     """Per step of a batched power flow: extremes over non-slack nodes and every violation of
     the limits (as the step's trigger counts them: no tolerance)."""
-    vm = np.asarray(batch.vm_pu)[:, non_slack_nodes]
-    loading = np.asarray(batch.loading_percent)
+    return _limit_table(np.asarray(batch.vm_pu)[:, non_slack_nodes],
+                        np.asarray(batch.loading_percent), batch, limits, index)
+
+
+def _limit_table(vm: np.ndarray, loading: np.ndarray, batch, limits: dict,
+                 index: pd.DatetimeIndex) -> pd.DataFrame:
+    """The step table of voltages (steps x checked values, pu) and loadings (steps x checked
+    values, %): one violation per value outside its limit."""
     n_violations = ((vm < limits["v_min_pu"]).sum(axis=1) + (vm > limits["v_max_pu"]).sum(axis=1)
                     + (loading > limits["loading_max_percent"]).sum(axis=1))
     return pd.DataFrame({
@@ -169,25 +175,17 @@ def year_scan(scenario: Scenario, start_hour: float = 8.0, phased_case: dict | N
 def _step_table_3ph(batch, non_slack_nodes: np.ndarray, limits: dict,
                     index: pd.DatetimeIndex) -> pd.DataFrame:
     """:func:`_step_table` of an unbalanced batch: extremes over every phase of the non-slack
-    nodes and every conductor; a violation is one phase of a node or one conductor."""
+    nodes and every conductor; a violation is one phase of a node or one conductor (or a
+    node's VUF above ``vuf_max_percent`` where the case sets it)."""
     vm = np.asarray(batch.vm_pu)[:, non_slack_nodes, :].reshape(len(index), -1)
     loading = np.concatenate([np.asarray(batch.line_loading_percent),
                               np.asarray(batch.trafo_loading_percent)], axis=1)
-    loading = loading.reshape(len(index), -1)
-    n_violations = ((vm < limits["v_min_pu"]).sum(axis=1) + (vm > limits["v_max_pu"]).sum(axis=1)
-                    + (loading > limits["loading_max_percent"]).sum(axis=1))
+    table = _limit_table(vm, loading.reshape(len(index), -1), batch, limits, index)
     vuf = np.asarray(batch.vuf_percent)[:, non_slack_nodes]
     if limits.get("vuf_max_percent") is not None:
-        n_violations = n_violations + (vuf > limits["vuf_max_percent"]).sum(axis=1)
-    return pd.DataFrame({
-        "min_vm_pu": vm.min(axis=1),
-        "max_vm_pu": vm.max(axis=1),
-        "max_loading_percent": loading.max(axis=1),
-        "losses_kw": np.asarray(batch.losses_kw),
-        "n_violations": n_violations,
-        "converged": np.array([s == "converged" for s in batch.status]),
-        "max_vuf_percent": vuf.max(axis=1),
-    }, index=index)
+        table["n_violations"] += (vuf > limits["vuf_max_percent"]).sum(axis=1)
+    table["max_vuf_percent"] = vuf.max(axis=1)
+    return table
 
 
 def worst_winter_window(scan: YearScan, scenario: Scenario, start_hour: float = 8.0,
