@@ -23,6 +23,16 @@ HERE = Path(__file__).resolve().parent
 CODE = "1-MVLV-semiurb-all-0-sw"
 
 
+def _stage_counts(stages: dict) -> str:
+    """'year scans: 110 reused, 0 computed, 0 failed; closed loops: ...' from summary stages."""
+    names = {"scan": "year scans", "loop": "closed loops"}
+    parts = []
+    for stage, counts in stages.items():
+        shown = ", ".join(f"{v} {k}" for k, v in counts.items() if k in ("computed", "reused", "failed"))
+        parts.append(f"{names.get(stage, stage)}: {shown}")
+    return "; ".join(parts)
+
+
 def _number(value) -> str:
     if isinstance(value, float):
         if value == int(value) and abs(value) < 1e6 and abs(value) >= 1000:
@@ -98,7 +108,7 @@ times are measured under load). Tables: [fleet_semiurb/](fleet_semiurb/) (`mv_kp
 - Time of this run (stages as computed in it; a stage read back from an earlier run's files
   takes ~0 s): split {t['split_s']:.0f} s, year scans {t.get('scan_s', 0):.0f} s, MV year scan
   {t.get('mv_scan_s', 0):.1f} s, closed loops {t['loop_s']:.0f} s, MV view {t['mv_view_s']:.1f} s,
-  total {t['total_s']:.0f} s; computed / reused: {summary['stages']}. (When this run read
+  total {t['total_s']:.0f} s; {_stage_counts(summary['stages'])}. (When this run read
   finished feeders back from an earlier run with the same inputs, the from-scratch time is in
   fleet.md and benchmarks.md.)
 - LV: feeders with a violation {lv['feeders_violating_uncontrolled']} uncontrolled ->
