@@ -55,31 +55,52 @@ struct EngineOutcome {
   double max_mismatch_pu = 0.0;
 };
 
-/// The phase-frame sweep: its branch matrices once, its state reused across steps.
+/// The phase-frame sweep on the chain-collapsed tree: its branch matrices once, the reduction
+/// rebuilt only when an injection appears on a collapsed node, its state reused across steps.
 class PhaseSweep {
  public:
-  explicit PhaseSweep(const PhaseNetwork& net) : net_(net), state_(net.n_nodes()) {
+  explicit PhaseSweep(const PhaseNetwork& net)
+      : net_(net), s_(net.n_nodes()), loaded_(net.n_nodes(), 0), state_(0) {
     const auto& branches = net.network().branches();
     for (std::size_t b = 0; b < branches.size(); ++b) {
       const PhaseBranch& y = net.branches()[b];
       detail::add_sweep_branch(arrays_, branches[b].from, y.ff, y.ft, y.tf, y.tt);
     }
+    collapse_ = std::make_unique<detail::ChainCollapse<Matrix3c, Vector3c>>(arrays_);
   }
   /// Solves for `s_pu` starting from `v_pu` (both 3 n), which receives the result.
   EngineOutcome solve(const VectorXc& s_pu, VectorXc& v_pu, const PowerFlowOptions& opt) {
-    for (Index k = 0; k < net_.n_nodes(); ++k) {
-      state_.s[k] = phase_triple(s_pu, k);
-      state_.loaded[k] = k > 0 && !state_.s[k].isZero(0.0);
-      state_.v[k] = phase_triple(v_pu, k);
+    const Index n = net_.n_nodes();
+    for (Index k = 0; k < n; ++k) {
+      s_[k] = phase_triple(s_pu, k);
+      loaded_[k] = k > 0 && !s_[k].isZero(0.0);
     }
-    const detail::SweepCoreOutcome out = detail::run_sweep(arrays_, state_, opt);
-    for (Index k = 0; k < net_.n_nodes(); ++k) v_pu.segment<3>(3 * k) = state_.v[k];
+    if (!collapse_->covers(loaded_)) {
+      collapse_->build(loaded_);
+      state_ = detail::SweepState<Vector3c>(static_cast<Index>(collapse_->kept().size()));
+    }
+    const std::vector<Index>& kept = collapse_->kept();
+    for (std::size_t r = 0; r < kept.size(); ++r) {
+      state_.s[r] = s_[kept[r]];
+      state_.loaded[r] = loaded_[kept[r]];
+      state_.v[r] = phase_triple(v_pu, kept[r]);
+    }
+    collapse_->start(n, [&](Index k) { return phase_triple(v_pu, k); });
+    const detail::SweepCoreOutcome out =
+        detail::run_sweep(collapse_->reduced(), state_, opt, [&](const auto& w, double change, int it) {
+          return collapse_->full_change(w, change, it, opt.tol_pu);
+        });
+    if (out.status != PowerFlowStatus::Converged) collapse_->materialize(state_);
+    for (Index k = 0; k < n; ++k) v_pu.segment<3>(3 * k) = collapse_->v()[k];
     return {out.status, out.iterations, out.last_change_pu};
   }
 
  private:
   const PhaseNetwork& net_;
   detail::SweepBranches<Matrix3c> arrays_;
+  std::unique_ptr<detail::ChainCollapse<Matrix3c, Vector3c>> collapse_;  // refers to arrays_
+  std::vector<Vector3c> s_;
+  std::vector<char> loaded_;
   detail::SweepState<Vector3c> state_;
 };
 

@@ -485,3 +485,92 @@ TEST(PowerFlow3ph, ParallelDynTransformersEqualOneOfTheirCombinedRating) {
 }
 
 }  // namespace
+
+namespace {
+
+/// A 0.4 kV feeder of shunt-free chains: a trunk 0 .. 20, a branch off node 5 (21 .. 30) and
+/// one off node 12 (31 .. 35), one trunk line with a shunt (15 -- 16) and one with a phase
+/// matrix (27 -- 28, inside a chain), so the chains end at branchings, loads, the shunt and the
+/// leaves.
+NetworkData chain_feeder() {
+  NetworkData d;
+  for (Id i = 0; i <= 35; ++i) d.nodes.push_back({i, 0.4, ""});
+  auto add = [&](Id from, Id to) {
+    Line l{static_cast<Id>(d.lines.size()), from, to, 0.01 + 0.002 * (to % 5), 0.004 + 0.001 * (to % 3),
+           0.0, 0.0, 200.0, ""};
+    l.r0_ohm = 3.5 * l.r_ohm;
+    l.x0_ohm = 2.5 * l.x_ohm;
+    d.lines.push_back(l);
+  };
+  for (Id i = 1; i <= 20; ++i) add(i - 1, i);
+  add(5, 21);
+  for (Id i = 22; i <= 30; ++i) add(i - 1, i);
+  add(12, 31);
+  for (Id i = 32; i <= 35; ++i) add(i - 1, i);
+  d.lines[15].b_us = 40.0;  // 15 -- 16
+  Line& m = d.lines[27];    // 27 -- 28: an untransposed matrix line
+  m.r_abc_ohm = Matrix3d::Constant(0.004) + Matrix3d::Identity() * 0.02;
+  m.x_abc_ohm = Matrix3d::Constant(0.002) + Matrix3d::Identity() * 0.006;
+  d.slack = {0, 1.0, 0.0};
+  return d;
+}
+
+/// The full sweep (no chain collapsing) of `net` from the flat start, the voltages internal.
+std::vector<Vector3c> full_sweep(const PhaseNetwork& pnet, const RowMatrixXd& p, const RowMatrixXd& q,
+                                 const PowerFlowOptions& opt, int& iterations) {
+  const Network& net = pnet.network();
+  detail::SweepBranches<Matrix3c> arrays;
+  for (std::size_t b = 0; b < net.branches().size(); ++b) {
+    const PhaseBranch& y = pnet.branches()[b];
+    detail::add_sweep_branch(arrays, net.branches()[b].from, y.ff, y.ft, y.tf, y.tt);
+  }
+  detail::SweepState<Vector3c> w(net.n_nodes());
+  for (Index k = 0; k < net.n_nodes(); ++k) {
+    w.v[k] = pnet.flat_start_pu().segment<3>(3 * k);
+    const Index pos = net.order()[k];
+    for (int ph = 0; ph < 3; ++ph) w.s[k][ph] = Complex(p(pos, ph), q(pos, ph)) / (1000.0 * kBaseMva / 3.0);
+    w.loaded[k] = k > 0 && !w.s[k].isZero(0.0);
+  }
+  // The fixture has chains to collapse: kept are the slack, the branchings (5, 12), the ends of
+  // the shunt line (15, 16), the loaded nodes and the leaves; the matrix line (27 -- 28) is
+  // shunt-free, so it is summed into its chain like the sequence-data lines.
+  detail::ChainCollapse<Matrix3c, Vector3c> collapse(arrays);
+  collapse.build(w.loaded);
+  EXPECT_LE(collapse.kept().size(), 16u);
+  const detail::SweepCoreOutcome out = detail::run_sweep(arrays, w, opt);
+  EXPECT_EQ(out.status, PowerFlowStatus::Converged);
+  iterations = out.iterations;
+  return w.v;
+}
+
+TEST(SweepCore, ChainCollapsedSweepEqualsTheFullSweep) {
+  const Network net = Network::build(chain_feeder());
+  const PhaseNetwork pnet(net);
+  RowMatrixXd p = RowMatrixXd::Zero(36, 3), q = RowMatrixXd::Zero(36, 3);
+  p(20, 0) = -6.0;   // trunk end
+  p(8, 1) = -4.0;    // trunk middle
+  p(25, 2) = -5.0;   // branch middle
+  p(35, 1) = -3.0;   // branch end
+  p(30, 0) = 2.0;    // generation at a leaf
+  p.row(33).setConstant(-1.5);  // three-phase, chain middle
+  q = 0.3 * p;
+  for (double tol : {1e-10, 1e-12}) {
+    PowerFlowOptions opt = method(PowerFlowMethod::Sweep);
+    opt.tol_pu = tol;
+    int iterations = 0;
+    const std::vector<Vector3c> ref = full_sweep(pnet, p, q, opt, iterations);
+    const PowerFlowResult3 r = solve_power_flow_3ph(pnet, p, q, opt);
+    ASSERT_TRUE(r.converged());
+    EXPECT_EQ(r.iterations, iterations);
+    for (Index k = 0; k < net.n_nodes(); ++k)
+      for (int ph = 0; ph < 3; ++ph) {
+        const Index pos = net.order()[k];
+        EXPECT_NEAR(r.vm_pu(pos, ph), std::abs(ref[k][ph]), 1e-12 * std::abs(ref[k][ph])) << pos;
+        const double flat = std::arg(pnet.flat_start_pu()[3 * k + ph]);
+        EXPECT_NEAR(std::remainder(r.va_deg(pos, ph) * kPi / 180.0 - std::arg(ref[k][ph]), 2 * kPi), 0.0, 1e-12)
+            << pos << " " << flat;
+      }
+  }
+}
+
+}  // namespace
