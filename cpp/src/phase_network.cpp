@@ -5,6 +5,7 @@
 #include <Eigen/Dense>
 
 #include "dercoord/errors.hpp"
+#include "sweep_core.hpp"
 
 namespace dercoord {
 namespace {
@@ -100,6 +101,12 @@ PhaseNetwork::PhaseNetwork(const Network& network) : net_(network) {
     else
       branches_.push_back(transformer_blocks(d.transformers[br.source], br, vn_from_kv, vn_to_kv));
   }
+  auto sweep = std::make_shared<detail::SweepBranches<Matrix3c>>();
+  for (std::size_t b = 0; b < branches_.size(); ++b) {
+    const PhaseBranch& y = branches_[b];
+    detail::add_sweep_branch(*sweep, net.branches()[b].from, y.ff, y.ft, y.tf, y.tt);
+  }
+  sweep_ = std::move(sweep);
   const VectorXc balanced = flat_start_voltages(net);
   const Index n = net.n_nodes();
   flat_pu_.resize(3 * n);

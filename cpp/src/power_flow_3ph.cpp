@@ -18,6 +18,10 @@ const double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 Vector3c phase_triple(const VectorXc& v, Index node) { return v.segment<3>(3 * node); }
 
+/// |z| without hypot's overflow care (std::abs): our values are O(1) pu or O(kA) currents,
+/// and hypot was the results' largest cost.
+double magnitude(const Complex& z) { return std::sqrt(std::norm(z)); }
+
 // ---------------------------------------------------------------------------------------------
 // Inputs.
 
@@ -60,14 +64,8 @@ struct EngineOutcome {
 class PhaseSweep {
  public:
   explicit PhaseSweep(const PhaseNetwork& net)
-      : net_(net), s_(net.n_nodes()), loaded_(net.n_nodes(), 0), state_(0) {
-    const auto& branches = net.network().branches();
-    for (std::size_t b = 0; b < branches.size(); ++b) {
-      const PhaseBranch& y = net.branches()[b];
-      detail::add_sweep_branch(arrays_, branches[b].from, y.ff, y.ft, y.tf, y.tt);
-    }
-    collapse_ = std::make_unique<detail::ChainCollapse<Matrix3c, Vector3c>>(arrays_);
-  }
+      : net_(net), collapse_(net.sweep_branches()), s_(net.n_nodes()), loaded_(net.n_nodes(), 0),
+        state_(0) {}
   /// Solves for `s_pu` starting from `v_pu` (both 3 n), which receives the result.
   EngineOutcome solve(const VectorXc& s_pu, VectorXc& v_pu, const PowerFlowOptions& opt) {
     const Index n = net_.n_nodes();
@@ -75,30 +73,29 @@ class PhaseSweep {
       s_[k] = phase_triple(s_pu, k);
       loaded_[k] = k > 0 && !s_[k].isZero(0.0);
     }
-    if (!collapse_->covers(loaded_)) {
-      collapse_->build(loaded_);
-      state_ = detail::SweepState<Vector3c>(static_cast<Index>(collapse_->kept().size()));
+    if (!collapse_.covers(loaded_)) {
+      collapse_.build(loaded_);
+      state_ = detail::SweepState<Vector3c>(static_cast<Index>(collapse_.kept().size()));
     }
-    const std::vector<Index>& kept = collapse_->kept();
+    const std::vector<Index>& kept = collapse_.kept();
     for (std::size_t r = 0; r < kept.size(); ++r) {
       state_.s[r] = s_[kept[r]];
       state_.loaded[r] = loaded_[kept[r]];
       state_.v[r] = phase_triple(v_pu, kept[r]);
     }
-    collapse_->start(n, [&](Index k) { return phase_triple(v_pu, k); });
+    collapse_.start(n, [&](Index k) { return phase_triple(v_pu, k); });
     const detail::SweepCoreOutcome out =
-        detail::run_sweep(collapse_->reduced(), state_, opt, [&](const auto& w, double change, int it) {
-          return collapse_->full_change(w, change, it, opt.tol_pu);
+        detail::run_sweep(collapse_.reduced(), state_, opt, [&](const auto& w, double change, int it) {
+          return collapse_.full_change(w, change, it, opt.tol_pu);
         });
-    if (out.status != PowerFlowStatus::Converged) collapse_->materialize(state_);
-    for (Index k = 0; k < n; ++k) v_pu.segment<3>(3 * k) = collapse_->v()[k];
+    if (out.status != PowerFlowStatus::Converged) collapse_.materialize(state_);
+    for (Index k = 0; k < n; ++k) v_pu.segment<3>(3 * k) = collapse_.v()[k];
     return {out.status, out.iterations, out.last_change_pu};
   }
 
  private:
   const PhaseNetwork& net_;
-  detail::SweepBranches<Matrix3c> arrays_;
-  std::unique_ptr<detail::ChainCollapse<Matrix3c, Vector3c>> collapse_;  // refers to arrays_
+  detail::ChainCollapse<Matrix3c, Vector3c> collapse_;
   std::vector<Vector3c> s_;
   std::vector<char> loaded_;
   detail::SweepState<Vector3c> state_;
@@ -161,11 +158,12 @@ void fill_nodes(const PhaseNetwork& net, const VectorXc& v, PowerFlowResult3& r)
     const Index pos = order[k];
     for (int ph = 0; ph < 3; ++ph) {
       const Eigen::Index i = 3 * k + ph;
-      r.vm_pu(pos, ph) = std::abs(v[i]);
-      r.va_deg(pos, ph) = (net.flat_angle_rad()[i] + std::arg(v[i] / flat[i])) * kRadToDeg;
+      r.vm_pu(pos, ph) = magnitude(v[i]);
+      // arg(v conj(flat)) = arg(v / flat): |flat| > 0, and no complex division.
+      r.va_deg(pos, ph) = (net.flat_angle_rad()[i] + std::arg(v[i] * std::conj(flat[i]))) * kRadToDeg;
     }
     const Vector3c vk = phase_triple(v, k);
-    r.vuf_percent[pos] = 100.0 * std::abs(negative_sequence(vk)) / std::abs(positive_sequence(vk));
+    r.vuf_percent[pos] = 100.0 * magnitude(negative_sequence(vk)) / magnitude(positive_sequence(vk));
   }
 }
 
@@ -177,8 +175,8 @@ void fill_branches(const PhaseNetwork& net, const VectorXc& v, PowerFlowResult3&
     double base_from, base_to, max_from, max_to;
     end_ratings(*f.br, base_from, base_to, max_from, max_to);
     for (int ph = 0; ph < 3; ++ph) {
-      r.i_from_a(e, ph) = std::abs(f.i_from[ph]) * base_from;
-      r.i_to_a(e, ph) = std::abs(f.i_to[ph]) * base_to;
+      r.i_from_a(e, ph) = magnitude(f.i_from[ph]) * base_from;
+      r.i_to_a(e, ph) = magnitude(f.i_to[ph]) * base_to;
       r.loading_percent(e, ph) = 100.0 * std::max(r.i_from_a(e, ph) / max_from, r.i_to_a(e, ph) / max_to);
       r.p_from_kw(e, ph) = f.s_from[ph].real() * kKwPerPhasePu;
       r.q_from_kvar(e, ph) = f.s_from[ph].imag() * kKwPerPhasePu;

@@ -27,12 +27,18 @@
 ///
 /// The slack is a stiff balanced positive-sequence source: phase a at slack.vm_pu, va_deg,
 /// phases b and c 120 deg behind and ahead.
+#include <memory>
 #include <vector>
 
 #include "dercoord/case.hpp"
 #include "dercoord/newton_power_flow.hpp"
 
 namespace dercoord {
+
+namespace detail {
+template <class Block>
+struct SweepBranches;  // sweep_core.hpp
+}
 
 /// One branch in the phase frame (pu, BranchPu orientation: from = slack side).
 struct PhaseBranch {
@@ -65,10 +71,14 @@ class PhaseNetwork {
   /// Unwrapped flat angle per phase node (rad): the balanced flat angle, -120 deg for b,
   /// +120 deg for c (so results keep the transformer shifts unwrapped, as the balanced ones).
   const VectorXd& flat_angle_rad() const noexcept { return flat_angle_rad_; }
+  /// The sweep's per-branch matrices (sweep_core.hpp), built with the model: their 3x3
+  /// inverses cost more than a solve's iterations, so no solve rebuilds them.
+  const detail::SweepBranches<Matrix3c>& sweep_branches() const noexcept { return *sweep_; }
 
  private:
   Network net_;
   std::vector<PhaseBranch> branches_;
+  std::shared_ptr<const detail::SweepBranches<Matrix3c>> sweep_;  // immutable, so shared by copies
   VectorXc flat_pu_;
   VectorXd flat_angle_rad_;
 };
