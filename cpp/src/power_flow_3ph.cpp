@@ -128,7 +128,11 @@ BranchPhases branch_phases(const PhaseNetwork& net, Index b, const VectorXc& v) 
   const BranchPu& br = net.network().branches()[b];
   const PhaseBranch& y = net.branches()[b];
   const Vector3c vf = phase_triple(v, br.from), vt = phase_triple(v, br.to);
-  const Vector3c i_f = y.ff * vf + y.ft * vt, i_t = y.tf * vf + y.tt * vt;
+  // A plain line (ff = tt = -ft = -tf) carries one current: one product instead of four, and
+  // the voltage drop is taken before the product rather than cancelled after it.
+  const bool plain = net.sweep_branches().plain[b];
+  const Vector3c i_f = plain ? Vector3c(y.ff * (vf - vt)) : Vector3c(y.ff * vf + y.ft * vt);
+  const Vector3c i_t = plain ? Vector3c(-i_f) : Vector3c(y.tf * vf + y.tt * vt);
   const Vector3c s_f = vf.cwiseProduct(i_f.conjugate()), s_t = vt.cwiseProduct(i_t.conjugate());
   if (br.reversed) return {i_t, i_f, s_t, s_f, &br};
   return {i_f, i_t, s_f, s_t, &br};
