@@ -220,6 +220,10 @@ class ChainCollapse {
   /// change of every node (from the draws' change, V being linear in them from a fixed slack),
   /// and the full voltages when that passes too.
   double full_change(const SweepState<Vec>& w, double kept_change, int iteration, double tol) {
+    if (collapses_nothing()) {  // a grid with loads everywhere: the sweep is the full sweep
+      if (kept_change < tol) v_ = w.v;
+      return kept_change;
+    }
     double change = kept_change;
     if (kept_change < tol) {
       if (iteration == 1) {  // the start need not follow from any draws: compare it directly
@@ -244,9 +248,14 @@ class ChainCollapse {
   }
 
   /// The full tree's voltages from the kept draws in `w` (a solve that did not converge).
-  void materialize(const SweepState<Vec>& w) { propagate(w.v[0], w.draw, v_); }
+  void materialize(const SweepState<Vec>& w) {
+    if (collapses_nothing()) v_ = w.v;
+    else propagate(w.v[0], w.draw, v_);
+  }
 
  private:
+  bool collapses_nothing() const noexcept { return kept_.size() == reduced_of_.size(); }
+
   /// Reduced branch into kept node k: the full branch when not plain, else the plain chain
   /// up to the nearest kept ancestor, its N summed.
   void build_reduced_branches() {
