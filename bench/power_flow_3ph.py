@@ -107,12 +107,15 @@ def opendss_times(repeat: int, steps: int) -> tuple[float, float]:
 
 # --------------------------------------------------------------------------------- PGM
 
-def pgm_times(case_dict: dict, p_batch, q_batch, repeat: int) -> dict:
+def pgm_times(case_dict: dict, p_batch, q_batch, repeat: int, p_single=None, q_single=None) -> dict:
+    """Single calls solve ``p_single`` / ``q_single`` (default: the batch's first step)."""
     from power_grid_model import CalculationMethod, ComponentType, PowerGridModel, initialize_array
 
     from pgm_reference import build_pgm
 
-    data, _, _ = build_pgm(case_dict, p_batch[0], q_batch[0])
+    p0 = p_batch[0] if p_single is None else p_single
+    q0 = q_batch[0] if q_single is None else q_single
+    data, _, _ = build_pgm(case_dict, p0, q0)
     model = PowerGridModel(data, system_frequency=float(case_dict.get("f_hz", 50.0)))
     loads = data[ComponentType.asym_load]
     # asym_load rows are the case's nodes with an injection, in build_pgm's order (node ids).
@@ -162,7 +165,7 @@ def bench_ieee(repeat: int) -> None:
           f"single-phase loads, minute {MINUTE}; batch: {steps} minutes of its load shapes")
     from opendss_reference import solve_opendss
 
-    ref = solve_opendss(MINUTE)
+    ref = solve_opendss(MINUTE - 1)  # its 0-based load-shape index, as time_step above
     names = [n["name"].lower() for n in case_dict["nodes"]]
     have = [i for i, name in enumerate(names) if name in ref]
     ref_vm = np.array([ref[names[i]] for i in have])
@@ -176,7 +179,7 @@ def bench_ieee(repeat: int) -> None:
     row("opendss re-solve", dss_resolve)
     for method in ("sweep", "newton"):
         row(f"dercoord {method}", o[method][0], dv=dv(o[method][1]), ref_s=dss_resolve)
-    pg = pgm_times(case_dict, p_batch, q_batch, repeat)
+    pg = pgm_times(case_dict, p_batch, q_batch, repeat, p_kw, q_kvar)  # single: minute 566 too
     for name in ("ic", "nr"):
         row(f"pgm {name}", pg[name][0], dv=dv(pg[name][1]), ref_s=dss_resolve)
     row("pandapower runpp_3ph (its own copy)", pandapower_ieee_s(repeat), ref_s=dss_resolve)
