@@ -261,46 +261,26 @@ class _Layout:
                                  dtype=np.int64)
 
 
-class PowerFlowResult:
-    """One solved operating point (wraps ``dercoord._core.PowerFlowResult``).
-
-    Attributes are the core's arrays (node arrays in case node order; branch arrays: lines
-    first, then transformers, case order): ``vm_pu``, ``va_deg``, ``i_from_a``, ``i_to_a``,
-    ``loading_percent``, ``p_from_kw``, ``q_from_kvar``, ``p_to_kw``, ``q_to_kvar``; scalars
-    ``losses_kw``, ``p_slack_kw``, ``q_slack_kvar``; ``violations``; ``status``, ``converged``,
-    ``iterations``. Tables: ``res_bus``, ``res_line``, ``res_trafo`` (see the module docstring).
-    """
+class _SolvedPoint:
+    """What both single-point results share: the core result and the case, status, engine,
+    losses and slack power, and the layout of the tables."""
 
     def __init__(self, core, case: Case):
         self.core = core
         self.case = case
 
     def __repr__(self) -> str:
-        return (f"PowerFlowResult(status={self.status!r}, iterations={self.iterations}, "
+        return (f"{type(self).__name__}(status={self.status!r}, iterations={self.iterations}, "
                 f"losses_kw={self.losses_kw:.6g})")
 
     status = property(lambda self: self.core.status, doc="'converged' or why not (str).")
     converged = property(lambda self: bool(self.core.converged), doc="Whether it converged.")
-    iterations = property(lambda self: int(self.core.iterations), doc="Sweeps done.")
-    vm_pu = property(lambda self: self.core.vm_pu, doc="Voltage magnitude per node (pu).")
-    va_deg = property(lambda self: self.core.va_deg, doc="Voltage angle per node (deg).")
-    i_from_a = property(lambda self: self.core.i_from_a, doc="Current at the from/HV end (A).")
-    i_to_a = property(lambda self: self.core.i_to_a, doc="Current at the to/LV end (A).")
-    loading_percent = property(lambda self: self.core.loading_percent,
-                               doc="Max over ends of current / rating (%).")
-    p_from_kw = property(lambda self: self.core.p_from_kw, doc="P into the from end (kW).")
-    q_from_kvar = property(lambda self: self.core.q_from_kvar, doc="Q into the from end (kvar).")
-    p_to_kw = property(lambda self: self.core.p_to_kw, doc="P into the to end (kW).")
-    q_to_kvar = property(lambda self: self.core.q_to_kvar, doc="Q into the to end (kvar).")
+    iterations = property(lambda self: int(self.core.iterations), doc="Iterations done.")
+    method = property(lambda self: self.core.method, doc="Engine that ran: sweep or newton.")
+    method_reason = property(lambda self: self.core.method_reason, doc="Why that engine ran.")
     losses_kw = property(lambda self: float(self.core.losses_kw), doc="Active losses (kW).")
     p_slack_kw = property(lambda self: float(self.core.p_slack_kw), doc="Slack P (kW).")
     q_slack_kvar = property(lambda self: float(self.core.q_slack_kvar), doc="Slack Q (kvar).")
-    violations = property(lambda self: list(self.core.violations),
-                          doc="(kind, element, id, value, limit) tuples.")
-    method = property(lambda self: self.core.method, doc="Engine that ran: sweep or newton.")
-    method_reason = property(lambda self: self.core.method_reason, doc="Why that engine ran.")
-    verify_max_dv_pu = property(lambda self: float(self.core.verify_max_dv_pu),
-                                doc="Largest |dV| against the other engine (pu); NaN if not run.")
 
     def _require_converged(self, table: str) -> None:
         if not self.converged:
@@ -311,6 +291,32 @@ class PowerFlowResult:
     @cached_property
     def _layout(self) -> _Layout:
         return _Layout(self.case)
+
+
+class PowerFlowResult(_SolvedPoint):
+    """One solved operating point (wraps ``dercoord._core.PowerFlowResult``).
+
+    Attributes are the core's arrays (node arrays in case node order; branch arrays: lines
+    first, then transformers, case order): ``vm_pu``, ``va_deg``, ``i_from_a``, ``i_to_a``,
+    ``loading_percent``, ``p_from_kw``, ``q_from_kvar``, ``p_to_kw``, ``q_to_kvar``; scalars
+    ``losses_kw``, ``p_slack_kw``, ``q_slack_kvar``; ``violations``; ``status``, ``converged``,
+    ``iterations``. Tables: ``res_bus``, ``res_line``, ``res_trafo`` (see the module docstring).
+    """
+
+    vm_pu = property(lambda self: self.core.vm_pu, doc="Voltage magnitude per node (pu).")
+    va_deg = property(lambda self: self.core.va_deg, doc="Voltage angle per node (deg).")
+    i_from_a = property(lambda self: self.core.i_from_a, doc="Current at the from/HV end (A).")
+    i_to_a = property(lambda self: self.core.i_to_a, doc="Current at the to/LV end (A).")
+    loading_percent = property(lambda self: self.core.loading_percent,
+                               doc="Max over ends of current / rating (%).")
+    p_from_kw = property(lambda self: self.core.p_from_kw, doc="P into the from end (kW).")
+    q_from_kvar = property(lambda self: self.core.q_from_kvar, doc="Q into the from end (kvar).")
+    p_to_kw = property(lambda self: self.core.p_to_kw, doc="P into the to end (kW).")
+    q_to_kvar = property(lambda self: self.core.q_to_kvar, doc="Q into the to end (kvar).")
+    violations = property(lambda self: list(self.core.violations),
+                          doc="(kind, element, id, value, limit) tuples.")
+    verify_max_dv_pu = property(lambda self: float(self.core.verify_max_dv_pu),
+                                doc="Largest |dV| against the other engine (pu); NaN if not run.")
 
     @cached_property
     def res_bus(self) -> pd.DataFrame:
@@ -459,7 +465,7 @@ def _phase_frame(values: np.ndarray, index: pd.Index, pattern: str, unit_scale: 
     return {pattern.format(p=p): values[:, k] * unit_scale for k, p in enumerate(PHASES)}
 
 
-class PowerFlow3phResult:
+class PowerFlow3phResult(_SolvedPoint):
     """One solved three-phase operating point (wraps the core's ``power_flow_3ph`` result).
 
     Arrays are the core's, per phase a, b, c in the last axis: ``vm_pu``, ``va_deg``
@@ -485,46 +491,20 @@ class PowerFlow3phResult:
     _BRANCH = ("i_from_a", "i_to_a", "p_from_kw", "q_from_kvar", "p_to_kw", "q_to_kvar",
                "loading_percent")
 
-    def __init__(self, core, case: Case):
-        self.core = core
-        self.case = case
-
-    def __repr__(self) -> str:
-        return (f"PowerFlow3phResult(status={self.status!r}, iterations={self.iterations}, "
-                f"losses_kw={self.losses_kw:.6g})")
-
     def __getattr__(self, name: str):
         # Branch arrays: line_i_from_a, trafo_loading_percent, ... straight from the core.
         if name.startswith(("line_", "trafo_")) and name.split("_", 1)[1] in self._BRANCH:
             return np.asarray(getattr(self.core, name))
         raise AttributeError(name)
 
-    status = property(lambda self: self.core.status, doc="'converged' or why not (str).")
-    converged = property(lambda self: bool(self.core.converged), doc="Whether it converged.")
-    iterations = property(lambda self: int(self.core.iterations), doc="Iterations done.")
-    method = property(lambda self: self.core.method, doc="Engine that ran.")
-    method_reason = property(lambda self: self.core.method_reason, doc="Why that engine ran.")
     vm_pu = property(lambda self: np.asarray(self.core.vm_pu),
                      doc="(nodes, 3) phase-to-neutral voltage magnitude (pu of vn_kv/sqrt(3)).")
     va_deg = property(lambda self: np.asarray(self.core.va_deg),
                       doc="(nodes, 3) phase-to-neutral voltage angle (deg).")
     vuf_percent = property(lambda self: np.asarray(self.core.vuf_percent),
                            doc="(nodes,) voltage unbalance factor |V2|/|V1| (%).")
-    losses_kw = property(lambda self: float(self.core.losses_kw), doc="Active losses (kW).")
-    p_slack_kw = property(lambda self: float(self.core.p_slack_kw), doc="Slack P (kW).")
-    q_slack_kvar = property(lambda self: float(self.core.q_slack_kvar), doc="Slack Q (kvar).")
     violations = property(lambda self: [dict(v) for v in self.core.violations],
                           doc="Limit violations (dicts: kind, element, id, phase, value, limit).")
-
-    def _require_converged(self, table: str) -> None:
-        if not self.converged:
-            raise PowerFlowNotConverged(
-                f"{table}: the power flow did not converge (status '{self.status}' after "
-                f"{self.iterations} iterations); its numbers are not a solution")
-
-    @cached_property
-    def _layout(self) -> _Layout:
-        return _Layout(self.case)
 
     @cached_property
     def res_bus_3ph(self) -> pd.DataFrame:
