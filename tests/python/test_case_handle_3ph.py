@@ -121,3 +121,21 @@ def test_the_real_time_step_refuses_an_unbalanced_case(unbalanced):
 def test_the_unbalance_limit_is_in_the_limits_only_when_set(unbalanced):
     assert unbalanced.handle.limits["vuf_max_percent"] == 2.0
     assert "vuf_max_percent" not in Case.load(CASES / "three_bus" / "case.json").handle.limits
+
+
+@pytest.mark.parametrize("name", ["three_bus", "three_bus_unbalanced"])
+def test_power_flow_uses_the_cases_own_options_unless_given(name):
+    """dercoord.power_flow / power_flow_batch without tol_pu / max_iter take the case's
+    power_flow options (here one iteration: not converged), keywords override them."""
+    data = json.loads((CASES / name / "case.json").read_text())
+    data["power_flow"] = {"max_iter": 1}
+    case = Case.from_dict(data)
+    capped = dercoord.power_flow(case)
+    assert not capped.converged and capped.iterations == 1
+    assert dercoord.power_flow(case, max_iter=100).converged
+    p, q = (case.handle.scheduled_injections_3ph() if name.endswith("unbalanced")
+            else case.handle.scheduled_injections())
+    batch = dercoord.power_flow_batch(case, np.stack([p, p]), np.stack([q, q]))
+    assert batch.n_not_converged >= 1
+    assert dercoord.power_flow_batch(case, np.stack([p, p]), np.stack([q, q]),
+                                     max_iter=100).n_not_converged == 0

@@ -48,8 +48,8 @@ class PowerFlowNotConverged(Error):
     """Raised when the tables of a power flow that did not converge are requested."""
 
 
-def power_flow(case, *, p_kw=None, q_kvar=None, tol_pu: float = 1e-10,
-               max_iter: int = 100, method: str | None = None,
+def power_flow(case, *, p_kw=None, q_kvar=None, tol_pu: float | None = None,
+               max_iter: int | None = None, method: str | None = None,
                verify: bool | None = None, phase_model: str | None = None):
     """Solve one power flow.
 
@@ -61,10 +61,11 @@ def power_flow(case, *, p_kw=None, q_kvar=None, tol_pu: float = 1e-10,
     p_kw, q_kvar : array_like, shape (nodes,), optional
         Net injection per node (case node order, generation positive, kW / kvar); default: the
         case's scheduled household injections. Unbalanced: shape (nodes, 3), per phase a, b, c.
-    tol_pu : float, default 1e-10
-        Convergence tolerance on the largest voltage update (pu).
-    max_iter : int, default 100
-        Iteration cap.
+    tol_pu : float, optional
+        Convergence tolerance on the largest voltage update (pu); default: the case's
+        ``power_flow.tol_pu`` (1e-10 unless the case sets it).
+    max_iter : int, optional
+        Iteration cap; default: the case's ``power_flow.max_iter`` (100 unless the case sets it).
     method : {"auto", "sweep", "newton"}, optional
         Default: the case's ``power_flow.method`` ("auto": sweep on radial grids with Newton as
         fallback, Newton on meshed ones). ``result.method`` says which ran and why.
@@ -91,7 +92,8 @@ def power_flow(case, *, p_kw=None, q_kvar=None, tol_pu: float = 1e-10,
     return PowerFlowResult(core, case)
 
 
-def power_flow_batch(case, p_kw, q_kvar, *, tol_pu: float = 1e-10, max_iter: int = 100,
+def power_flow_batch(case, p_kw, q_kvar, *, tol_pu: float | None = None,
+                     max_iter: int | None = None,
                      index=None, method: str | None = None,
                      verify: bool | None = None, phase_model: str | None = None):
     """Solve many steps of one network in one call (each step starts from the previous one).
@@ -102,8 +104,8 @@ def power_flow_batch(case, p_kw, q_kvar, *, tol_pu: float = 1e-10, max_iter: int
     p_kw, q_kvar : array_like, shape (steps, nodes)
         Net injections (case node order, generation positive, kW / kvar). Unbalanced: shape
         (steps, nodes, 3).
-    tol_pu : float, default 1e-10
-    max_iter : int, default 100
+    tol_pu, max_iter : optional
+        As for :func:`power_flow` (default: the case's ``power_flow`` options).
     index : array_like, optional
         Row labels (e.g. time stamps) for the frames; default ``0 ... steps-1``.
     method, verify, phase_model
