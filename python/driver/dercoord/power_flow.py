@@ -394,6 +394,16 @@ class _BatchSteps:
                           doc="Iterations per step.")
     n_not_converged = property(lambda self: int(self.core.n_not_converged),
                                doc="Steps that did not converge.")
+    losses_kw = property(lambda self: np.asarray(self.core.losses_kw), doc="Per step (kW).")
+
+    @cached_property
+    def converged(self) -> np.ndarray:
+        """Whether each step converged (bool array)."""
+        return np.array([s == "converged" for s in self.core.status], dtype=bool)
+
+    @cached_property
+    def _layout(self) -> _Layout:
+        return _Layout(self.case)
 
 
 class PowerFlowBatchResult(_BatchSteps):
@@ -418,17 +428,7 @@ class PowerFlowBatchResult(_BatchSteps):
     i_to_a = property(lambda self: self.core.i_to_a, doc="steps x branches (A).")
     p_from_kw = property(lambda self: self.core.p_from_kw, doc="steps x branches (kW).")
     q_from_kvar = property(lambda self: self.core.q_from_kvar, doc="steps x branches (kvar).")
-    losses_kw = property(lambda self: np.asarray(self.core.losses_kw), doc="Per step (kW).")
     p_slack_kw = property(lambda self: np.asarray(self.core.p_slack_kw), doc="Per step (kW).")
-
-    @cached_property
-    def converged(self) -> np.ndarray:
-        """Whether each step converged (bool array)."""
-        return np.array([s == "converged" for s in self.core.status], dtype=bool)
-
-    @cached_property
-    def _layout(self) -> _Layout:
-        return _Layout(self.case)
 
     def bus_frame(self, quantity: str = "vm_pu") -> pd.DataFrame:
         """steps x node ids table of ``vm_pu`` or ``va_deg``."""
@@ -595,16 +595,6 @@ class PowerFlow3phBatchResult(_BatchSteps):
                                     doc="(steps, lines, 3) %.")
     trafo_loading_percent = property(lambda self: np.asarray(self.core.trafo_loading_percent),
                                      doc="(steps, transformers, 3) %.")
-    losses_kw = property(lambda self: np.asarray(self.core.losses_kw), doc="Per step (kW).")
-
-    @cached_property
-    def converged(self) -> np.ndarray:
-        """Whether each step converged (bool array)."""
-        return np.array([s == "converged" for s in self.core.status], dtype=bool)
-
-    @cached_property
-    def _layout(self) -> _Layout:
-        return _Layout(self.case)
 
     def bus_frame(self, quantity: str = "vm_pu", phase: str | None = None) -> pd.DataFrame:
         """steps x node ids table of ``vm_pu`` (per phase, see the class docstring) or
