@@ -120,3 +120,64 @@ def apply_setpoints_to_pandapower(code: str, case: dict, households: dict):
 
 def hp_q_kvar(p_kw: float, pf: float = 0.95) -> float:
     return p_kw * math.sqrt(1 - pf * pf) / pf
+
+
+# ---------------------------------------------------------------- three-phase cases
+def _phased(case: dict) -> dict:
+    from dercoord.phasing import assign_phases
+    return assign_phases(case, method="round_robin")
+
+
+def winter_one_phase(code: str = "1-LV-rural3--2-sw") -> dict:
+    """The winter evening on phases dealt round robin, every third charging EV moved to phase c:
+    phase c falls to 0.84 pu while a and b stay above 0.9 pu."""
+    case = _phased(winter_evening(code))
+    case["name"] = f"{code} winter evening, EVs crowding phase c"
+    charging = [h for h in case["households"] if h["ev"]["p_sched_kw"] > 0]
+    for h in charging[2::3]:
+        h["ev"]["phase"] = "c"
+    return case
+
+
+def summer_one_phase_pv(code: str = "1-LV-rural3--2-sw") -> dict:
+    """The summer noon on phases dealt round robin, the PV of phase a's households moved to
+    phase b, with v_max 1.09 pu: phase b reaches 1.098 pu, a and c stay below 1.08 pu."""
+    case = _phased(summer_noon(code))
+    case["name"] = f"{code} summer noon, PV crowding phase b"
+    for h in case["households"]:
+        if h["pv"]["phase"] == "a":
+            h["pv"]["phase"] = "b"
+    case["limits"] = {**case.get("limits", {}), "v_max_pu": 1.09}
+    return case
+
+
+def _two_bus_3ph(households: list[dict], i_max_a: float) -> dict:
+    """0.4 kV source bus and one cable with coupled phases (Z0 = 4 Z1)."""
+    case = _two_bus(0.02, 0.08, i_max_a, households)
+    case["phase_model"] = "unbalanced"
+    case["lines"][0].update(r0_ohm=0.08, x0_ohm=0.32)
+    return case
+
+
+def reactive_only_3ph() -> dict:
+    """Phase a at 0.949 pu (v_min 0.95) behind a reactive cable; the three single-phase EVs on
+    phase a (3 kW on 3.68 kVA) lift it with reactive power alone."""
+    hh = [{"id": k + 1, "node": 1, "phase": "a", "p_load_kw": 12.0,
+           "ev": {"s_kva": 3.68, "p_sched_kw": 3.0, "soc": 0.0, "pf_min": 0.9}}
+          for k in range(3)]
+    hh.append({"id": 4, "node": 1, "phase": "b", "p_load_kw": 5.0})
+    case = _two_bus_3ph(hh, 1000.0)
+    case["name"] = "two-bus three-phase reactive only"
+    case["limits"] = {"v_min_pu": 0.95}
+    return case
+
+
+def infeasible_one_phase() -> dict:
+    """40 kW of base load on phase a behind 100 A conductors (~23 kW per phase): phase a's
+    current limit cannot be met; b and c are light."""
+    hh = [{"id": 1, "node": 1, "phase": "a", "p_load_kw": 40.0,
+           "ev": {"p_sched_kw": 3.68, "soc": 0.0}, "hp": {"p_max_kw": 4.0, "p_set_kw": 2.0}},
+          {"id": 2, "node": 1, "phase": "b", "p_load_kw": 3.0}]
+    case = _two_bus_3ph(hh, 100.0)
+    case["name"] = "two-bus three-phase infeasible"
+    return case
