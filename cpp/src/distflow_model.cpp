@@ -80,6 +80,8 @@ void add_inverter_rows(QcqpBuilder& sb, Index p, Index q, double s_kva, double p
   sb.linear(row_lo, p, -tan_max * w);
 }
 
+}  // namespace
+
 void add_household_variables(QcqpBuilder& sb, const Household& h, HouseholdVariables& hv) {
   if (ev_in_model(h)) {
     hv.p_ev = sb.variable();
@@ -107,6 +109,8 @@ void add_household_rows(QcqpBuilder& sb, const Household& h, HouseholdVariables&
                       hv.row_pv_wedge_hi, hv.row_pv_wedge_lo);
   }
 }
+
+namespace {
 
 /// Power drawn by a shunt admittance y at a node whose squared voltage is a * v: conj(y) a v,
 /// linear in v, so the branch-flow model carries line charging and a transformer's
@@ -375,7 +379,9 @@ void fill_inverter_step_data(SocpStepData& d, Index p, Index q, Index row_hi, In
   d.x_start[p] = p_max_pu;
 }
 
-void fill_household_step_data(SocpStepData& d, const Household& h, const HouseholdVariables& hv,
+}  // namespace
+
+void fill_household_step_data(QcqpStepData& d, const Household& h, const HouseholdVariables& hv,
                               const HouseholdCosts& c) {
   if (hv.p_ev >= 0) {
     fill_inverter_step_data(d, hv.p_ev, hv.q_ev, hv.row_ev_wedge_hi, hv.row_ev_wedge_lo,
@@ -397,6 +403,8 @@ void fill_household_step_data(SocpStepData& d, const Household& h, const Househo
     d.objective_coef[hv.p_hp_dn] = c.hp_dn_eur_per_mwh;
   }
 }
+
+namespace {
 
 /// Starting point for the flows: the scheduled injections summed up the tree without losses,
 /// voltages from the linearised drop (LinDistFlow), l from the cone at equality.
@@ -498,9 +506,11 @@ void fill_nodes(SocpStepData& d, const SocpStructure& s, Index n_nodes,
   }
 }
 
+}  // namespace
+
 /// Inverter discs: (p^2 + q^2) / S^2 <= 1; wedges <= 0 unless set_inverter_bounds dropped them.
-void fill_inverter_rows(SocpStepData& d, const SocpStructure& s) {
-  for (const HouseholdVariables& hv : s.households) {
+void fill_inverter_rows(QcqpStepData& d, const std::vector<HouseholdVariables>& households) {
+  for (const HouseholdVariables& hv : households) {
     for (Index r : {hv.row_ev_disc, hv.row_pv_disc}) {
       if (r >= 0) set_bounds(d.g_lo, d.g_hi, r, -kSocpInfinity, 1.0);
     }
@@ -510,8 +520,6 @@ void fill_inverter_rows(SocpStepData& d, const SocpStructure& s) {
     }
   }
 }
-
-}  // namespace
 
 SocpStepData build_socp_step_data(const SocpStructure& s, const Network& net, const Case& c,
                                   const std::vector<HouseholdCosts>& costs,
@@ -535,7 +543,7 @@ SocpStepData build_socp_step_data(const SocpStructure& s, const Network& net, co
   fill_branches(d, s, net.n_branches(), limits, penalty, loss_cost_eur_per_mwh);
   const double v_slack = c.network.slack.vm_pu * c.network.slack.vm_pu;
   fill_nodes(d, s, net.n_nodes(), limits, penalty, v_slack);
-  fill_inverter_rows(d, s);
+  fill_inverter_rows(d, s.households);
   fill_flow_start(d, s, net, n.p_node, n.q_node, v_slack);
   // Ipopt sees the objective divided by the largest device cost: device gradients are then of
   // order one (so tol applies to relative cost accuracy) and the slack penalty of order

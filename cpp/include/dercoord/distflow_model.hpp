@@ -94,6 +94,17 @@ struct HouseholdVariables {
   double tan_hp = 0.0;  ///< q_hp / p_hp of the heat pump (fixed power factor)
 };
 
+/// A household's device variables (EV, PV: p and q while it has headroom; HP: p_up, p_dn) and
+/// device rows (inverter disc and wedges), appended to a structure. Shared by every
+/// formulation: the devices are the same whatever the grid model.
+void add_household_variables(QcqpBuilder& sb, const Household& h, HouseholdVariables& hv);
+void add_household_rows(QcqpBuilder& sb, const Household& h, HouseholdVariables& hv);
+/// The household's device bounds, curtailment costs (EUR/MWh) and start at its schedules.
+void fill_household_step_data(QcqpStepData& d, const Household& h, const HouseholdVariables& hv,
+                              const HouseholdCosts& c);
+/// Bounds of the inverter rows: disc <= 1, wedges <= 0 (unless the bounds dropped them).
+void fill_inverter_rows(QcqpStepData& d, const std::vector<HouseholdVariables>& households);
+
 /// The DistFlow model's terms and patterns (the `QcqpStructure` part, which the solver sees)
 /// and what each variable and row stands for. Built once per network and household set
 /// (device presence, ratings and power factors); immutable after.
