@@ -109,12 +109,17 @@ def _transformer(t: dict, frm: int, to: int, vn_hv_node: float, vn_lv_node: floa
     y_abs = t.get("i0_percent", 0.0) / 100.0 * (sn_kva / 1000.0) / S_BASE_MVA / scale
     y_m = complex(g_m, -math.sqrt(max(0.0, y_abs ** 2 - g_m ** 2)))
     z1_pi, y_hv, y_lv = _t_to_pi(z1, y_m)
+    # zero sequence: the LV terminal sees the zero-sequence pi (z0 and the same magnetising
+    # branch) to ground, 1 / z0_pi + y_lv0; with the positive-sequence shunt y_lv on every
+    # sequence, the rest is the series element
+    z0_pi, _, y_lv0 = _t_to_pi(z0, y_m)
+    z0_series = 1.0 / (1.0 / z0_pi + y_lv0 - y_lv)
     ratio = t.get("tap_ratio", 1.0) * (t["vn_hv_kv"] / vn_hv_node) / (t["vn_lv_kv"] / vn_lv_node)
     i_rated_hv = sn_kva / (math.sqrt(3.0) * t["vn_hv_kv"])
     i_rated_lv = sn_kva / (math.sqrt(3.0) * t["vn_lv_kv"])
     rating = min(i_rated_hv / _i_base_a(vn_hv_node) * ratio, i_rated_lv / _i_base_a(vn_lv_node))
     dyn = t.get("vector_group", "Dyn") == "Dyn"
-    return Branch3("transformer", t["id"], frm, to, phase_from_sequence(z0, z1_pi),
+    return Branch3("transformer", t["id"], frm, to, phase_from_sequence(z0_series, z1_pi),
                    1.0 / ratio ** 2, rating ** 2, y_hv * np.eye(3), y_lv * np.eye(3), dyn)
 
 
@@ -382,7 +387,8 @@ class ReferenceLinDist3Flow:
         self.p_hp = cp.Variable(nh, nonneg=True)
         self.up, self.dn = cp.Variable(nh, nonneg=True), cp.Variable(nh, nonneg=True)
         self.s_lo, self.s_hi = cp.Variable(3 * nn, nonneg=True), cp.Variable(3 * nn, nonneg=True)
-        self.s_l_from, self.s_l_to = cp.Variable(3 * nb, nonneg=True), cp.Variable(3 * nb, nonneg=True)
+        # one loading slack per branch and phase for both ends, as in the balanced model
+        self.s_l = cp.Variable(3 * nb, nonneg=True)
         vuf = lim.get("vuf_max_percent")
         self.s_vuf = cp.Variable(nn, nonneg=True) if vuf is not None else None
 
@@ -393,8 +399,8 @@ class ReferenceLinDist3Flow:
         w_from_eff = cp.multiply(net.a, net.C_from.T @ self.w)
         w_to = net.C_to.T @ self.w
         frac_sq = (lim["loading_max_percent"] / 100) ** 2
-        t_from = cp.multiply(net.rating_sq, frac_sq + self.s_l_from)
-        t_to = cp.multiply(net.rating_sq, frac_sq + self.s_l_to)
+        t_from = cp.multiply(net.rating_sq, frac_sq + self.s_l)
+        t_to = t_from
         cons = [
             (inc @ self.P + inj_p - net.G_P @ self.w)[keep] == 0,
             (inc @ self.Q + inj_q - net.G_Q @ self.w)[keep] == 0,
@@ -422,8 +428,9 @@ class ReferenceLinDist3Flow:
             im_v2 = (math.sqrt(3) / 2) * (m[1] - m[2]) / 3
             cons.append(cp.SOC(vuf / 100 * v1 + self.s_vuf[kn], cp.vstack([re_v2, im_v2]), axis=0))
         self.loss_pu = cp.sum_squares(net.loss_L @ cp.hstack([self.P, self.Q]))
-        slacks = (cp.sum(self.s_lo[keep]) + cp.sum(self.s_hi[keep]) + cp.sum(self.s_l_from)
-                  + cp.sum(self.s_l_to) + (cp.sum(self.s_vuf[net.keep_nodes]) if vuf is not None else 0))
+        slacks = cp.sum(self.s_lo[keep]) + cp.sum(self.s_hi[keep]) + cp.sum(self.s_l)
+        if vuf is not None:
+            slacks = slacks + cp.sum(self.s_vuf[net.keep_nodes])
         objective = (costs["c_loss"] * self.loss_pu / 3
                      + c_ev @ (p_sched - self.p_ev) + c_pv @ (p_fore - self.p_pv)
                      + c_up @ self.up + c_dn @ self.dn) / c_max + self.slack_penalty * slacks
@@ -452,7 +459,7 @@ class ReferenceLinDist3Flow:
         keys = [(b.kind, b.id) for b in net.branches]
         s_lo = self.s_lo.value.reshape(-1, 3)
         s_hi = self.s_hi.value.reshape(-1, 3)
-        s_l = np.maximum(self.s_l_from.value, self.s_l_to.value).reshape(-1, 3)
+        s_l = self.s_l.value.reshape(-1, 3)
         return {
             "status": self.problem.status,
             "objective_eur_per_h": self.problem.value * self.c_max,

@@ -1,0 +1,74 @@
+#pragma once
+/// The three-phase coordination model (docs/coordination.md, "Three-phase model
+/// (LinDist3Flow)"): the linearised unbalanced branch flow with the 120-degree assumption, as a
+/// convex QCQP in the term store of `qcqp_terms.hpp` (linear rows, the losses' PSD quadratic as
+/// product terms in an epigraph row, the current rows as quadratic-over-linear terms), with the
+/// balanced model's device variables and rows (`add_household_variables` / `_rows`).
+///
+/// Per unit: the phase frame of `phase_network.hpp` (a phase's power base is 1/3 MVA, so a
+/// per-phase power in pu is 3 kW / 1000; impedance and current bases are the balanced ones).
+/// Device variables stay in MW of the device (pu of 1 MVA) as in the balanced model; a
+/// single-phase device enters its phase's rows with weight 3, an "abc" device every phase with
+/// weight 1 (a third of its power per phase).
+///
+/// Variables (layout order): households; per branch b and phase p (index 3 b + p) P, Q;
+/// per node i and phase (3 i + p) w = |V|^2 (the slack's fixed); per branch the loss epigraph
+/// L_b (per-phase pu); per non-slack node and phase s_lo, s_hi; per branch and phase s_l.
+/// Rows: balances P, Q per non-slack node and phase (lossless, shunts linear in w); the
+/// voltage drop per branch and phase; the current rows at both ends per branch and phase;
+/// the loss row per branch; the voltage band per non-slack node and phase; device rows.
+///
+/// Not in this model yet: the VUF limit (`limits.vuf_max_percent`), YNyn transformers (an
+/// InputError names the transformer), chain reduction and the re-check rounds.
+#include <vector>
+
+#include "dercoord/case.hpp"
+#include "dercoord/distflow_model.hpp"
+#include "dercoord/phase_network.hpp"
+
+namespace dercoord {
+
+/// One branch of the linear model in the LV frame (pu): series impedance, shunts at each end
+/// (the from one behind the ratio), a = 1 / |ratio|^2, squared conductor rating.
+struct Lin3Branch {
+  Matrix3c z, y_from, y_to;
+  double a = 1.0;
+  double rating_sq_pu = 0.0;
+};
+
+/// The branches of `pnet` in the LV frame: Dyn transformers' series and shunts from their
+/// sequence two-ports, every branch on the HV side of a Dyn with its zero sequence projected
+/// out (Pi Z Pi, Pi = I - 1 1^T / 3). Throws InputError for a YNyn transformer.
+std::vector<Lin3Branch> lin3_branches(const PhaseNetwork& pnet);
+
+struct Lin3Structure : QcqpStructure {
+  std::vector<HouseholdVariables> households;  ///< same order as the case's households
+  std::vector<Lin3Branch> branches;            ///< per branch
+  std::vector<Index> var_P, var_Q, var_s_l;    ///< 3 b + p
+  std::vector<Index> var_w;                    ///< 3 i + p
+  std::vector<Index> var_s_lo, var_s_hi;       ///< 3 i + p (-1 for the slack)
+  std::vector<Index> var_loss;                 ///< per branch
+  std::vector<Index> row_balance_p, row_balance_q, row_band;  ///< 3 i + p (-1 for the slack)
+  std::vector<Index> row_drop, row_current_from, row_current_to;  ///< 3 b + p
+  std::vector<Index> row_loss;                 ///< per branch
+};
+
+/// Build the structure (radial networks only). Throws InputError if a household's node is
+/// unknown or `limits.vuf_max_percent` is set (the VUF row is not written yet).
+Lin3Structure build_lin3_structure(const PhaseNetwork& pnet, const Case& c);
+
+/// Limits enforced this solve: per node and phase, per branch and phase (3 k + p).
+struct Lin3Limits {
+  std::vector<double> vm_min_pu, vm_max_pu, loading_max_percent;
+};
+Lin3Limits lin3_limits_from(const PhaseNetwork& pnet, const Limits& limits);
+
+/// Bounds, objective (EUR/h; scaled by 1 / the largest cost) and a start for one step.
+QcqpStepData build_lin3_step_data(const Lin3Structure& s, const PhaseNetwork& pnet, const Case& c,
+                                  const std::vector<HouseholdCosts>& costs,
+                                  const Lin3Limits& limits, double slack_penalty);
+
+/// The model's voltages |V| = sqrt(w) (nodes x 3, NetworkData node order).
+RowMatrixXd lin3_vm_pu(const Lin3Structure& s, const PhaseNetwork& pnet, const std::vector<double>& x);
+
+}  // namespace dercoord

@@ -1,0 +1,88 @@
+// The three-phase coordination model (lindist3flow_model.hpp) solved by Ipopt against the
+// independent CVXPY + Clarabel implementation (tests/python/reference_lindist3flow.py): the
+// expected objectives and set-points below are that reference's on the same cases
+// (tests/python/coordination_cases.py: reactive_only_3ph, infeasible_one_phase), to 1e-6
+// relative and 1e-3 kW.
+#include <gtest/gtest.h>
+
+#include <string>
+
+#include "dercoord/case_io.hpp"
+#include "dercoord/cost_terms.hpp"
+#include "dercoord/ipopt_socp.hpp"
+#include "dercoord/lindist3flow_model.hpp"
+
+namespace dercoord {
+namespace {
+
+/// A 0.4 kV cable with coupled phases (Z0 = 4 Z1), as coordination_cases._two_bus_3ph.
+std::string two_bus_line(double i_max_a) {
+  return R"("lines": [{"id": 10, "from_node": 0, "to_node": 1, "r_ohm": 0.02, "x_ohm": 0.08,
+      "i_max_a": )" + std::to_string(i_max_a) + R"(, "r0_ohm": 0.08, "x0_ohm": 0.32}],)";
+}
+
+std::string two_bus(double i_max_a, const std::string& households, const std::string& limits) {
+  return std::string(R"({"format": "dercoord-case", "version": 1, "phase_model": "unbalanced",
+    "nodes": [{"id": 0, "vn_kv": 0.4}, {"id": 1, "vn_kv": 0.4}],
+    "slack": {"node": 0, "vm_pu": 1.0}, )") + two_bus_line(i_max_a) +
+         R"( "households": [)" + households + "]" + limits + "}";
+}
+
+struct Solved {
+  Case c;
+  SocpSolution sol;
+  Lin3Structure s;
+};
+
+Solved solve(const std::string& text) {
+  Solved out;
+  out.c = parse_case(text);
+  const Network net = Network::build(out.c.network);
+  const PhaseNetwork pnet(net);
+  out.s = build_lin3_structure(pnet, out.c);
+  const auto costs = household_costs(out.c.households, out.c.costs, out.c.step);
+  const QcqpStepData d = build_lin3_step_data(out.s, pnet, out.c, costs,
+                                              lin3_limits_from(pnet, out.c.limits), 1e5);
+  IpoptSettings st;
+  st.tol = 1e-10;
+  out.sol = solve_socp(out.s, d, st);
+  return out;
+}
+
+TEST(LinDist3Flow, ReactiveOnlyMatchesTheReference) {
+  std::string hh;
+  for (int k = 1; k <= 3; ++k) {
+    hh += R"({"id": )" + std::to_string(k) + R"(, "node": 1, "phase": "a", "p_load_kw": 12.0,
+      "ev": {"s_kva": 3.68, "p_sched_kw": 3.0, "soc": 0.0, "pf_min": 0.9}},)";
+  }
+  hh += R"({"id": 4, "node": 1, "phase": "b", "p_load_kw": 5.0})";
+  const Solved r = solve(two_bus(1000.0, hh, R"(, "limits": {"v_min_pu": 0.95})"));
+  ASSERT_EQ(r.sol.status, SolveStatus::Solved);
+  const double ref_obj = 0.0463875000198249;
+  EXPECT_NEAR(r.sol.objective_eur_per_h, ref_obj, 1e-6 * ref_obj);
+  for (int k = 0; k < 3; ++k) {
+    const HouseholdVariables& hv = r.s.households[k];
+    EXPECT_NEAR(1000.0 * r.sol.point.x[hv.p_ev], 3.0, 1e-3);
+    EXPECT_NEAR(1000.0 * r.sol.point.x[hv.q_ev], 0.7216876869850261, 1e-3);
+  }
+}
+
+TEST(LinDist3Flow, InfeasibleMatchesTheReference) {
+  const std::string hh = R"({"id": 1, "node": 1, "phase": "a", "p_load_kw": 40.0,
+      "ev": {"p_sched_kw": 3.68, "soc": 0.0}, "hp": {"p_max_kw": 4.0, "p_set_kw": 2.0}},
+      {"id": 2, "node": 1, "phase": "b", "p_load_kw": 3.0})";
+  const Solved r = solve(two_bus(100.0, hh, ""));
+  ASSERT_EQ(r.sol.status, SolveStatus::Solved);
+  const double ref_obj = 7085742.623081099;
+  EXPECT_NEAR(r.sol.objective_eur_per_h, ref_obj, 1e-6 * ref_obj);
+  const HouseholdVariables& hv = r.s.households[0];
+  EXPECT_NEAR(1000.0 * r.sol.point.x[hv.p_ev], 0.0, 1e-3);
+  EXPECT_NEAR(1000.0 * r.sol.point.x[hv.p_hp_dn], 2.0, 1e-3);  // HP down to 0 kW
+  // only phase a's current limit is unmet
+  EXPECT_GT(r.sol.point.x[r.s.var_s_l[0]], 1.0);
+  EXPECT_LT(r.sol.point.x[r.s.var_s_l[1]], 1e-7);
+  EXPECT_LT(r.sol.point.x[r.s.var_s_l[2]], 1e-7);
+}
+
+}  // namespace
+}  // namespace dercoord
