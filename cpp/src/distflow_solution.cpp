@@ -64,9 +64,15 @@ void tighten_one(const Network& net, const Violation& v, const CoordinationOptio
 std::vector<HouseholdSetpoint> setpoints_from(const SocpStructure& s,
                                               const std::vector<Household>& households,
                                               const std::vector<double>& x) {
-  std::vector<HouseholdSetpoint> out(s.households.size());
-  for (std::size_t k = 0; k < s.households.size(); ++k) {
-    const HouseholdVariables& hv = s.households[k];
+  return setpoints_from(s.households, households, x);
+}
+
+std::vector<HouseholdSetpoint> setpoints_from(const std::vector<HouseholdVariables>& vars,
+                                              const std::vector<Household>& households,
+                                              const std::vector<double>& x) {
+  std::vector<HouseholdSetpoint> out(vars.size());
+  for (std::size_t k = 0; k < vars.size(); ++k) {
+    const HouseholdVariables& hv = vars[k];
     HouseholdSetpoint& sp = out[k];
     sp.p_ev_kw = kW_per_pu * value_or_zero(x, hv.p_ev);
     sp.q_ev_kvar = kW_per_pu * value_or_zero(x, hv.q_ev);

@@ -60,11 +60,16 @@ TEST(LinDist3Flow, ReactiveOnlyMatchesTheReference) {
   ASSERT_EQ(r.sol.status, SolveStatus::Solved);
   const double ref_obj = 0.0463875000198249;
   EXPECT_NEAR(r.sol.objective_eur_per_h, ref_obj, 1e-6 * ref_obj);
+  const auto sp = setpoints_from(r.s.households, r.c.households, r.sol.point.x);
   for (int k = 0; k < 3; ++k) {
-    const HouseholdVariables& hv = r.s.households[k];
-    EXPECT_NEAR(1000.0 * r.sol.point.x[hv.p_ev], 3.0, 1e-3);
-    EXPECT_NEAR(1000.0 * r.sol.point.x[hv.q_ev], 0.7216876869850261, 1e-3);
+    EXPECT_NEAR(sp[k].p_ev_kw, 3.0, 1e-3);
+    EXPECT_NEAR(sp[k].q_ev_kvar, 0.7216876869850261, 1e-3);
   }
+  // the model's own voltages at node 1 (phases a, b, c), the reference's to 1e-6 pu
+  const Network net = Network::build(r.c.network);
+  const RowMatrixXd vm = lin3_vm_pu(r.s, PhaseNetwork(net), r.sol.point.x);
+  const double ref_vm[3] = {0.9666307450682576, 1.0603994929382468, 0.9540299299545506};
+  for (int p = 0; p < 3; ++p) EXPECT_NEAR(vm(1, p), ref_vm[p], 1e-6);
 }
 
 TEST(LinDist3Flow, InfeasibleMatchesTheReference) {
@@ -75,9 +80,9 @@ TEST(LinDist3Flow, InfeasibleMatchesTheReference) {
   ASSERT_EQ(r.sol.status, SolveStatus::Solved);
   const double ref_obj = 7085742.623081099;
   EXPECT_NEAR(r.sol.objective_eur_per_h, ref_obj, 1e-6 * ref_obj);
-  const HouseholdVariables& hv = r.s.households[0];
-  EXPECT_NEAR(1000.0 * r.sol.point.x[hv.p_ev], 0.0, 1e-3);
-  EXPECT_NEAR(1000.0 * r.sol.point.x[hv.p_hp_dn], 2.0, 1e-3);  // HP down to 0 kW
+  const auto sp = setpoints_from(r.s.households, r.c.households, r.sol.point.x);
+  EXPECT_NEAR(sp[0].p_ev_kw, 0.0, 1e-3);
+  EXPECT_NEAR(sp[0].p_hp_kw, 0.0, 1e-3);
   // only phase a's current limit is unmet
   EXPECT_GT(r.sol.point.x[r.s.var_s_l[0]], 1.0);
   EXPECT_LT(r.sol.point.x[r.s.var_s_l[1]], 1e-7);

@@ -206,6 +206,10 @@ SocpStepData build_socp_step_data(const SocpStructure& s, const Network& net, co
 std::vector<HouseholdSetpoint> setpoints_from(const SocpStructure& s,
                                               const std::vector<Household>& households,
                                               const std::vector<double>& x);
+/// The same from the household variables alone (every formulation's devices).
+std::vector<HouseholdSetpoint> setpoints_from(const std::vector<HouseholdVariables>& vars,
+                                              const std::vector<Household>& households,
+                                              const std::vector<double>& x);
 
 /// The objective (1) at x with the case's c_loss on every branch; the slack penalty with the
 /// weights of `d`.
