@@ -1,13 +1,15 @@
 // The three-phase coordination model (lindist3flow_model.hpp) solved by Ipopt against the
 // independent CVXPY + Clarabel implementation (tests/python/reference_lindist3flow.py): the
 // expected objectives and set-points below are that reference's on the same cases
-// (tests/python/coordination_cases.py: reactive_only_3ph, infeasible_one_phase), to 1e-6
-// relative and 1e-3 kW.
+// (tests/python/coordination_cases.py: reactive_only_3ph, infeasible_one_phase; and
+// tests/data/cases/three_bus_unbalanced with v_min 1.012 pu, without its VUF limit), to 1e-6
+// relative and 1e-3 kW (measured: 8.5e-9, 1.3e-9, 4.3e-7 relative).
 #include <gtest/gtest.h>
 
 #include <string>
 
 #include "dercoord/case_io.hpp"
+#include "dercoord/errors.hpp"
 #include "dercoord/cost_terms.hpp"
 #include "dercoord/ipopt_socp.hpp"
 #include "dercoord/lindist3flow_model.hpp"
@@ -34,9 +36,9 @@ struct Solved {
   Lin3Structure s;
 };
 
-Solved solve(const std::string& text) {
+Solved solve(const Case& c) {
   Solved out;
-  out.c = parse_case(text);
+  out.c = c;
   const Network net = Network::build(out.c.network);
   const PhaseNetwork pnet(net);
   out.s = build_lin3_structure(pnet, out.c);
@@ -56,7 +58,7 @@ TEST(LinDist3Flow, ReactiveOnlyMatchesTheReference) {
       "ev": {"s_kva": 3.68, "p_sched_kw": 3.0, "soc": 0.0, "pf_min": 0.9}},)";
   }
   hh += R"({"id": 4, "node": 1, "phase": "b", "p_load_kw": 5.0})";
-  const Solved r = solve(two_bus(1000.0, hh, R"(, "limits": {"v_min_pu": 0.95})"));
+  const Solved r = solve(parse_case(two_bus(1000.0, hh, R"(, "limits": {"v_min_pu": 0.95})")));
   ASSERT_EQ(r.sol.status, SolveStatus::Solved);
   const double ref_obj = 0.0463875000198249;
   EXPECT_NEAR(r.sol.objective_eur_per_h, ref_obj, 1e-6 * ref_obj);
@@ -76,7 +78,7 @@ TEST(LinDist3Flow, InfeasibleMatchesTheReference) {
   const std::string hh = R"({"id": 1, "node": 1, "phase": "a", "p_load_kw": 40.0,
       "ev": {"p_sched_kw": 3.68, "soc": 0.0}, "hp": {"p_max_kw": 4.0, "p_set_kw": 2.0}},
       {"id": 2, "node": 1, "phase": "b", "p_load_kw": 3.0})";
-  const Solved r = solve(two_bus(100.0, hh, ""));
+  const Solved r = solve(parse_case(two_bus(100.0, hh, "")));
   ASSERT_EQ(r.sol.status, SolveStatus::Solved);
   const double ref_obj = 7085742.623081099;
   EXPECT_NEAR(r.sol.objective_eur_per_h, ref_obj, 1e-6 * ref_obj);
@@ -87,6 +89,42 @@ TEST(LinDist3Flow, InfeasibleMatchesTheReference) {
   EXPECT_GT(r.sol.point.x[r.s.var_s_l[0]], 1.0);
   EXPECT_LT(r.sol.point.x[r.s.var_s_l[1]], 1e-7);
   EXPECT_LT(r.sol.point.x[r.s.var_s_l[2]], 1e-7);
+}
+
+Case three_bus_unbalanced() {
+  return read_case_file(std::string(DERCOORD_TEST_DATA_DIR) +
+                        "/cases/three_bus_unbalanced/case.json");
+}
+
+// A Dyn5 transformer with zero-sequence data, a line by sequence data and one by phase-frame
+// data with b_abc_us, a three-phase PV, single-phase EV and HP; v_min 1.012 pu binds (the EV
+// is curtailed and lifts the voltage with reactive power). The reference's objective and
+// set-points (v_min set the same way, vuf_max_percent removed).
+TEST(LinDist3Flow, ThreeBusUnbalancedMatchesTheReference) {
+  Case c = three_bus_unbalanced();
+  c.limits.vuf_max_percent.reset();
+  c.limits.v_min_pu = 1.012;
+  const Solved r = solve(c);
+  ASSERT_EQ(r.sol.status, SolveStatus::Solved);
+  const double ref_obj = 0.01552129847276627;
+  EXPECT_NEAR(r.sol.objective_eur_per_h, ref_obj, 1e-6 * ref_obj);
+  const auto sp = setpoints_from(r.s.households, r.c.households, r.sol.point.x);
+  EXPECT_NEAR(sp[0].p_ev_kw, 6.398501, 1e-3);
+  EXPECT_NEAR(sp[0].q_ev_kvar, 3.098935, 1e-3);
+  EXPECT_NEAR(sp[0].p_pv_kw, 3.2, 1e-3);
+  EXPECT_NEAR(sp[0].q_pv_kvar, 1.549831, 1e-3);
+  EXPECT_NEAR(sp[1].p_hp_kw, 2.482801, 1e-3);
+}
+
+TEST(LinDist3Flow, RefusesTheVufLimitByName) {
+  const Case c = three_bus_unbalanced();
+  const Network net = Network::build(c.network);
+  try {
+    build_lin3_structure(PhaseNetwork(net), c);
+    FAIL() << "expected an InputError";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.path(), "limits.vuf_max_percent");
+  }
 }
 
 }  // namespace
