@@ -282,15 +282,41 @@ void add_band_rows(QcqpBuilder& sb, Lin3Structure& s, Index n) {
   }
 }
 
+/// The linearised VUF rows (lindist3flow_model.hpp): three defining rows and the cone.
+void add_vuf_rows(QcqpBuilder& sb, Lin3Structure& s, Index n, double k) {
+  s.vuf_max = k;
+  for (auto* v : {&s.var_vuf_re, &s.var_vuf_im, &s.var_vuf_d, &s.var_s_vuf, &s.row_vuf_re,
+                  &s.row_vuf_im, &s.row_vuf_d, &s.row_vuf}) {
+    v->assign(n, -1);
+  }
+  const double re[3] = {1.0 / 6.0, -1.0 / 12.0, -1.0 / 12.0};
+  const double im[3] = {0.0, std::sqrt(3.0) / 12.0, -std::sqrt(3.0) / 12.0};
+  for (Index i = 1; i < n; ++i) {
+    const Index ure = s.var_vuf_re[i] = sb.variable(), uim = s.var_vuf_im[i] = sb.variable();
+    const Index d = s.var_vuf_d[i] = sb.variable(), sv = s.var_s_vuf[i] = sb.variable();
+    const Index rre = s.row_vuf_re[i] = sb.row(), rim = s.row_vuf_im[i] = sb.row();
+    const Index rd = s.row_vuf_d[i] = sb.row();  // d - k sum w / 6 - s_vuf = k / 2
+    sb.linear(rre, ure, 1.0);
+    sb.linear(rim, uim, 1.0);
+    sb.linear(rd, d, 1.0);
+    sb.linear(rd, sv, -1.0);
+    for (int p = 0; p < 3; ++p) {
+      sb.linear(rre, s.var_w[3 * i + p], -re[p]);
+      if (im[p] != 0.0) sb.linear(rim, s.var_w[3 * i + p], -im[p]);
+      sb.linear(rd, s.var_w[3 * i + p], -k / 6.0);
+    }
+    const Index r = s.row_vuf[i] = sb.row();
+    sb.quad_over_linear(r, ure, d, 1.0);
+    sb.quad_over_linear(r, uim, d, 1.0);
+    sb.linear(r, d, -1.0);
+  }
+}
+
 }  // namespace
 
 Lin3Structure build_lin3_structure(const PhaseNetwork& pnet, const Case& c) {
   const Network& net = pnet.network();
   net.require_radial("the three-phase coordination model (a branch-flow model of radial networks)");
-  if (c.limits.vuf_max_percent) {
-    throw InputError("limits.vuf_max_percent",
-                     "the three-phase coordination model does not write the VUF limit yet");
-  }
   Lin3Structure s;
   s.branches = lin3_branches(pnet);
   QcqpBuilder sb(s);
@@ -303,6 +329,7 @@ Lin3Structure build_lin3_structure(const PhaseNetwork& pnet, const Case& c) {
   s.row_loss.resize(nb);
   for (Index b = 0; b < nb; ++b) add_branch_rows(sb, s, net.branches()[b], b);
   add_band_rows(sb, s, net.n_nodes());
+  if (c.limits.vuf_max_percent) add_vuf_rows(sb, s, net.n_nodes(), *c.limits.vuf_max_percent / 100.0);
   for (std::size_t k = 0; k < c.households.size(); ++k) {
     add_household_rows(sb, c.households[k], s.households[k]);
   }
@@ -345,6 +372,20 @@ void fixed_loads(const Lin3Structure& s, const Case& c, Index n, std::vector<dou
       p[3 * i + ph[m]] += wt[m] * h.hp->p_set_kw / kW_per_pu;
       q[3 * i + ph[m]] += wt[m] * s.households[k].tan_hp * h.hp->p_set_kw / kW_per_pu;
     }
+  }
+}
+
+/// VUF rows: the defining rows are equalities (0, and k / 2 for d), the cone <= 0; d starts at
+/// k V1 of the flat start (> 0, where the cone's terms are defined).
+void fill_vuf(QcqpStepData& d, const Lin3Structure& s, Index n, double penalty, double w_slack) {
+  if (s.vuf_max <= 0.0) return;
+  for (Index i = 1; i < n; ++i) {
+    set_bounds(d, true, s.row_vuf_d[i], s.vuf_max / 2.0, s.vuf_max / 2.0);
+    set_bounds(d, true, s.row_vuf[i], -kSocpInfinity, 0.0);
+    set_bounds(d, false, s.var_vuf_d[i], 0.0, kSocpInfinity);
+    set_bounds(d, false, s.var_s_vuf[i], 0.0, kSocpInfinity);
+    d.objective_coef[s.var_s_vuf[i]] = penalty;
+    d.x_start[s.var_vuf_d[i]] = s.vuf_max * (3.0 + 3.0 * w_slack) / 6.0;
   }
 }
 
@@ -397,6 +438,7 @@ QcqpStepData build_lin3_step_data(const Lin3Structure& s, const PhaseNetwork& pn
       d.objective_coef[s.var_s_l[k]] = penalty;
     }
   }
+  fill_vuf(d, s, n, penalty, w_slack);
   d.objective_scale = 1.0 / c_max;  // as the balanced model: tol is relative cost accuracy
   return d;
 }

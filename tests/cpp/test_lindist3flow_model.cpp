@@ -9,7 +9,6 @@
 #include <string>
 
 #include "dercoord/case_io.hpp"
-#include "dercoord/errors.hpp"
 #include "dercoord/cost_terms.hpp"
 #include "dercoord/ipopt_socp.hpp"
 #include "dercoord/lindist3flow_model.hpp"
@@ -116,15 +115,21 @@ TEST(LinDist3Flow, ThreeBusUnbalancedMatchesTheReference) {
   EXPECT_NEAR(sp[1].p_hp_kw, 2.482801, 1e-3);
 }
 
-TEST(LinDist3Flow, RefusesTheVufLimitByName) {
-  const Case c = three_bus_unbalanced();
-  const Network net = Network::build(c.network);
-  try {
-    build_lin3_structure(PhaseNetwork(net), c);
-    FAIL() << "expected an InputError";
-  } catch (const InputError& e) {
-    EXPECT_EQ(e.path(), "limits.vuf_max_percent");
-  }
+// The case's own limits with vuf_max_percent 0.15 (the schedules leave 0.33 % at node 4): the
+// linearised VUF row binds, the heat pump on phase c takes more and the PV's reactive power
+// turns round. The reference's objective and set-points.
+TEST(LinDist3Flow, VufLimitMatchesTheReference) {
+  Case c = three_bus_unbalanced();
+  c.limits.vuf_max_percent = 0.15;
+  const Solved r = solve(c);
+  ASSERT_EQ(r.sol.status, SolveStatus::Solved);
+  const double ref_obj = 0.01723932085598654;
+  EXPECT_NEAR(r.sol.objective_eur_per_h, ref_obj, 1e-6 * ref_obj);
+  const auto sp = setpoints_from(r.s.households, r.c.households, r.sol.point.x);
+  EXPECT_NEAR(sp[0].p_ev_kw, 6.66, 1e-3);
+  EXPECT_NEAR(sp[0].q_ev_kvar, 3.225585, 1e-3);
+  EXPECT_NEAR(sp[0].q_pv_kvar, -1.006475, 1e-3);
+  EXPECT_NEAR(sp[1].p_hp_kw, 2.923852, 1e-3);
 }
 
 }  // namespace

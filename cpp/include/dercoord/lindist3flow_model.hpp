@@ -18,8 +18,14 @@
 /// voltage drop per branch and phase; the current rows at both ends per branch and phase;
 /// the loss row per branch; the voltage band per non-slack node and phase; device rows.
 ///
-/// Not in this model yet: the VUF limit (`limits.vuf_max_percent`), YNyn transformers (an
-/// InputError names the transformer), chain reduction and the re-check rounds.
+/// With `limits.vuf_max_percent` (k = vuf / 100), per non-slack node the linearised VUF row
+/// |V2| <= k V1 + s_vuf under the 120-degree assumption with |V_p| = (1 + w_p) / 2:
+/// u_re = (w_a - w_b / 2 - w_c / 2) / 6, u_im = sqrt(3) (w_b - w_c) / 12 (Re, Im of V2),
+/// d = k (3 + w_a + w_b + w_c) / 6 + s_vuf (linear rows defining the three variables) and the
+/// convex row u_re^2 / d + u_im^2 / d - d <= 0. k sits in the structure's coefficients.
+///
+/// Not in this model yet: YNyn transformers (an InputError names the transformer), chain
+/// reduction and the re-check rounds.
 #include <vector>
 
 #include "dercoord/case.hpp"
@@ -51,10 +57,14 @@ struct Lin3Structure : QcqpStructure {
   std::vector<Index> row_balance_p, row_balance_q, row_band;  ///< 3 i + p (-1 for the slack)
   std::vector<Index> row_drop, row_current_from, row_current_to;  ///< 3 b + p
   std::vector<Index> row_loss;                 ///< per branch
+  /// VUF (only with limits.vuf_max_percent; per internal node, -1 for the slack or without)
+  std::vector<Index> var_vuf_re, var_vuf_im, var_vuf_d, var_s_vuf;
+  std::vector<Index> row_vuf_re, row_vuf_im, row_vuf_d, row_vuf;
+  double vuf_max = 0.0;  ///< k = vuf_max_percent / 100, 0 without the limit
 };
 
 /// Build the structure (radial networks only). Throws InputError if a household's node is
-/// unknown or `limits.vuf_max_percent` is set (the VUF row is not written yet).
+/// unknown.
 Lin3Structure build_lin3_structure(const PhaseNetwork& pnet, const Case& c);
 
 /// Limits enforced this solve: per node and phase, per branch and phase (3 k + p).
