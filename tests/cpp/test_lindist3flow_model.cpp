@@ -117,7 +117,8 @@ TEST(LinDist3Flow, ThreeBusUnbalancedMatchesTheReference) {
 
 // The case's own limits with vuf_max_percent 0.15 (the schedules leave 0.33 % at node 4): the
 // linearised VUF row binds, the heat pump on phase c takes more and the PV's reactive power
-// turns round. The reference's objective and set-points.
+// turns round. The reference's objective and set-points. (Model agreement only: in the exact
+// power flow that optimum has 0.49 %, the row sees magnitudes only; docs/coordination.md.)
 TEST(LinDist3Flow, VufLimitMatchesTheReference) {
   Case c = three_bus_unbalanced();
   c.limits.vuf_max_percent = 0.15;
