@@ -117,13 +117,6 @@ PhaseModel parse_phase_model(const std::string& text, const std::string& path) {
   throw InputError(path, "must be \"balanced\" or \"unbalanced\", got \"" + text + "\"");
 }
 
-void require_balanced_phase_model(const Case& c, const std::string& who) {
-  if (c.phase_model == PhaseModel::Balanced) return;
-  throw InputError("phase_model", who + " decides on the balanced model; a case with "
-                   "\"phase_model\": \"unbalanced\" is solved by the power flow only "
-                   "(dercoord_cli --power-flow, CaseHandle.power_flow_3ph)");
-}
-
 void validate_case_data(const Case& c) {
   ProblemSink first_error;
   validate_case_data(c, first_error);

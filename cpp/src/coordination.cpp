@@ -9,6 +9,8 @@
 #include "dercoord/chain_reduction.hpp"
 #include "dercoord/distflow_model.hpp"
 #include "dercoord/ipopt_socp.hpp"
+#include "dercoord/lindist3flow_model.hpp"
+#include "grid_views.hpp"
 
 namespace dercoord {
 
@@ -31,16 +33,7 @@ IpoptSettings ipopt_settings(const CoordinationOptions& opt) {
 }
 
 bool is_unmet(const std::vector<UnmetLimit>& unmet, const Violation& v) {
-  return std::any_of(unmet.begin(), unmet.end(), [&](const UnmetLimit& u) {
-    return u.kind == v.kind && u.element == v.element;
-  });
-}
-
-PowerFlowResult power_flow_at(const Network& net, const Case& c,
-                              const std::vector<HouseholdSetpoint>& sp) {
-  VectorXd p_kw, q_kvar;
-  node_injections(net, c.households, sp, p_kw, q_kvar);
-  return solve_power_flow_auto(net, p_kw, q_kvar, c.power_flow);
+  return std::any_of(unmet.begin(), unmet.end(), [&](const UnmetLimit& u) { return u.is(v); });
 }
 
 /// The answer until a solve succeeds: keep the schedules.
@@ -71,16 +64,20 @@ SocpSolution solve_round(const CoordinationModel& model, const QcqpStepData& d,
 }
 
 /// The AC power flow at the round's set-points and its violations beyond the tolerances.
-PowerFlowResult recheck(const Network& net, const Case& c, const CoordinationOptions& opt,
-                        const std::vector<HouseholdSetpoint>& sp, RoundReport& rep,
-                        CoordinationResult& r) {
+template <class Grid>
+typename Grid::Result recheck(const Grid& grid, const Case& c, const CoordinationOptions& opt,
+                              const std::vector<HouseholdSetpoint>& sp, RoundReport& rep,
+                              CoordinationResult& r) {
   const auto t = Clock::now();
-  PowerFlowResult pf = power_flow_at(net, c, sp);
+  typename Grid::Result pf = grid.solve(c.households, sp, c.power_flow);
   ++r.power_flow_solves;
   rep.pf_status = pf.status;
   if (pf.converged()) {
-    rep.violations = significant_violations(net, pf, c.limits, opt);
-    power_flow_extremes(net, pf, rep.pf_vm_min_pu, rep.pf_vm_max_pu, rep.pf_loading_max_percent);
+    rep.violations = detail::beyond_recheck_tolerances(grid.violations(pf, c.limits), opt);
+    const detail::Extremes e = grid.extremes(pf);
+    rep.pf_vm_min_pu = e.vm_min_pu;
+    rep.pf_vm_max_pu = e.vm_max_pu;
+    rep.pf_loading_max_percent = e.loading_max_percent;
   }
   rep.recheck_s = seconds_since(t);
   r.timings.recheck_s += rep.recheck_s;
@@ -88,9 +85,11 @@ PowerFlowResult recheck(const Network& net, const Case& c, const CoordinationOpt
 }
 
 /// A usable round is the best so far: it becomes the result.
+template <class Grid>
 void take_round(const CoordinationModel& model, const Case& c, const QcqpStepData& d,
                 const SocpSolution& sol, const RelaxationGap& gap, const RoundReport& rep,
-                std::vector<HouseholdSetpoint> sp, PowerFlowResult pf, CoordinationResult& r) {
+                std::vector<HouseholdSetpoint> sp, typename Grid::Result pf,
+                CoordinationResult& r) {
   r.status = sol.status;
   r.ipopt_status = sol.ipopt_status;
   r.curtailments = curtailments_from(c.households, sp);
@@ -102,7 +101,7 @@ void take_round(const CoordinationModel& model, const Case& c, const QcqpStepDat
   r.unmet_limits = rep.unmet;
   model.state(sol.point.x, r.socp_vm_pu, r.socp_loading_percent);
   r.remaining_violations = rep.violations;
-  r.power_flow = std::move(pf);
+  Grid::of(r) = std::move(pf);
   r.solver_point = sol.point;
 }
 
@@ -136,14 +135,7 @@ std::vector<HouseholdCurtailment> curtailments_from(const std::vector<Household>
 std::vector<Violation> significant_violations(const Network& net, const PowerFlowResult& pf,
                                               const Limits& limits,
                                               const CoordinationOptions& opt) {
-  std::vector<Violation> all = check_limits(net, pf, limits);
-  std::vector<Violation> out;
-  for (const Violation& v : all) {
-    const double tol = v.kind == ViolationKind::Overloading ? opt.recheck_tol_loading_percent
-                                                            : opt.recheck_tol_vm_pu;
-    if (v.excess() > tol) out.push_back(v);
-  }
-  return out;
+  return detail::beyond_recheck_tolerances(check_limits(net, pf, limits), opt);
 }
 
 void power_flow_extremes(const Network& net, const PowerFlowResult& pf, double& vm_min_pu,
@@ -159,9 +151,13 @@ void power_flow_extremes(const Network& net, const PowerFlowResult& pf, double& 
   loading_max_percent = pf.loading_percent.size() > 0 ? pf.loading_percent.maxCoeff() : 0.0;
 }
 
-CoordinationResult coordinate_rounds(CoordinationModel& model, const Network& net, const Case& c,
-                                     const CoordinationOptions& opt,
-                                     const PrimalDualPoint* warm_start) {
+namespace {
+
+/// The rounds of `coordinate_rounds` on either grid (the header of coordination.hpp).
+template <class Grid>
+CoordinationResult rounds_on_grid(CoordinationModel& model, const Grid& grid, const Case& c,
+                                  const CoordinationOptions& opt,
+                                  const PrimalDualPoint* warm_start) {
   const auto t_start = Clock::now();
   CoordinationResult r = schedules_kept(c);
   const IpoptSettings settings = ipopt_settings(opt);
@@ -196,9 +192,9 @@ CoordinationResult coordinate_rounds(CoordinationModel& model, const Network& ne
     rep.relaxation_gap_max_pu = gap.max_pu;
     rep.unmet = model.unmet(sol.point.x);
     std::vector<HouseholdSetpoint> sp = model.setpoints(sol.point.x);
-    PowerFlowResult pf = recheck(net, c, opt, sp, rep, r);
+    typename Grid::Result pf = recheck(grid, c, opt, sp, rep, r);
     const bool pf_ok = pf.converged();
-    take_round(model, c, d, sol, gap, rep, std::move(sp), std::move(pf), r);
+    take_round<Grid>(model, c, d, sol, gap, rep, std::move(sp), std::move(pf), r);
     const std::vector<Violation> to_chase = violations_to_chase(rep);
     if (!pf_ok || to_chase.empty()) {
       r.rounds.push_back(std::move(rep));
@@ -211,6 +207,41 @@ CoordinationResult coordinate_rounds(CoordinationModel& model, const Network& ne
     r.rounds.push_back(std::move(rep));
   }
   r.timings.total_s = seconds_since(t_start);
+  return r;
+}
+
+}  // namespace
+
+CoordinationResult coordinate_rounds(CoordinationModel& model, const Network& net, const Case& c,
+                                     const CoordinationOptions& opt,
+                                     const PrimalDualPoint* warm_start) {
+  return rounds_on_grid(model, detail::BalancedGrid{net}, c, opt, warm_start);
+}
+
+CoordinationResult coordinate_rounds_3ph(CoordinationModel& model, const PhaseNetwork& pnet,
+                                         const Case& c, const CoordinationOptions& opt,
+                                         const PrimalDualPoint* warm_start) {
+  return rounds_on_grid(model, detail::UnbalancedGrid{pnet}, c, opt, warm_start);
+}
+
+CoordinationResult coordinate_3ph(const PhaseNetwork& pnet, const Case& c,
+                                  const Lin3Structure* given, const CoordinationOptions& opt,
+                                  const PrimalDualPoint* warm_start,
+                                  const PowerFlowResult3* at_schedules) {
+  const auto t_start = Clock::now();
+  const bool fits = given != nullptr && lin3_structure_fits(*given, c.households);
+  Lin3Structure rebuilt;
+  if (!fits) rebuilt = build_lin3_structure(pnet, c);
+  const Lin3Structure& s = fits ? *given : rebuilt;
+  const double build_s = seconds_since(t_start);
+  Lin3Model model(pnet, c, s, opt);
+  if (opt.linear_bias_correction && at_schedules != nullptr) model.correct_bias(*at_schedules);
+  CoordinationResult r = coordinate_rounds_3ph(model, pnet, c, opt, warm_start);
+  r.timings.model_build_s += build_s;
+  r.timings.total_s = seconds_since(t_start);
+  r.structure_builds = fits ? 0 : 1;
+  r.model_nodes = r.network_nodes = pnet.n_nodes();
+  r.model_branches = r.network_branches = pnet.network().n_branches();
   return r;
 }
 

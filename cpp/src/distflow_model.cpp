@@ -159,10 +159,15 @@ bool pv_in_model(const Household& h) noexcept {
 }
 
 bool socp_structure_fits(const SocpStructure& s, const std::vector<Household>& households) {
-  if (s.households.size() != households.size()) return false;
+  return household_layout_fits(s.households, households);
+}
+
+bool household_layout_fits(const std::vector<HouseholdVariables>& vars,
+                           const std::vector<Household>& households) {
+  if (vars.size() != households.size()) return false;
   for (std::size_t k = 0; k < households.size(); ++k) {
     const Household& h = households[k];
-    const HouseholdVariables& hv = s.households[k];
+    const HouseholdVariables& hv = vars[k];
     if (ev_in_model(h) != (hv.p_ev >= 0) || pv_in_model(h) != (hv.p_pv >= 0) ||
         static_cast<bool>(h.hp) != (hv.p_hp_up >= 0)) {
       return false;

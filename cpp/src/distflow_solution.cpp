@@ -12,15 +12,6 @@ namespace {
 
 constexpr double kW_per_pu = 1000.0;  // system base 1 MVA
 
-Id branch_element_id(const Network& net, const BranchPu& br) {
-  return br.kind == BranchKind::Line ? net.data().lines[br.source].id
-                                     : net.data().transformers[br.source].id;
-}
-
-Index branch_element_position(const Network& net, const BranchPu& br) {
-  return br.kind == BranchKind::Line ? br.source : net.n_lines() + br.source;
-}
-
 double value_or_zero(const std::vector<double>& x, Index k) { return k >= 0 ? x[k] : 0.0; }
 
 /// Largest gap (pu) and its branch.
@@ -55,6 +46,7 @@ void tighten_one(const Network& net, const Violation& v, const CoordinationOptio
           lim.loading_max_percent[b] * v.limit / v.value - opt.tighten_margin_loading_percent;
       break;
     }
+    case ViolationKind::Unbalance: break;  // only unbalanced results have it
   }
 }
 
@@ -87,16 +79,13 @@ std::vector<HouseholdSetpoint> setpoints_from(const std::vector<HouseholdVariabl
   return out;
 }
 
-ObjectiveParts objective_parts(const SocpStructure& s, const SocpStepData& d, const Network& net,
-                               const Case& c, const std::vector<HouseholdCosts>& costs,
-                               const std::vector<double>& x) {
-  ObjectiveParts o;
-  for (Index b = 0; b < net.n_branches(); ++b) {
-    o.loss_eur_per_h += c.costs.c_loss * s.r_pu[b] * x[s.var_l[b]];
-  }
-  for (std::size_t k = 0; k < c.households.size(); ++k) {
-    const Household& h = c.households[k];
-    const HouseholdVariables& hv = s.households[k];
+void add_household_objective_parts(const std::vector<HouseholdVariables>& vars,
+                                   const std::vector<Household>& households,
+                                   const std::vector<HouseholdCosts>& costs,
+                                   const std::vector<double>& x, ObjectiveParts& o) {
+  for (std::size_t k = 0; k < households.size(); ++k) {
+    const Household& h = households[k];
+    const HouseholdVariables& hv = vars[k];
     if (hv.p_ev >= 0) o.ev_eur_per_h += costs[k].ev_eur_per_mwh * (h.ev->p_sched_kw / kW_per_pu - x[hv.p_ev]);
     if (hv.p_pv >= 0) o.pv_eur_per_h += costs[k].pv_eur_per_mwh * (h.pv->p_fore_kw / kW_per_pu - x[hv.p_pv]);
     if (h.hp) {
@@ -104,6 +93,16 @@ ObjectiveParts objective_parts(const SocpStructure& s, const SocpStepData& d, co
       o.hp_dn_eur_per_h += costs[k].hp_dn_eur_per_mwh * x[hv.p_hp_dn];
     }
   }
+}
+
+ObjectiveParts objective_parts(const SocpStructure& s, const SocpStepData& d, const Network& net,
+                               const Case& c, const std::vector<HouseholdCosts>& costs,
+                               const std::vector<double>& x) {
+  ObjectiveParts o;
+  for (Index b = 0; b < net.n_branches(); ++b) {
+    o.loss_eur_per_h += c.costs.c_loss * s.r_pu[b] * x[s.var_l[b]];
+  }
+  add_household_objective_parts(s.households, c.households, costs, x, o);
   for (const auto* slacks : {&s.var_s_lo, &s.var_s_hi, &s.var_s_l}) {
     for (Index k : *slacks) {
       if (k >= 0) o.slack_penalty_eur_per_h += d.objective_coef[k] * x[k];
@@ -171,7 +170,7 @@ void socp_state(const SocpStructure& s, const Network& net, const std::vector<do
   }
   loading_percent.resize(net.n_branches());
   for (Index b = 0; b < net.n_branches(); ++b) {
-    loading_percent[branch_element_position(net, net.branches()[b])] =
+    loading_percent[net.element_of_branch(b)] =
         100.0 * std::sqrt(std::max(0.0, socp_loading_fraction_sq(s, b, x.data())));
   }
 }
@@ -194,10 +193,9 @@ std::vector<UnmetLimit> unmet_limits(const SocpStructure& s, const Network& net,
   }
   for (Index b = 0; b < net.n_branches(); ++b) {
     if (x[s.var_s_l[b]] <= slack_tol) continue;
-    const BranchPu& br = net.branches()[b];
     const double loading = 100.0 * std::sqrt(std::max(0.0, socp_loading_fraction_sq(s, b, x.data())));
-    out.push_back({ViolationKind::Overloading, branch_element_position(net, br),
-                   branch_element_id(net, br), loading, lim.loading_max_percent[b]});
+    out.push_back({ViolationKind::Overloading, net.element_of_branch(b),
+                   net.element_id(net.element_of_branch(b)), loading, lim.loading_max_percent[b]});
   }
   return out;
 }
@@ -230,8 +228,8 @@ RelaxationGap DistFlowModel::relaxation_gap(const std::vector<double>& x) const 
   Index b = -1;
   largest_gap(relaxation_gaps(s_, net_, x), g.max_pu, b);
   if (b >= 0) {
-    g.branch = branch_element_position(net_, net_.branches()[b]);
-    g.branch_id = branch_element_id(net_, net_.branches()[b]);
+    g.branch = net_.element_of_branch(b);
+    g.branch_id = net_.element_id(g.branch);
   }
   return g;
 }

@@ -22,6 +22,7 @@ std::string to_string(ViolationKind k) {
     case ViolationKind::UnderVoltage: return "under_voltage";
     case ViolationKind::OverVoltage: return "over_voltage";
     case ViolationKind::Overloading: return "overloading";
+    case ViolationKind::Unbalance: return "unbalance";
   }
   return "unknown";
 }

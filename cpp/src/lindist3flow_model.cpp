@@ -454,4 +454,219 @@ RowMatrixXd lin3_vm_pu(const Lin3Structure& s, const PhaseNetwork& pnet,
   return vm;
 }
 
+namespace {
+
+/// Consumption per internal node and phase (per-phase pu, P + j Q) of households at set-points.
+std::vector<Complex> consumption_at(const Network& net, const Case& c,
+                                    const std::vector<HouseholdSetpoint>& setpoints) {
+  RowMatrixXd p_kw, q_kvar;
+  phase_node_injections(net, c.households, setpoints, p_kw, q_kvar);  // generation positive
+  std::vector<Complex> out(3 * net.n_nodes());
+  for (Index i = 0; i < net.n_nodes(); ++i) {
+    const Index pos = net.order()[i];
+    for (int p = 0; p < 3; ++p)
+      out[3 * i + p] = -kPhasePuPerMw / kW_per_pu * Complex(p_kw(pos, p), q_kvar(pos, p));
+  }
+  return out;
+}
+
+/// What shunt y (times a) draws at node i per phase, as in the balance rows.
+void add_shunt_draw(const Matrix3c& y, double a, Index i, const std::vector<double>& w,
+                    Complex* draw) {
+  const Matrix3c g = gamma_matrix();
+  for (int p = 0; p < 3; ++p)
+    for (int q = 0; q < 3; ++q)
+      draw[p] += std::conj(y(p, q)) * g(p, q) * (a / 2.0) * (w[3 * i + p] + w[3 * i + q]);
+}
+
+}  // namespace
+
+Lin3State lin3_state_at(const Lin3Structure& s, const PhaseNetwork& pnet, const Case& c,
+                        const std::vector<HouseholdSetpoint>& setpoints) {
+  const Network& net = pnet.network();
+  const Index n = net.n_nodes(), nb = net.n_branches();
+  const std::vector<Complex> load = consumption_at(net, c, setpoints);
+  const double w_slack = c.network.slack.vm_pu * c.network.slack.vm_pu;
+  Lin3State st{std::vector<double>(3 * n, w_slack), std::vector<Complex>(3 * nb)};
+  const Matrix3c gamma = gamma_matrix();
+  // The shunts' draw depends on w, w on the flows: three passes settle it (the shunts of an LV
+  // grid move w by ~1e-4, their change between passes by far less).
+  for (int pass = 0; pass < 3; ++pass) {
+    for (Index j = n - 1; j >= 1; --j) {  // internal order is breadth first: children later
+      Complex in[3] = {load[3 * j], load[3 * j + 1], load[3 * j + 2]};
+      add_shunt_draw(s.branches[j - 1].y_to, 1.0, j, st.w, in);
+      for (Index child : net.children()[j]) {
+        add_shunt_draw(s.branches[child].y_from, s.branches[child].a, j, st.w, in);
+        for (int p = 0; p < 3; ++p) in[p] += st.s[3 * child + p];
+      }
+      for (int p = 0; p < 3; ++p) st.s[3 * (j - 1) + p] = in[p];
+    }
+    for (Index b = 0; b < nb; ++b) {  // parents first
+      const BranchPu& br = net.branches()[b];
+      const Matrix3c g = gamma.cwiseProduct(s.branches[b].z.conjugate());
+      for (int p = 0; p < 3; ++p) {
+        double drop = 0.0;
+        for (int q = 0; q < 3; ++q) {
+          drop += 2.0 * g(p, q).real() * st.s[3 * b + q].real() -
+                  2.0 * g(p, q).imag() * st.s[3 * b + q].imag();
+        }
+        st.w[3 * br.to + p] = s.branches[b].a * st.w[3 * br.from + p] - drop;
+      }
+    }
+  }
+  return st;
+}
+
+bool lin3_structure_fits(const Lin3Structure& s, const std::vector<Household>& households) {
+  return household_layout_fits(s.households, households);
+}
+
+Lin3Model::Lin3Model(const PhaseNetwork& pnet, const Case& c, const Lin3Structure& s,
+                     const CoordinationOptions& opt)
+    : pnet_(pnet),
+      c_(c),
+      s_(s),
+      opt_(opt),
+      costs_(household_costs(c.households, c.costs, c.step)),
+      lim_(lin3_limits_from(pnet, c.limits)) {}
+
+QcqpStepData Lin3Model::step_data() const {
+  return build_lin3_step_data(s_, pnet_, c_, costs_, lim_, opt_.slack_penalty);
+}
+
+std::vector<HouseholdSetpoint> Lin3Model::setpoints(const std::vector<double>& x) const {
+  return setpoints_from(s_.households, c_.households, x);
+}
+
+ObjectiveParts Lin3Model::objective(const QcqpStepData& d, const std::vector<double>& x) const {
+  ObjectiveParts o;
+  // The loss epigraph L_b equals its quadratic wherever losses cost something.
+  for (Index v : s_.var_loss) o.loss_eur_per_h += d.objective_coef[v] * x[v];
+  add_household_objective_parts(s_.households, c_.households, costs_, x, o);
+  for (const auto* slacks : {&s_.var_s_lo, &s_.var_s_hi, &s_.var_s_l, &s_.var_s_vuf}) {
+    for (Index k : *slacks) {
+      if (k >= 0) o.slack_penalty_eur_per_h += d.objective_coef[k] * x[k];
+    }
+  }
+  o.total_eur_per_h = o.loss_eur_per_h + o.ev_eur_per_h + o.pv_eur_per_h + o.hp_up_eur_per_h +
+                      o.hp_dn_eur_per_h + o.slack_penalty_eur_per_h;
+  return o;
+}
+
+double Lin3Model::loading_fraction_sq(Index b, double s2, double w_from, double w_to) const {
+  const Lin3Branch& lb = s_.branches[b];
+  return std::max(s2 / (lb.a * std::max(w_from, 1e-12)), s2 / std::max(w_to, 1e-12)) /
+         lb.rating_sq_pu;
+}
+
+double Lin3Model::loading_fraction_sq(Index b, int p, const std::vector<double>& x) const {
+  const Index k = 3 * b + p;
+  const BranchPu& br = pnet_.network().branches()[b];
+  const double s2 = x[s_.var_P[k]] * x[s_.var_P[k]] + x[s_.var_Q[k]] * x[s_.var_Q[k]];
+  return loading_fraction_sq(b, s2, x[s_.var_w[3 * br.from + p]], x[s_.var_w[3 * br.to + p]]);
+}
+
+void Lin3Model::correct_bias(const PowerFlowResult3& pf) {
+  if (!pf.converged()) return;
+  const Network& net = pnet_.network();
+  std::vector<HouseholdSetpoint> sched;
+  sched.reserve(c_.households.size());
+  for (const Household& h : c_.households) sched.push_back(scheduled_setpoint(h));
+  const Lin3State m = lin3_state_at(s_, pnet_, c_, sched);
+  for (Index i = 1; i < net.n_nodes(); ++i) {
+    const Index pos = net.order()[i];
+    for (int p = 0; p < 3; ++p) {
+      const double vm = pf.vm_pu(pos, p);
+      const double error = vm - std::sqrt(std::max(m.w[3 * i + p], 0.0));
+      if (vm < c_.limits.v_min_pu) lim_.vm_min_pu[3 * i + p] -= error;
+      if (vm > c_.limits.v_max_pu) lim_.vm_max_pu[3 * i + p] -= error;
+    }
+  }
+  for (Index b = 0; b < net.n_branches(); ++b) {
+    const BranchPu& br = net.branches()[b];
+    const Index e = net.element_of_branch(b);
+    for (int p = 0; p < 3; ++p) {
+      const double model = 100.0 * std::sqrt(loading_fraction_sq(
+          b, std::norm(m.s[3 * b + p]), m.w[3 * br.from + p], m.w[3 * br.to + p]));
+      const double exact = pf.loading_percent(e, p);
+      if (exact > c_.limits.loading_max_percent && model > 1.0)
+        lim_.loading_max_percent[3 * b + p] *= model / exact;
+    }
+  }
+}
+
+double Lin3Model::vuf_percent(Index i, const std::vector<double>& x) const {
+  const double v1 = x[s_.var_vuf_d[i]] / s_.vuf_max;  // d = k V1 + s_vuf, s_vuf ~ 0 where met
+  return 100.0 * std::hypot(x[s_.var_vuf_re[i]], x[s_.var_vuf_im[i]]) / std::max(v1, 1e-12);
+}
+
+std::vector<UnmetLimit> Lin3Model::unmet(const std::vector<double>& x) const {
+  const Network& net = pnet_.network();
+  const double tol = opt_.unmet_slack_tol;
+  std::vector<UnmetLimit> out;
+  for (Index i = 1; i < net.n_nodes(); ++i) {
+    const Index pos = net.order()[i];
+    const Id id = net.data().nodes[pos].id;
+    for (int p = 0; p < 3; ++p) {
+      const Index k = 3 * i + p;
+      const double vm = std::sqrt(std::max(0.0, x[s_.var_w[k]]));
+      if (x[s_.var_s_lo[k]] > tol)
+        out.push_back({ViolationKind::UnderVoltage, pos, id, vm, lim_.vm_min_pu[k], p});
+      if (x[s_.var_s_hi[k]] > tol)
+        out.push_back({ViolationKind::OverVoltage, pos, id, vm, lim_.vm_max_pu[k], p});
+    }
+    if (s_.vuf_max > 0.0 && x[s_.var_s_vuf[i]] > tol) {
+      out.push_back({ViolationKind::Unbalance, pos, id, vuf_percent(i, x),
+                     100.0 * s_.vuf_max, -1});
+    }
+  }
+  for (Index b = 0; b < net.n_branches(); ++b) {
+    const Index e = net.element_of_branch(b);
+    const Id id = net.element_id(e);
+    for (int p = 0; p < 3; ++p) {
+      if (x[s_.var_s_l[3 * b + p]] <= tol) continue;
+      out.push_back({ViolationKind::Overloading, e, id,
+                     100.0 * std::sqrt(loading_fraction_sq(b, p, x)),
+                     lim_.loading_max_percent[3 * b + p], p});
+    }
+  }
+  return out;
+}
+
+void Lin3Model::state(const std::vector<double>& x, VectorXd& vm_pu,
+                      VectorXd& loading_percent) const {
+  const Network& net = pnet_.network();
+  const RowMatrixXd vm = lin3_vm_pu(s_, pnet_, x);
+  vm_pu = Eigen::Map<const VectorXd>(vm.data(), vm.size());
+  loading_percent.resize(3 * net.n_branches());
+  for (Index b = 0; b < net.n_branches(); ++b) {
+    const Index e = net.element_of_branch(b);
+    for (int p = 0; p < 3; ++p)
+      loading_percent[3 * e + p] = 100.0 * std::sqrt(loading_fraction_sq(b, p, x));
+  }
+}
+
+void Lin3Model::tighten(const std::vector<Violation>& violations) {
+  const Network& net = pnet_.network();
+  for (const Violation& v : violations) {
+    if (v.phase < 0) continue;  // unbalance: its limit is in the structure (see the header)
+    switch (v.kind) {
+      case ViolationKind::UnderVoltage:
+        lim_.vm_min_pu[3 * net.internal_of_node()[v.element] + v.phase] +=
+            (v.limit - v.value) + opt_.tighten_margin_vm_pu;
+        break;
+      case ViolationKind::OverVoltage:
+        lim_.vm_max_pu[3 * net.internal_of_node()[v.element] + v.phase] -=
+            (v.value - v.limit) + opt_.tighten_margin_vm_pu;
+        break;
+      case ViolationKind::Overloading: {
+        double& l = lim_.loading_max_percent[3 * net.branch_of_element()[v.element] + v.phase];
+        l = l * v.limit / v.value - opt_.tighten_margin_loading_percent;
+        break;
+      }
+      case ViolationKind::Unbalance: break;
+    }
+  }
+}
+
 }  // namespace dercoord

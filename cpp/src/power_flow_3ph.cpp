@@ -409,32 +409,17 @@ PowerFlowBatchResult3 solve_power_flow_3ph_batch(const PhaseNetwork& net,
   return r;
 }
 
-std::string to_string(PhaseViolationKind k) {
-  switch (k) {
-    case PhaseViolationKind::UnderVoltage: return "under_voltage";
-    case PhaseViolationKind::OverVoltage: return "over_voltage";
-    case PhaseViolationKind::Overloading: return "overloading";
-    case PhaseViolationKind::Unbalance: return "unbalance";
-  }
-  return "unknown";
-}
-
 std::string phase_name(int phase) {
   static const char* names[] = {"a", "b", "c"};
   return phase >= 0 && phase < 3 ? names[phase] : "";
 }
 
-std::string element_kind(const Network& net, const PhaseViolation& v) {
-  if (v.kind != PhaseViolationKind::Overloading) return "node";
-  return v.element < net.n_lines() ? "line" : "transformer";
-}
-
-std::vector<PhaseViolation> check_limits_3ph(const Network& net, const PowerFlowResult3& pf,
-                                             const Limits& limits) {
+std::vector<Violation> check_limits_3ph(const Network& net, const PowerFlowResult3& pf,
+                                        const Limits& limits) {
   if (!pf.converged())
     throw Error("check_limits_3ph: the power flow did not converge (" + to_string(pf.status) +
                 "); its numbers are not a result");
-  std::vector<PhaseViolation> out;
+  std::vector<Violation> out;
   const NetworkData& d = net.data();
   const Index slack = net.order()[0];
   for (Index i = 0; i < net.n_nodes(); ++i) {
@@ -442,19 +427,18 @@ std::vector<PhaseViolation> check_limits_3ph(const Network& net, const PowerFlow
     const Id id = d.nodes[i].id;
     for (int ph = 0; ph < 3; ++ph) {
       const double vm = pf.vm_pu(i, ph);
-      if (vm < limits.v_min_pu) out.push_back({PhaseViolationKind::UnderVoltage, i, id, ph, vm, limits.v_min_pu});
-      else if (vm > limits.v_max_pu) out.push_back({PhaseViolationKind::OverVoltage, i, id, ph, vm, limits.v_max_pu});
+      if (vm < limits.v_min_pu) out.push_back({ViolationKind::UnderVoltage, i, id, vm, limits.v_min_pu, ph});
+      else if (vm > limits.v_max_pu) out.push_back({ViolationKind::OverVoltage, i, id, vm, limits.v_max_pu, ph});
     }
     if (limits.vuf_max_percent && pf.vuf_percent[i] > *limits.vuf_max_percent)
-      out.push_back({PhaseViolationKind::Unbalance, i, id, -1, pf.vuf_percent[i], *limits.vuf_max_percent});
+      out.push_back({ViolationKind::Unbalance, i, id, pf.vuf_percent[i], *limits.vuf_max_percent, -1});
   }
-  const Index n_lines = net.n_lines();
   for (Index e = 0; e < net.n_branches(); ++e) {
-    const Id id = e < n_lines ? d.lines[e].id : d.transformers[e - n_lines].id;
+    const Id id = net.element_id(e);
     for (int ph = 0; ph < 3; ++ph)
       if (pf.loading_percent(e, ph) > limits.loading_max_percent)
-        out.push_back({PhaseViolationKind::Overloading, e, id, ph, pf.loading_percent(e, ph),
-                       limits.loading_max_percent});
+        out.push_back({ViolationKind::Overloading, e, id, pf.loading_percent(e, ph),
+                       limits.loading_max_percent, ph});
   }
   return out;
 }

@@ -21,9 +21,23 @@ const char* element_kind(const Network& net, ViolationKind kind, Index element) 
   return kind == ViolationKind::Overloading ? branch_kind(net, element) : "node";
 }
 
+namespace {
+
+/// Limits of an unbalanced result carry their phase ("a" | "b" | "c"; null for unbalance, a
+/// node's); balanced ones have no "phase" key.
+void add_phase(ViolationKind kind, int phase, json& o) {
+  if (phase >= 0 || kind == ViolationKind::Unbalance) {
+    o["phase"] = phase < 0 ? json(nullptr) : json(phase_name(phase));
+  }
+}
+
+}  // namespace
+
 json violation_json(const Network& net, const Violation& v) {
-  return {{"kind", to_string(v.kind)}, {"element", element_kind(net, v.kind, v.element)},
-          {"id", v.id}, {"value", v.value}, {"limit", v.limit}};
+  json o = {{"kind", to_string(v.kind)}, {"element", element_kind(net, v.kind, v.element)},
+            {"id", v.id}, {"value", v.value}, {"limit", v.limit}};
+  add_phase(v.kind, v.phase, o);
+  return o;
 }
 
 namespace {
@@ -107,9 +121,10 @@ json violations_json(const Network& net, const std::vector<Violation>& vs) {
 json unmet_json(const Network& net, const std::vector<UnmetLimit>& us) {
   json out = json::array();
   for (const UnmetLimit& u : us) {
-    out.push_back({{"kind", to_string(u.kind)}, {"element", element_kind(net, u.kind, u.element)},
-                   {"id", u.id}, {"socp_value", u.value}, {"limit", u.limit},
-                   {"excess", u.excess()}});
+    json o = {{"kind", to_string(u.kind)}, {"element", element_kind(net, u.kind, u.element)},
+              {"id", u.id}, {"socp_value", u.value}, {"limit", u.limit}, {"excess", u.excess()}};
+    add_phase(u.kind, u.phase, o);
+    out.push_back(std::move(o));
   }
   return out;
 }
@@ -124,21 +139,26 @@ json after_unmet_json(const std::vector<AfterUnmet>& us) {
       continue;
     }
     const Violation& v = u.violation;
-    out.push_back({{"kind", to_string(v.kind)}, {"element", u.element}, {"id", v.id},
-                   {"value", v.value}, {"limit", v.limit}, {"excess", v.excess()},
-                   {"cause", to_string(u.cause)}});
+    json o = {{"kind", to_string(v.kind)}, {"element", u.element}, {"id", v.id},
+              {"value", v.value}, {"limit", v.limit}, {"excess", v.excess()},
+              {"cause", to_string(u.cause)}};
+    add_phase(v.kind, v.phase, o);
+    out.push_back(std::move(o));
   }
   return out;
 }
 
-json grid_state_json(const Network& net, const GridState& g) {
+/// A grid state; an unbalanced one also gives its largest VUF.
+json grid_state_json(const Network& net, const GridState& g, bool unbalanced) {
   const bool ok = g.status == PowerFlowStatus::Converged;
-  return {{"power_flow_status", to_string(g.status)},
-          {"vm_min_pu", ok ? number(g.vm_min_pu) : json(nullptr)},
-          {"vm_max_pu", ok ? number(g.vm_max_pu) : json(nullptr)},
-          {"loading_max_percent", ok ? number(g.loading_max_percent) : json(nullptr)},
-          {"losses_kw", ok ? number(g.losses_kw) : json(nullptr)},
-          {"violations", violations_json(net, g.violations)}};
+  json o = {{"power_flow_status", to_string(g.status)},
+            {"vm_min_pu", ok ? number(g.vm_min_pu) : json(nullptr)},
+            {"vm_max_pu", ok ? number(g.vm_max_pu) : json(nullptr)},
+            {"loading_max_percent", ok ? number(g.loading_max_percent) : json(nullptr)},
+            {"losses_kw", ok ? number(g.losses_kw) : json(nullptr)},
+            {"violations", violations_json(net, g.violations)}};
+  if (unbalanced) o["vuf_max_percent"] = ok ? number(g.vuf_max_percent) : json(nullptr);
+  return o;
 }
 
 json household_json(const Household& h, const HouseholdSetpoint& sp, const HouseholdCurtailment& k) {
@@ -196,20 +216,27 @@ json rounds_json(const Network& net, const std::vector<RoundReport>& rounds) {
 }
 
 /// SOCP voltages per node id and loadings per line / transformer id (empty if not solved).
-json socp_state_json(const Network& net, const CoordinationResult& cr) {
+/// Value k of a model readout: one number per element, or [a, b, c] of a three-phase model.
+json element_value(const VectorXd& v, Index k, int per_element) {
+  if (per_element == 1) return v[k];
+  return {v[3 * k], v[3 * k + 1], v[3 * k + 2]};
+}
+
+json socp_state_json(const Network& net, const CoordinationResult& cr, int per_element) {
   json nodes = json::object(), lines = json::object(), trafos = json::object();
-  if (cr.socp_vm_pu.size() == net.n_nodes()) {
+  if (cr.socp_vm_pu.size() == per_element * net.n_nodes()) {
     for (Index k = 0; k < net.n_nodes(); ++k) {
-      nodes[std::to_string(net.data().nodes[k].id)] = cr.socp_vm_pu[k];
+      nodes[std::to_string(net.data().nodes[k].id)] = element_value(cr.socp_vm_pu, k, per_element);
     }
   }
-  if (cr.socp_loading_percent.size() == net.n_branches()) {
+  if (cr.socp_loading_percent.size() == per_element * net.n_branches()) {
     for (Index k = 0; k < net.n_lines(); ++k) {
-      lines[std::to_string(net.data().lines[k].id)] = cr.socp_loading_percent[k];
+      lines[std::to_string(net.data().lines[k].id)] =
+          element_value(cr.socp_loading_percent, k, per_element);
     }
     for (Index k = 0; k < net.n_transformers(); ++k) {
       trafos[std::to_string(net.data().transformers[k].id)] =
-          cr.socp_loading_percent[net.n_lines() + k];
+          element_value(cr.socp_loading_percent, net.n_lines() + k, per_element);
     }
   }
   return {{"vm_pu", nodes}, {"line_loading_percent", lines}, {"transformer_loading_percent", trafos}};
@@ -230,12 +257,6 @@ json power_flow_result_to_json(const Network& net, const PowerFlowResult& pf,
   }
   out["summary"] = summary_json(net, pf, violations);
   return out;
-}
-
-json phase_violation_json(const Network& net, const PhaseViolation& v) {
-  return {{"kind", to_string(v.kind)}, {"element", element_kind(net, v)}, {"id", v.id},
-          {"phase", v.phase < 0 ? json(nullptr) : json(phase_name(v.phase))},
-          {"value", v.value}, {"limit", v.limit}};
 }
 
 namespace {
@@ -291,7 +312,7 @@ void summary_extremes_3ph(const Network& net, const PowerFlowResult3& pf, json& 
 }
 
 json summary_json_3ph(const Network& net, const PowerFlowResult3& pf,
-                      const std::vector<PhaseViolation>& violations) {
+                      const std::vector<Violation>& violations) {
   json s = {{"status", to_string(pf.status)}, {"converged", pf.converged()},
             {"iterations", pf.iterations}};
   if (!pf.converged()) {
@@ -304,7 +325,7 @@ json summary_json_3ph(const Network& net, const PowerFlowResult3& pf,
     s["q_slack_kvar"] = pf.q_slack_kvar;
     summary_extremes_3ph(net, pf, s);
     json list = json::array();
-    for (const PhaseViolation& v : violations) list.push_back(phase_violation_json(net, v));
+    for (const Violation& v : violations) list.push_back(violation_json(net, v));
     s["violations"] = std::move(list);
   }
   s["method"] = to_string(pf.method_used);
@@ -315,7 +336,7 @@ json summary_json_3ph(const Network& net, const PowerFlowResult3& pf,
 }  // namespace
 
 json power_flow_3ph_result_to_json(const Network& net, const PowerFlowResult3& pf,
-                                   const std::vector<PhaseViolation>& violations) {
+                                   const std::vector<Violation>& violations) {
   json out = {{"format", kPowerFlowResultFormat}, {"version", 1}, {"phase_model", "unbalanced"}};
   if (pf.converged()) {
     out["nodes"] = node_results_3ph(net, pf);
@@ -352,7 +373,8 @@ json step_result_to_json(const Network& net, const Case& c, const StepResult& r)
     gap_branch = {{"element", branch_kind(net, cr.gap_branch)},
                   {"id", cr.gap_branch_id}};
   }
-  return {{"format", kStepResultFormat},
+  const bool unbalanced = c.phase_model == PhaseModel::Unbalanced;
+  json out = {{"format", kStepResultFormat},
           {"case", c.name},
           {"coordinated", r.coordinated},
           {"status", to_string(cr.status)},
@@ -365,18 +387,20 @@ json step_result_to_json(const Network& net, const Case& c, const StepResult& r)
           {"feasible", r.feasible},
           {"after_unmet", after_unmet_json(r.after_unmet)},
           {"households", households},
-          {"before", grid_state_json(net, r.before)},
-          {"after", grid_state_json(net, r.after)},
+          {"before", grid_state_json(net, r.before, unbalanced)},
+          {"after", grid_state_json(net, r.after, unbalanced)},
           {"rounds", rounds_json(net, cr.rounds)},
           {"warm_start", r.warm_start},
           {"model_size", model_size_json(cr)},
-          {"socp", socp_state_json(net, cr)},
+          {"socp", socp_state_json(net, cr, unbalanced ? 3 : 1)},
           {"timings_s",
            {{"power_flow_before", r.timings.power_flow_before_s},
             {"model_build", r.timings.model_build_s},
             {"solve", r.timings.solve_s},
             {"recheck", r.timings.recheck_s},
             {"total", r.timings.total_s}}}};
+  if (unbalanced) out["phase_model"] = "unbalanced";
+  return out;
 }
 
 }  // namespace dercoord

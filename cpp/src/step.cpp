@@ -2,6 +2,7 @@
 
 #include <chrono>
 
+#include "grid_views.hpp"
 #include "step_path.hpp"
 
 namespace dercoord {
@@ -14,20 +15,17 @@ double seconds_since(Clock::time_point t0) {
 }  // namespace
 
 GridState grid_state(const Network& net, const PowerFlowResult& pf, const Limits& limits) {
-  GridState g;
-  g.status = pf.status;
-  if (!pf.converged()) return g;
-  power_flow_extremes(net, pf, g.vm_min_pu, g.vm_max_pu, g.loading_max_percent);
-  g.losses_kw = pf.losses_kw;
-  g.violations = check_limits(net, pf, limits);
-  return g;
+  return detail::grid_state_on(detail::BalancedGrid{net}, pf, limits, nullptr);
 }
 
 GridState grid_state(const Network& net, const PowerFlowResult& pf, const Limits& limits,
                      const CoordinationOptions& opt) {
-  GridState g = grid_state(net, pf, limits);
-  if (pf.converged()) g.violations = significant_violations(net, pf, limits, opt);
-  return g;
+  return detail::grid_state_on(detail::BalancedGrid{net}, pf, limits, &opt);
+}
+
+GridState grid_state(const PhaseNetwork& pnet, const PowerFlowResult3& pf, const Limits& limits,
+                     const CoordinationOptions& opt) {
+  return detail::grid_state_on(detail::UnbalancedGrid{pnet}, pf, limits, &opt);
 }
 
 namespace {
@@ -64,7 +62,7 @@ void classify_after_state(const Network& net, StepResult& r) {
     } else {
       u.cause = UnmetCause::RoundsExhausted;
       for (const UnmetLimit& m : cr.unmet_limits)
-        if (m.kind == v.kind && m.element == v.element) u.cause = UnmetCause::SoftLimitSlack;
+        if (m.is(v)) u.cause = UnmetCause::SoftLimitSlack;
     }
     r.after_unmet.push_back(std::move(u));
   }
@@ -86,9 +84,15 @@ std::string to_string(UnmetCause c) {
 
 namespace detail {
 
-StepResult run_step_on(const Network& net, const Case& c, const StepOptions& opt,
-                       const StructureSource* structure) {
-  require_balanced_phase_model(c, "the real-time step");
+namespace {
+
+/// The step of step.hpp on either grid; `coordinate(warm_start, builds, before)` runs the
+/// coordination (warm start may be null; the power flow at the schedules) and adds to
+/// `builds` what it built.
+template <class Grid, class Coordinate>
+StepResult step_on_grid(const Grid& grid, const Case& c, const StepOptions& opt,
+                        const Coordinate& coordinate) {
+  const Network& net = grid.network();
   const auto t_start = Clock::now();
   StepResult r;
   const bool warm_given = !opt.warm_start.empty();
@@ -97,46 +101,32 @@ StepResult run_step_on(const Network& net, const Case& c, const StepOptions& opt
   for (const Household& h : c.households) r.setpoints.push_back(scheduled_setpoint(h));
   r.curtailments.assign(c.households.size(), HouseholdCurtailment{});
 
-  VectorXd p_kw, q_kvar;
-  node_injections(net, c.households, r.setpoints, p_kw, q_kvar);
-  r.power_flow_before = solve_power_flow_auto(net, p_kw, q_kvar, c.power_flow);
+  typename Grid::Result& before = Grid::before(r);
+  before = grid.solve(c.households, r.setpoints, c.power_flow);
   r.power_flow_solves = 1;
   r.timings.power_flow_before_s = seconds_since(t_start);
-  r.before = grid_state(net, r.power_flow_before, c.limits);
+  r.before = grid_state_on(grid, before, c.limits, nullptr);
 
   // A power flow that does not converge is a grid in trouble, not a grid without violations.
-  const bool needs_control = !r.power_flow_before.converged() || !r.before.violations.empty();
+  const bool needs_control = !before.converged() || !r.before.violations.empty();
   if (!needs_control || !opt.control) {
     r.after = r.before;
-    r.power_flow_after = r.power_flow_before;
+    Grid::after(r) = before;
     classify_after_state(net, r);
     r.timings.total_s = seconds_since(t_start);
     return r;
   }
   r.coordinated = true;
-  const PrimalDualPoint* warm = warm_given ? &opt.warm_start : nullptr;
-  if (structure != nullptr) {
-    const auto t_build = Clock::now();
-    const SocpStructure& s = (*structure)(r.structure_builds);
-    const double build_s = seconds_since(t_build);
-    r.coordination = coordinate(net, c, s, opt.coordination, warm);
-    r.coordination.timings.model_build_s += build_s;
-    r.coordination.timings.total_s += build_s;
-  } else {
-    r.coordination = coordinate(net, c, opt.coordination, warm);
-  }
+  r.coordination = coordinate(warm_given ? &opt.warm_start : nullptr, r.structure_builds, before);
   r.structure_builds += r.coordination.structure_builds;
   r.power_flow_solves += r.coordination.power_flow_solves;
   if (warm_given) r.warm_start = warm_start_outcome(r.coordination);
   r.setpoints = r.coordination.setpoints;
   r.curtailments = r.coordination.curtailments;
-  if (r.coordination.rounds.empty() || !solve_usable(r.coordination.status)) {
-    // Nothing usable came back: the schedules stand, and so does their grid state.
-    r.power_flow_after = r.power_flow_before;
-  } else {
-    r.power_flow_after = r.coordination.power_flow;
-  }
-  r.after = grid_state(net, r.power_flow_after, c.limits, opt.coordination);
+  // Nothing usable came back: the schedules stand, and so does their grid state.
+  const bool usable = !r.coordination.rounds.empty() && solve_usable(r.coordination.status);
+  Grid::after(r) = usable ? Grid::of(r.coordination) : before;
+  r.after = grid_state_on(grid, Grid::after(r), c.limits, &opt.coordination);
   r.timings.model_build_s = r.coordination.timings.model_build_s;
   r.timings.solve_s = r.coordination.timings.solve_s;
   r.timings.recheck_s = r.coordination.timings.recheck_s;
@@ -145,10 +135,51 @@ StepResult run_step_on(const Network& net, const Case& c, const StepOptions& opt
   return r;
 }
 
+}  // namespace
+
+StepResult run_step_on(const Network& net, const Case& c, const StepOptions& opt,
+                       const StructureSource* structure) {
+  if (c.phase_model == PhaseModel::Unbalanced) return run_step_3ph_on(PhaseNetwork(net), c, opt, nullptr);
+  const auto coordinate_step = [&](const PrimalDualPoint* warm, int& builds,
+                                   const PowerFlowResult&) {
+    if (structure == nullptr) return coordinate(net, c, opt.coordination, warm);
+    const auto t_build = Clock::now();
+    const SocpStructure& s = (*structure)(builds);
+    const double build_s = seconds_since(t_build);
+    CoordinationResult cr = coordinate(net, c, s, opt.coordination, warm);
+    cr.timings.model_build_s += build_s;
+    cr.timings.total_s += build_s;
+    return cr;
+  };
+  return step_on_grid(BalancedGrid{net}, c, opt, coordinate_step);
+}
+
+StepResult run_step_3ph_on(const PhaseNetwork& pnet, const Case& c, const StepOptions& opt,
+                           const Lin3StructureSource* structure) {
+  const auto coordinate_step = [&](const PrimalDualPoint* warm, int& builds,
+                                   const PowerFlowResult3& before) {
+    const PowerFlowResult3* at_schedules = &before;
+    if (structure == nullptr)
+      return coordinate_3ph(pnet, c, nullptr, opt.coordination, warm, at_schedules);
+    const auto t_build = Clock::now();
+    const Lin3Structure& s = (*structure)(builds);
+    const double build_s = seconds_since(t_build);
+    CoordinationResult cr = coordinate_3ph(pnet, c, &s, opt.coordination, warm, at_schedules);
+    cr.timings.model_build_s += build_s;
+    cr.timings.total_s += build_s;
+    return cr;
+  };
+  return step_on_grid(UnbalancedGrid{pnet}, c, opt, coordinate_step);
+}
+
 }  // namespace detail
 
 StepResult run_step(const Network& net, const Case& c, const StepOptions& opt) {
   return detail::run_step_on(net, c, opt, nullptr);
+}
+
+StepResult run_step(const PhaseNetwork& pnet, const Case& c, const StepOptions& opt) {
+  return detail::run_step_3ph_on(pnet, c, opt, nullptr);
 }
 
 }  // namespace dercoord

@@ -98,7 +98,7 @@ void scheduled_node_injections(const Network& net, const std::vector<Household>&
 }
 
 StepSession::StepSession(Network net, Case c) : net_(std::move(net)), case_(std::move(c)) {
-  require_balanced_phase_model(case_, "the real-time step (StepSession)");
+  if (case_.phase_model == PhaseModel::Unbalanced) pnet_.emplace(net_);
 }
 
 StepResult StepSession::step(const StepInputs& in, const StepOptions& opt) {
@@ -119,19 +119,29 @@ StepResult StepSession::step(const StepInputs& in, const StepOptions& opt) {
 }
 
 StepResult StepSession::step(const StepOptions& opt) {
-  const detail::StructureSource source = [this](int& builds) -> const SocpStructure& {
-    return structure_for_step(builds);
-  };
   StepResult r;
   if (opt.warm_start.empty() && warm_from_last_ && !last_point_.empty()) {
     StepOptions warm = opt;
     warm.warm_start = last_point_;
-    r = detail::run_step_on(net_, case_, warm, &source);
+    r = run(warm);
   } else {
-    r = detail::run_step_on(net_, case_, opt, &source);
+    r = run(opt);
   }
   if (!r.coordination.solver_point.empty()) last_point_ = r.coordination.solver_point;
   return r;
+}
+
+StepResult StepSession::run(const StepOptions& opt) {
+  if (pnet_) {
+    const detail::Lin3StructureSource source = [this](int& builds) -> const Lin3Structure& {
+      return structure_3ph_for_step(builds);
+    };
+    return detail::run_step_3ph_on(*pnet_, case_, opt, &source);
+  }
+  const detail::StructureSource source = [this](int& builds) -> const SocpStructure& {
+    return structure_for_step(builds);
+  };
+  return detail::run_step_on(net_, case_, opt, &source);
 }
 
 ImplementedState StepSession::implemented(const VectorXd& p_load_kw, const VectorXd& q_load_kvar,
@@ -150,9 +160,16 @@ ImplementedState StepSession::implemented(const VectorXd& p_load_kw, const Vecto
     actual[k].p_load_kw = p_load_kw[i];
     actual[k].q_load_kvar = q_load_kvar[i];
   }
+  ImplementedState out;
+  if (pnet_) {
+    RowMatrixXd p_kw, q_kvar;
+    phase_node_injections(net_, actual, setpoints, p_kw, q_kvar);
+    out.power_flow_3ph = solve_power_flow_3ph(*pnet_, p_kw, q_kvar, case_.power_flow);
+    out.state = grid_state(*pnet_, out.power_flow_3ph, limits, opt);
+    return out;
+  }
   VectorXd p_kw, q_kvar;
   node_injections(net_, actual, setpoints, p_kw, q_kvar);
-  ImplementedState out;
   out.power_flow = solve_power_flow_auto(net_, p_kw, q_kvar, case_.power_flow);
   out.state = grid_state(net_, out.power_flow, limits, opt);
   return out;
@@ -166,6 +183,16 @@ const SocpStructure& StepSession::structure_for_step(int& builds) {
     ++builds;
   }
   return structure_;
+}
+
+const Lin3Structure& StepSession::structure_3ph_for_step(int& builds) {
+  if (!has_structure_ || !lin3_structure_fits(structure_3ph_, case_.households)) {
+    structure_3ph_ = build_lin3_structure(*pnet_, case_);
+    has_structure_ = true;
+    ++structure_builds_;
+    ++builds;
+  }
+  return structure_3ph_;
 }
 
 }  // namespace dercoord

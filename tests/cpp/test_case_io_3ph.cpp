@@ -3,6 +3,8 @@
 // bad value is an InputError naming its field, in first-error and collect mode alike.
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 #include <string>
 #include <vector>
 
@@ -226,22 +228,39 @@ namespace {
 
 using namespace dercoord;
 
-TEST(Entry3ph, TheRealTimeStepRefusesAnUnbalancedCaseNamingPhaseModel) {
+TEST(Entry3ph, TheRealTimeStepOfAnUnbalancedCaseIsDecidedPerPhase) {
   json j = base_case();
   j["phase_model"] = "unbalanced";
+  j["households"][0]["phase"] = "b";
+  j["households"][0]["p_load_kw"] = 18.0;
+  j["households"][0]["ev"]["p_sched_kw"] = 7.0;
+  j["households"][0]["ev"]["s_kva"] = 7.4;
+  j["limits"] = {{"v_min_pu", 0.98}};
   const ValidatedCase v = read_validated_case(j);
-  for (int which = 0; which < 2; ++which) {
-    try {
-      if (which == 0) run_step(v.network, v.case_data);
-      else StepSession(v.network, v.case_data);
-      ADD_FAILURE() << "accepted";
-    } catch (const InputError& e) {
-      EXPECT_EQ(e.path(), "phase_model");
-      EXPECT_NE(e.reason().find("balanced model"), std::string::npos);
+  const StepResult once = run_step(v.network, v.case_data);
+  StepSession session(v.network, v.case_data);
+  const StepResult kept = session.step();
+  for (const StepResult* r : {&once, &kept}) {
+    ASSERT_TRUE(r->coordinated);
+    // Everything on phase b: only b is low, and only b's limits are in the result.
+    ASSERT_FALSE(r->before.violations.empty());
+    for (const Violation& x : r->before.violations) {
+      EXPECT_EQ(x.kind, ViolationKind::UnderVoltage);
+      EXPECT_EQ(x.phase, 1);
     }
+    EXPECT_TRUE(r->feasible);
+    EXPECT_GE(r->after.vm_min_pu, 0.98 - 1e-6);
+    EXPECT_GT(r->curtailments[0].p_ev_dn_kw, 0.1);
+    EXPECT_EQ(r->power_flow_after_3ph.vm_pu.rows(), 3);
+    EXPECT_EQ(r->power_flow_after.vm_pu.size(), 0);
+    EXPECT_TRUE(std::isfinite(r->after.vuf_max_percent));
   }
+  EXPECT_EQ(once.setpoints[0].p_ev_kw, kept.setpoints[0].p_ev_kw);
+  EXPECT_EQ(session.structure_builds(), 1);
+  session.step();
+  EXPECT_EQ(session.structure_builds(), 1);
   const ValidatedCase balanced = read_validated_case(base_case());
-  EXPECT_NO_THROW(run_step(balanced.network, balanced.case_data));
+  EXPECT_TRUE(std::isnan(run_step(balanced.network, balanced.case_data).after.vuf_max_percent));
 }
 
 TEST(Entry3ph, PowerFlowDocumentHasPhaseArraysAndPhasedViolations) {

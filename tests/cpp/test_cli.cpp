@@ -517,7 +517,7 @@ namespace {
 
 const std::string kUnbalanced = std::string(DERCOORD_TEST_DATA_DIR) + "/cases/three_bus_unbalanced/case.json";
 
-TEST_F(CliTest, UnbalancedCaseGetsThePerPhasePowerFlowAndTheStepRefusesIt) {
+TEST_F(CliTest, UnbalancedCaseGetsThePerPhasePowerFlowAndTheThreePhaseStep) {
   const CliRun r = run({"--power-flow", kUnbalanced, "--method", "newton"});
   ASSERT_EQ(r.code, 0) << r.err;
   const json j = json::parse(r.out);
@@ -528,10 +528,21 @@ TEST_F(CliTest, UnbalancedCaseGetsThePerPhasePowerFlowAndTheStepRefusesIt) {
   // The source supplies the households' net load (14 kW) plus the losses.
   EXPECT_NEAR(j["summary"]["p_slack_kw"].get<double>() - j["summary"]["losses_kw"].get<double>(),
               2.5 - 3.2 + 7.4 + 1.8 + 2.5 + 3.0, 1e-7);
-  const CliRun step = run({kUnbalanced});
-  EXPECT_EQ(step.code, 1);
-  expect_one_error_line(step, "phase_model: the real-time step decides on the balanced model");
-  EXPECT_TRUE(step.out.empty());
+  // Under a 1.012 pu floor phase c (the heat pump and household 11) is the one too low.
+  const CliRun step = run({kUnbalanced, "--v-min", "1.012"});
+  ASSERT_EQ(step.code, 0) << step.err;
+  const json s = json::parse(step.out);
+  EXPECT_EQ(s["phase_model"], "unbalanced");
+  EXPECT_TRUE(s["coordinated"].get<bool>());
+  ASSERT_FALSE(s["before"]["violations"].empty());
+  for (const json& v : s["before"]["violations"]) {
+    EXPECT_EQ(v["kind"], "under_voltage");
+    EXPECT_TRUE(v["phase"].is_string());
+  }
+  EXPECT_TRUE(s["before"]["vuf_max_percent"].is_number());
+  EXPECT_TRUE(s["feasible"].get<bool>()) << s["after_unmet"].dump();
+  EXPECT_GE(s["after"]["vm_min_pu"].get<double>(), 1.012 - 1e-6);
+  ASSERT_EQ(s["socp"]["vm_pu"]["4"].size(), 3u);
 }
 
 }  // namespace

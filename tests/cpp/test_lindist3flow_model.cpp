@@ -6,6 +6,7 @@
 // relative and 1e-3 kW (measured: 8.5e-9, 1.3e-9, 4.3e-7 relative).
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <string>
 
 #include "dercoord/case_io.hpp"
@@ -131,6 +132,27 @@ TEST(LinDist3Flow, VufLimitMatchesTheReference) {
   EXPECT_NEAR(sp[0].q_ev_kvar, 3.225585, 1e-3);
   EXPECT_NEAR(sp[0].q_pv_kvar, -1.006475, 1e-3);
   EXPECT_NEAR(sp[1].p_hp_kw, 2.923852, 1e-3);
+}
+
+// The model's state at fixed injections (no optimisation), which the bias correction reads,
+// against the reference's direct solve of the same square linear system
+// (reference_lindist3flow.linear_voltages, three_bus_unbalanced at its schedules; 1e-9 pu).
+TEST(LinDist3Flow, StateAtTheSchedulesMatchesTheReferencesLinearSolve) {
+  const Case c = read_case_file(std::string(DERCOORD_TEST_DATA_DIR) + "/cases/three_bus_unbalanced/case.json");
+  const Network net = Network::build(c.network);
+  const PhaseNetwork pnet(net);
+  const Lin3Structure s = build_lin3_structure(pnet, c);
+  std::vector<HouseholdSetpoint> sched;
+  for (const Household& h : c.households) sched.push_back(scheduled_setpoint(h));
+  const Lin3State st = lin3_state_at(s, pnet, c, sched);
+  const double expected[4][3] = {{1.02, 1.02, 1.02},
+                                 {1.019336464046162, 1.018880628418606, 1.018898565229273},
+                                 {1.017983915016951, 1.005218998004036, 1.016390028518816},
+                                 {1.017784179525008, 1.00473592497755, 1.009960061817974}};
+  for (Index pos = 0; pos < net.n_nodes(); ++pos) {
+    const Index i = net.internal_of_node()[pos];
+    for (int p = 0; p < 3; ++p) EXPECT_NEAR(std::sqrt(st.w[3 * i + p]), expected[pos][p], 1e-9);
+  }
 }
 
 }  // namespace

@@ -11,6 +11,7 @@
 
 #include "dercoord/newton_power_flow.hpp"
 #include "dercoord/power_flow_3ph.hpp"
+#include "dercoord/result_json.hpp"
 #include "network_fixtures.hpp"
 
 namespace {
@@ -372,20 +373,20 @@ TEST(PowerFlow3ph, LimitsArePerPhaseAndUnbalanceIsChecked) {
   lim.v_max_pu = 1.5;
   lim.vuf_max_percent = 0.5 * r.vuf_percent[2];
   lim.loading_max_percent = 0.5 * r.loading_percent(0, 0);  // lines[0] feeds node 201
-  const std::vector<PhaseViolation> v = check_limits_3ph(net, r, lim);
+  const std::vector<Violation> v = check_limits_3ph(net, r, lim);
   bool under_a = false, unbalance = false, overload_a = false, any_b_overload = false;
-  for (const PhaseViolation& x : v) {
-    if (x.kind == PhaseViolationKind::UnderVoltage && x.element == 2 && x.phase == 0) under_a = true;
-    if (x.kind == PhaseViolationKind::UnderVoltage) EXPECT_EQ(x.phase, 0);
-    if (x.kind == PhaseViolationKind::Unbalance && x.element == 2) unbalance = x.phase == -1;
-    if (x.kind == PhaseViolationKind::Overloading && x.element == 0 && x.phase == 0) overload_a = true;
-    if (x.kind == PhaseViolationKind::Overloading && x.element == 0 && x.phase == 1) any_b_overload = true;
+  for (const Violation& x : v) {
+    if (x.kind == ViolationKind::UnderVoltage && x.element == 2 && x.phase == 0) under_a = true;
+    if (x.kind == ViolationKind::UnderVoltage) EXPECT_EQ(x.phase, 0);
+    if (x.kind == ViolationKind::Unbalance && x.element == 2) unbalance = x.phase == -1;
+    if (x.kind == ViolationKind::Overloading && x.element == 0 && x.phase == 0) overload_a = true;
+    if (x.kind == ViolationKind::Overloading && x.element == 0 && x.phase == 1) any_b_overload = true;
   }
   EXPECT_TRUE(under_a);
   EXPECT_TRUE(unbalance);
   EXPECT_TRUE(overload_a);
   EXPECT_FALSE(any_b_overload);
-  EXPECT_EQ(element_kind(net, PhaseViolation{PhaseViolationKind::Overloading, net.n_lines(), 1, 0, 0, 0}),
+  EXPECT_EQ(element_kind(net, ViolationKind::Overloading, net.n_lines()),
             "transformer");
 }
 

@@ -112,10 +112,18 @@ def test_bad_arguments_name_the_argument(unbalanced):
     assert e.value.path == "power_flow.method"
 
 
-def test_the_real_time_step_refuses_an_unbalanced_case(unbalanced):
-    with pytest.raises(InputError) as e:
-        dercoord.run_step(unbalanced)
-    assert e.value.path == "phase_model"
+def test_the_real_time_step_judges_an_unbalanced_case_per_phase(unbalanced):
+    """The step's before-state is the unbalanced power flow at the schedules
+    (dercoord.power_flow, the same engine through another entry point; 1e-12 pu), its
+    extremes over every phase, its VUF the largest node's."""
+    step = dercoord.run_step(unbalanced)
+    pf = dercoord.power_flow(unbalanced)
+    assert step["phase_model"] == "unbalanced" and not step["coordinated"]
+    vm = pf.vm_pu
+    assert step["vm_pu_before"].shape == vm.shape == (4, 3)
+    assert np.abs(step["vm_pu_before"] - vm).max() < 1e-12
+    assert abs(step["before"]["vm_min_pu"] - vm[1:].min()) < 1e-12  # node 1 is the slack
+    assert abs(step["before"]["vuf_max_percent"] - pf.vuf_percent[1:].max()) < 1e-12
 
 
 def test_the_unbalance_limit_is_in_the_limits_only_when_set(unbalanced):

@@ -44,10 +44,6 @@ struct Case {
   PhaseModel phase_model = PhaseModel::Balanced;
 };
 
-/// Throws InputError("phase_model", ...) when the case is unbalanced: `who` (the real-time
-/// step) decides on the balanced model only.
-void require_balanced_phase_model(const Case& c, const std::string& who);
-
 /// Validate everything that is not the network (households, limits, costs, step, power-flow
 /// options); household nodes must be ids of `c.network.nodes`. Problems go to `sink`, with the
 /// field path, e.g. `households[12].ev.s_kva: must be finite and > 0`.

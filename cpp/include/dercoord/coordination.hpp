@@ -45,6 +45,7 @@
 #include "dercoord/ipopt_socp.hpp"
 #include "dercoord/limits.hpp"
 #include "dercoord/power_flow.hpp"
+#include "dercoord/power_flow_3ph.hpp"
 #include "dercoord/socp_model.hpp"
 
 namespace dercoord {
@@ -90,7 +91,8 @@ struct CoordinationResult {
   std::vector<UnmetLimit> unmet_limits;      ///< soft limits the SOCP could not meet
   VectorXd socp_vm_pu;                       ///< per node (case order), sqrt(v)
   VectorXd socp_loading_percent;             ///< per branch (lines then transformers)
-  PowerFlowResult power_flow;                ///< at the returned set-points
+  PowerFlowResult power_flow;                ///< at the returned set-points (balanced)
+  PowerFlowResult3 power_flow_3ph;           ///< the same, of `coordinate_3ph`
   std::vector<Violation> remaining_violations;  ///< of that power flow (beyond recheck_tol_*)
   std::vector<RoundReport> rounds;
   CoordinationTimings timings;
@@ -130,6 +132,24 @@ CoordinationResult coordinate(const Network& net, const Case& c, const SocpStruc
 CoordinationResult coordinate_rounds(CoordinationModel& model, const Network& net, const Case& c,
                                      const CoordinationOptions& opt,
                                      const PrimalDualPoint* warm_start = nullptr);
+
+struct Lin3Structure;  // lindist3flow_model.hpp
+
+/// The three-phase coordination of an unbalanced case: the LinDist3Flow model
+/// (lindist3flow_model.hpp), its set-points re-checked in the unbalanced power flow and the
+/// violated phase's bound tightened, the same rounds as `coordinate`. `structure` (may be
+/// null: built here) must have been built for this network; it is rebuilt if it does not fit
+/// the households' devices. No chain reduction (model_nodes == network_nodes).
+/// `at_schedules` (may be null): the unbalanced power flow with every household at its
+/// schedules, for `linear_bias_correction`.
+CoordinationResult coordinate_3ph(const PhaseNetwork& pnet, const Case& c,
+                                  const Lin3Structure* structure, const CoordinationOptions& opt,
+                                  const PrimalDualPoint* warm_start = nullptr,
+                                  const PowerFlowResult3* at_schedules = nullptr);
+/// The rounds for any formulation decided on the three-phase grid.
+CoordinationResult coordinate_rounds_3ph(CoordinationModel& model, const PhaseNetwork& pnet,
+                                         const Case& c, const CoordinationOptions& opt,
+                                         const PrimalDualPoint* warm_start = nullptr);
 
 /// Violations of `pf` beyond the re-check tolerances of `opt`.
 std::vector<Violation> significant_violations(const Network& net, const PowerFlowResult& pf,

@@ -74,6 +74,12 @@ struct CoordinationOptions {
   /// it (chain_reduction.hpp; docs/coordination.md, "Chain reduction"). Results are reported
   /// per element of the full network, which the re-check always runs on.
   bool reduce_chains = true;
+  /// Three-phase model only: before round 0, shift every voltage bound by the linear model's
+  /// error at the schedules (the unbalanced power flow's voltage there minus the model's) and
+  /// scale every conductor's loading limit by the model's loading over the power flow's, so
+  /// that round 0 already aims at the power flow's limits (docs/coordination.md, "Three-phase
+  /// model"). The re-check rounds remove what is left.
+  bool linear_bias_correction = true;
   /// Warm starts only: how far Ipopt moves the given point and multipliers inside their bounds
   /// (its warm_start_*bound_push; docs/coordination.md, "Warm start").
   double warm_start_bound_push = 3e-2;
@@ -103,9 +109,14 @@ struct UnmetLimit {
   ViolationKind kind = ViolationKind::UnderVoltage;
   Index element = 0;     ///< node position / branch position (lines then transformers)
   Id id = 0;             ///< the element's user id
-  double value = 0.0;    ///< SOCP vm_pu or loading_percent
+  double value = 0.0;    ///< SOCP vm_pu or loading_percent (vuf_percent for Unbalance)
   double limit = 0.0;    ///< the limit enforced in that solve, same unit
+  int phase = -1;        ///< as Violation::phase: 0, 1, 2 in a three-phase model, else -1
   double excess() const noexcept { return value > limit ? value - limit : limit - value; }
+  /// Whether the power flow's violation `v` is this limit (same kind, element and phase).
+  bool is(const Violation& v) const noexcept {
+    return kind == v.kind && element == v.element && phase == v.phase;
+  }
 };
 
 /// The largest relaxation gap of a solution and where it is (a model without a relaxation
@@ -139,7 +150,8 @@ class CoordinationModel {
   virtual RelaxationGap relaxation_gap(const std::vector<double>& x) const = 0;
   /// Limits the model itself could not meet at x (its soft-limit slacks are active).
   virtual std::vector<UnmetLimit> unmet(const std::vector<double>& x) const = 0;
-  /// The model's own voltages (per node, case order) and loadings (per branch position).
+  /// The model's own voltages (per node, case order) and loadings (per branch position); a
+  /// three-phase model gives three values per element, node-major (3 k + phase).
   virtual void state(const std::vector<double>& x, VectorXd& vm_pu,
                      VectorXd& loading_percent) const = 0;
   /// Called when the power flow found violations the model did not see: whether the model

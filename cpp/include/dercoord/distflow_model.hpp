@@ -104,6 +104,15 @@ void fill_household_step_data(QcqpStepData& d, const Household& h, const Househo
                               const HouseholdCosts& c);
 /// Bounds of the inverter rows: disc <= 1, wedges <= 0 (unless the bounds dropped them).
 void fill_inverter_rows(QcqpStepData& d, const std::vector<HouseholdVariables>& households);
+/// Whether variables built for one device layout fit `households` (the same devices have
+/// headroom): a structure kept from an earlier step is reusable only then.
+bool household_layout_fits(const std::vector<HouseholdVariables>& vars,
+                           const std::vector<Household>& households);
+/// The devices' parts of the objective (1) at x (EUR/h): EV, PV, HP up / down.
+void add_household_objective_parts(const std::vector<HouseholdVariables>& vars,
+                                   const std::vector<Household>& households,
+                                   const std::vector<HouseholdCosts>& costs,
+                                   const std::vector<double>& x, ObjectiveParts& o);
 
 /// The DistFlow model's terms and patterns (the `QcqpStructure` part, which the solver sees)
 /// and what each variable and row stands for. Built once per network and household set

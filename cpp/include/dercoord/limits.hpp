@@ -20,7 +20,9 @@ struct Limits {
 /// Throws InputError(path_prefix + ".v_min_pu", ...) etc. when the limits are not usable.
 void validate_limits(const Limits& limits, const std::string& path_prefix = "limits");
 
-enum class ViolationKind : std::uint8_t { UnderVoltage = 0, OverVoltage = 1, Overloading = 2 };
+/// Unbalance (a node's voltage unbalance factor above `vuf_max_percent`) only comes from the
+/// unbalanced power flow.
+enum class ViolationKind : std::uint8_t { UnderVoltage = 0, OverVoltage = 1, Overloading = 2, Unbalance = 3 };
 std::string to_string(ViolationKind k);
 
 struct Violation {
@@ -29,6 +31,9 @@ struct Violation {
   Id id = 0;          ///< the element's user id
   double value = 0.0; ///< vm_pu or loading_percent
   double limit = 0.0; ///< the limit it violates, same unit
+  /// Phase of an unbalanced result: 0, 1, 2 = a, b, c (the phase's voltage, the conductor's
+  /// loading); -1 for balanced results and for unbalance (a node property).
+  int phase = -1;
   double excess() const noexcept { return value > limit ? value - limit : limit - value; }
 };
 

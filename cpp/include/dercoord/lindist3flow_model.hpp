@@ -24,13 +24,15 @@
 /// d = k (3 + w_a + w_b + w_c) / 6 + s_vuf (linear rows defining the three variables) and the
 /// convex row u_re^2 / d + u_im^2 / d - d <= 0. k sits in the structure's coefficients.
 ///
-/// Not in this model yet: YNyn transformers (an InputError names the transformer), chain
-/// reduction and the re-check rounds.
+/// Not in this model: YNyn transformers (an InputError names the transformer) and the chain
+/// reduction. `Lin3Model` is the formulation as the round loop of `coordinate_3ph` sees it
+/// (re-checked in the unbalanced power flow).
 #include <vector>
 
 #include "dercoord/case.hpp"
 #include "dercoord/distflow_model.hpp"
 #include "dercoord/phase_network.hpp"
+#include "dercoord/power_flow_3ph.hpp"
 
 namespace dercoord {
 
@@ -80,5 +82,65 @@ QcqpStepData build_lin3_step_data(const Lin3Structure& s, const PhaseNetwork& pn
 
 /// The model's voltages |V| = sqrt(w) (nodes x 3, NetworkData node order).
 RowMatrixXd lin3_vm_pu(const Lin3Structure& s, const PhaseNetwork& pnet, const std::vector<double>& x);
+
+/// The linear model's state with every household at `setpoints` (no optimisation: the
+/// lossless flows summed up the tree, then the linear drops down it; the shunts' draw at the
+/// voltages of the pass before). Per internal node and phase (3 i + p) w, per branch and
+/// phase (3 b + p) the flow P + j Q into the series element (per-phase pu).
+struct Lin3State {
+  std::vector<double> w;
+  std::vector<Complex> s;
+};
+Lin3State lin3_state_at(const Lin3Structure& s, const PhaseNetwork& pnet, const Case& c,
+                        const std::vector<HouseholdSetpoint>& setpoints);
+
+/// Whether `s` was built for households with the same devices in the model.
+bool lin3_structure_fits(const Lin3Structure& s, const std::vector<Household>& households);
+
+/// LinDist3Flow as the round loop sees it (coordination_model.hpp). Starts from the case's
+/// limits on every phase; the rounds tighten the bound of the violated phase (voltage of node
+/// j phase p, conductor p of branch b). The linear model has no relaxation gap, so the
+/// loss-weight rule never applies. A VUF violation of the power flow is not chased (its row's
+/// limit is part of the structure): it stays reported.
+class Lin3Model final : public CoordinationModel {
+ public:
+  /// `pnet`, `c`, `s` and `opt` must outlive the model; `s` must fit `c.households`.
+  Lin3Model(const PhaseNetwork& pnet, const Case& c, const Lin3Structure& s,
+            const CoordinationOptions& opt);
+
+  const QcqpStructure& qcqp() const override { return s_; }
+  QcqpStepData step_data() const override;
+  std::vector<HouseholdSetpoint> setpoints(const std::vector<double>& x) const override;
+  ObjectiveParts objective(const QcqpStepData& d, const std::vector<double>& x) const override;
+  RelaxationGap relaxation_gap(const std::vector<double>&) const override { return {}; }
+  std::vector<UnmetLimit> unmet(const std::vector<double>& x) const override;
+  /// Per node and phase (3 pos + p) and per branch position and phase.
+  void state(const std::vector<double>& x, VectorXd& vm_pu,
+             VectorXd& loading_percent) const override;
+  bool raise_loss_weights(const std::vector<double>&, const std::vector<double>&,
+                          int& n_inexact) override {
+    n_inexact = 0;
+    return false;
+  }
+  void tighten(const std::vector<Violation>& violations) override;
+  /// The first-order correction of `linear_bias_correction` from the power flow at the
+  /// households' schedules (ignored unless converged).
+  void correct_bias(const PowerFlowResult3& at_schedules);
+
+ private:
+  const PhaseNetwork& pnet_;
+  const Case& c_;
+  const Lin3Structure& s_;
+  const CoordinationOptions& opt_;
+  std::vector<HouseholdCosts> costs_;
+  Lin3Limits lim_;
+
+  /// (Loading / 100)^2 of conductor p of branch b with flow s2 = |P + j Q|^2 and squared
+  /// voltages w_from, w_to at its ends: the larger of its two ends.
+  double loading_fraction_sq(Index b, double s2, double w_from, double w_to) const;
+  double loading_fraction_sq(Index b, int p, const std::vector<double>& x) const;
+  /// The model's VUF (%) at internal node i: |V2| / V1 of its linearised sequence voltages.
+  double vuf_percent(Index i, const std::vector<double>& x) const;
+};
 
 }  // namespace dercoord

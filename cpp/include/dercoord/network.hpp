@@ -192,6 +192,15 @@ class Network {
   const std::vector<BranchPu>& branches() const noexcept { return branches_; }
   /// Position in lines then transformers (lines first) -> branch index.
   const std::vector<Index>& branch_of_element() const noexcept { return branch_of_element_; }
+  /// Branch b's position in lines then transformers (the inverse of branch_of_element).
+  Index element_of_branch(Index b) const noexcept {
+    const BranchPu& br = branches_[b];
+    return br.kind == BranchKind::Line ? br.source : n_lines() + br.source;
+  }
+  /// The user id of the element at `position` in lines then transformers.
+  Id element_id(Index position) const noexcept {
+    return position < n_lines() ? data_.lines[position].id : data_.transformers[position - n_lines()].id;
+  }
   /// Children branches of each internal node.
   const std::vector<std::vector<Index>>& children() const noexcept { return children_; }
   /// The same branch data as contiguous arrays, for the power-flow sweeps.

@@ -75,25 +75,12 @@ PowerFlowBatchResult3 solve_power_flow_3ph_batch(const PhaseNetwork& net,
                                                  const Eigen::Ref<const RowMatrixXd>& q_kvar,
                                                  const PowerFlowOptions& opt = {});
 
-enum class PhaseViolationKind : std::uint8_t { UnderVoltage = 0, OverVoltage = 1, Overloading = 2, Unbalance = 3 };
-std::string to_string(PhaseViolationKind k);
-
-struct PhaseViolation {
-  PhaseViolationKind kind = PhaseViolationKind::UnderVoltage;
-  Index element = 0;  ///< node position, or branch position (lines, then transformers)
-  Id id = 0;          ///< the element's user id
-  int phase = -1;     ///< 0, 1, 2 = a, b, c; -1 for unbalance (a node property)
-  double value = 0.0; ///< vm_pu, loading_percent or vuf_percent
-  double limit = 0.0;
-};
-
 /// Every violation of a converged result: v_min_pu / v_max_pu per phase of every non-slack
-/// node, loading_max_percent per phase conductor, vuf_max_percent (when set) per non-slack node.
-std::vector<PhaseViolation> check_limits_3ph(const Network& net, const PowerFlowResult3& pf,
-                                             const Limits& limits);
+/// node, loading_max_percent per phase conductor, vuf_max_percent (when set) per non-slack node
+/// (kind Unbalance, phase -1, value and limit in %).
+std::vector<Violation> check_limits_3ph(const Network& net, const PowerFlowResult3& pf,
+                                        const Limits& limits);
 
-/// "node", "line" or "transformer" for a violation's element.
-std::string element_kind(const Network& net, const PhaseViolation& v);
 /// "a", "b", "c" or "" (unbalance).
 std::string phase_name(int phase);
 

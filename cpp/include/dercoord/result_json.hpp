@@ -36,16 +36,12 @@ nlohmann::json power_flow_result_to_json(const Network& net, const PowerFlowResu
                                          const std::vector<Violation>& violations);
 
 struct PowerFlowResult3;
-struct PhaseViolation;
-
-/// {kind, element, id, phase, value, limit}; phase "a" | "b" | "c", null for unbalance.
-nlohmann::json phase_violation_json(const Network& net, const PhaseViolation& v);
 
 /// One unbalanced power-flow result (docs/case_format.md, "Unbalanced power-flow result"):
 /// the document of power_flow_result_to_json with a value per phase ([a, b, c]) for every
 /// node and branch quantity, `vuf_percent` per node, and `phase_model: "unbalanced"`.
 nlohmann::json power_flow_3ph_result_to_json(const Network& net, const PowerFlowResult3& pf,
-                                             const std::vector<PhaseViolation>& violations);
+                                             const std::vector<Violation>& violations);
 
 /// The step result: households keyed by household id (set-points kW / kvar, curtailments kW),
 /// grid state before / after, solver statistics, rounds, SOCP voltages / loadings, timings.

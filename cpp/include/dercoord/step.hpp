@@ -7,6 +7,7 @@
 ///    and return its set-points with the grid state before and after.
 /// `run_step` is the one-off form; `StepSession` (step_session.hpp) binds a case once and
 /// steps it with new inputs, keeping the model structure and the solver point.
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -32,6 +33,8 @@ struct GridState {
   double vm_max_pu = 0.0;
   double loading_max_percent = 0.0;
   double losses_kw = 0.0;
+  /// Largest voltage unbalance factor over the non-slack nodes (%); NaN for a balanced grid.
+  double vuf_max_percent = std::numeric_limits<double>::quiet_NaN();
   std::vector<Violation> violations;  ///< every violation of the case's limits
 };
 
@@ -67,8 +70,12 @@ struct StepResult {
   std::vector<HouseholdCurtailment> curtailments;
   GridState before;                            ///< at the schedules
   GridState after;                             ///< at `setpoints` (== before if not coordinated)
+  /// The power flows of `before` and `after`: balanced for a balanced case, else the `_3ph`
+  /// ones (the other pair stays empty).
   PowerFlowResult power_flow_before;
   PowerFlowResult power_flow_after;
+  PowerFlowResult3 power_flow_before_3ph;
+  PowerFlowResult3 power_flow_after_3ph;
   CoordinationResult coordination;             ///< status NotRun when not coordinated
   StepTimings timings;
   /// What became of StepOptions::warm_start: "none" (none given), "not needed" (no
@@ -90,7 +97,13 @@ struct StepResult {
 
 /// One-off step: builds the model structure when it coordinates (`StepSession` keeps it
 /// between steps; both run the same code).
+/// An unbalanced case (`phase_model: "unbalanced"`) is decided on the three-phase model
+/// (`coordinate_3ph`) and checked in the unbalanced power flow: the `_3ph` power flows of the
+/// result are set, GridState has `vuf_max_percent` and violations their phase.
 StepResult run_step(const Network& net, const Case& c, const StepOptions& opt = {});
+/// The same with the phase-frame network of `c`'s network built once by the caller
+/// (`c` must be unbalanced).
+StepResult run_step(const PhaseNetwork& pnet, const Case& c, const StepOptions& opt = {});
 
 /// The summary of one power flow against `limits` (violations empty if it did not converge).
 /// Every violation counts, however small (this is what triggers coordination).
@@ -99,6 +112,9 @@ GridState grid_state(const Network& net, const PowerFlowResult& pf, const Limits
 /// Same, ignoring violations below the re-check tolerances of `opt` (after coordination: a
 /// voltage 1e-9 pu below its limit is the solver's tolerance, not a grid problem).
 GridState grid_state(const Network& net, const PowerFlowResult& pf, const Limits& limits,
+                     const CoordinationOptions& opt);
+/// The same for an unbalanced power flow: extremes over every phase, violations per phase.
+GridState grid_state(const PhaseNetwork& pnet, const PowerFlowResult3& pf, const Limits& limits,
                      const CoordinationOptions& opt);
 
 }  // namespace dercoord

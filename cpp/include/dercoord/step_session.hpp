@@ -11,10 +11,15 @@
 /// rounds, each followed by one re-check power flow. `StepResult::power_flow_solves` and
 /// `structure_builds` count them (instrumentation, no global state).
 ///
+/// An unbalanced case (`phase_model: "unbalanced"`) is stepped on the three-phase model
+/// (`coordinate_3ph`), its phase-frame network built once with the session.
+///
 /// Not thread-safe: one session per thread (the `Network` inside is immutable and could be
 /// shared, the structure and the solver point are not).
+#include <optional>
 #include <vector>
 
+#include "dercoord/lindist3flow_model.hpp"
 #include "dercoord/step.hpp"
 
 namespace dercoord {
@@ -36,7 +41,8 @@ struct StepInputs {
 };
 
 struct ImplementedState {
-  PowerFlowResult power_flow;
+  PowerFlowResult power_flow;         ///< balanced case
+  PowerFlowResult3 power_flow_3ph;    ///< unbalanced case
   GridState state;
 };
 
@@ -74,13 +80,17 @@ class StepSession {
  private:
   Network net_;
   Case case_;
+  std::optional<PhaseNetwork> pnet_;  ///< unbalanced cases only
   SocpStructure structure_;
+  Lin3Structure structure_3ph_;
   bool has_structure_ = false;
   int structure_builds_ = 0;
   bool warm_from_last_ = false;
   PrimalDualPoint last_point_;
 
   const SocpStructure& structure_for_step(int& builds);
+  const Lin3Structure& structure_3ph_for_step(int& builds);
+  StepResult run(const StepOptions& opt);
 };
 
 /// The households of `households` with the values of `in` written in (sizes checked).

@@ -44,6 +44,7 @@ py::dict coordination_defaults() {
   d["linear_solver"] = o.linear_solver;
   d["warm_start_bound_push"] = o.warm_start_bound_push;
   d["reduce_chains"] = o.reduce_chains;
+  d["linear_bias_correction"] = o.linear_bias_correction;
   d["cone_form"] = cone_form_name(o.cone_form);
   return d;
 }

@@ -12,6 +12,7 @@
 
 #include "dercoord/errors.hpp"
 #include "dercoord/power_flow_3ph.hpp"
+#include "dercoord/result_json.hpp"
 
 namespace py = pybind11;
 
@@ -87,11 +88,11 @@ RowMatrixXd node_phase_matrix(const CaseHandle& h, const py::object& v, const ch
   return Eigen::Map<const RowMatrixXd>(a.data(), n, 3);
 }
 
-std::vector<ViolationRow> violation_rows(const Network& net, const std::vector<PhaseViolation>& vs) {
+std::vector<ViolationRow> violation_rows(const Network& net, const std::vector<Violation>& vs) {
   std::vector<ViolationRow> out;
   out.reserve(vs.size());
-  for (const PhaseViolation& v : vs)
-    out.push_back({to_string(v.kind), element_kind(net, v), v.id,
+  for (const Violation& v : vs)
+    out.push_back({to_string(v.kind), element_kind(net, v.kind, v.element), v.id,
                    v.phase < 0 ? std::nullopt : std::optional<std::string>(phase_name(v.phase)),
                    v.value, v.limit});
   return out;

@@ -25,19 +25,25 @@ namespace {
 
 /// A violated (or unmet) limit as Python sees it: element kind as a word, not a position.
 struct PyLimitBreach {
-  std::string kind;     ///< under_voltage | over_voltage | overloading
+  std::string kind;     ///< under_voltage | over_voltage | overloading | unbalance
   std::string element;  ///< node | line | transformer
   Id id = 0;
-  double value = 0.0;   ///< vm_pu or loading_percent (the SOCP's for unmet limits)
+  double value = 0.0;   ///< vm_pu, loading_percent or vuf_percent (the SOCP's for unmet limits)
   double limit = 0.0;
   double excess = 0.0;
+  std::optional<std::string> phase;  ///< a | b | c of an unbalanced grid, else None
 };
+
+std::optional<std::string> phase_of(int phase) {
+  if (phase < 0) return std::nullopt;
+  return phase_name(phase);
+}
 
 std::vector<PyLimitBreach> breaches(const Network& net, const std::vector<Violation>& vs) {
   std::vector<PyLimitBreach> out;
   for (const Violation& v : vs)
     out.push_back({to_string(v.kind), element_kind(net, v.kind, v.element), v.id, v.value,
-                   v.limit, v.excess()});
+                   v.limit, v.excess(), phase_of(v.phase)});
   return out;
 }
 
@@ -45,19 +51,20 @@ std::vector<PyLimitBreach> breaches(const Network& net, const std::vector<UnmetL
   std::vector<PyLimitBreach> out;
   for (const UnmetLimit& u : us)
     out.push_back({to_string(u.kind), element_kind(net, u.kind, u.element), u.id, u.value,
-                   u.limit, u.excess()});
+                   u.limit, u.excess(), phase_of(u.phase)});
   return out;
 }
 
 struct PyGridState {
   PowerFlowStatus status = PowerFlowStatus::Diverged;
   double vm_min_pu = 0.0, vm_max_pu = 0.0, loading_max_percent = 0.0, losses_kw = 0.0;
+  double vuf_max_percent = 0.0;
   std::vector<PyLimitBreach> violations;
 };
 
 PyGridState grid_state_of(const Network& net, const GridState& g) {
-  return {g.status, g.vm_min_pu, g.vm_max_pu, g.loading_max_percent, g.losses_kw,
-          breaches(net, g.violations)};
+  return {g.status,    g.vm_min_pu,       g.vm_max_pu, g.loading_max_percent,
+          g.losses_kw, g.vuf_max_percent, breaches(net, g.violations)};
 }
 
 struct PyRound {
@@ -68,13 +75,15 @@ struct PyRound {
 /// A step result with its element labels resolved (the network is not kept).
 struct PyStepResult {
   StepResult r;
+  bool unbalanced = false;  ///< the per-phase power flows and model readouts are the arrays
   PyGridState before, after;
   std::vector<PyLimitBreach> unmet_limits, remaining_violations;
   std::vector<PyRound> rounds;
 };
 
-PyStepResult typed_result(const Network& net, StepResult r) {
+PyStepResult typed_result(const Network& net, StepResult r, bool unbalanced) {
   PyStepResult out;
+  out.unbalanced = unbalanced;
   out.before = grid_state_of(net, r.before);
   out.after = grid_state_of(net, r.after);
   out.unmet_limits = breaches(net, r.coordination.unmet_limits);
@@ -94,11 +103,27 @@ py::array_t<double> per_household(const std::vector<Struct>& rows, double Struct
   return a;
 }
 
-/// A read-only numpy view of a vector owned by the Python object `owner`.
-py::array_t<double> view(const VectorXd& v, py::handle owner) {
-  py::array_t<double> a({v.size()}, {sizeof(double)}, v.data(), owner);
+py::array_t<double> read_only(py::array_t<double> a) {
   py::detail::array_proxy(a.ptr())->flags &= ~py::detail::npy_api::NPY_ARRAY_WRITEABLE_;
   return a;
+}
+
+/// A read-only numpy view of a vector owned by the Python object `owner`; with cols 3, a
+/// (size / 3, 3) view (a three-phase model's readouts, 3 k + phase).
+py::array_t<double> view(const VectorXd& v, py::handle owner, Eigen::Index cols = 1) {
+  if (cols > 1) {
+    const auto row = static_cast<py::ssize_t>(cols * sizeof(double));
+    return read_only(py::array_t<double>({v.size() / cols, cols}, {row, static_cast<py::ssize_t>(sizeof(double))},
+                                         v.data(), owner));
+  }
+  return read_only(py::array_t<double>({v.size()}, {sizeof(double)}, v.data(), owner));
+}
+
+/// The same of a row-major matrix (nodes or branches x 3).
+py::array_t<double> view(const RowMatrixXd& m, py::handle owner) {
+  const auto row = static_cast<py::ssize_t>(m.cols() * sizeof(double));
+  return read_only(py::array_t<double>({m.rows(), m.cols()},
+                                       {row, static_cast<py::ssize_t>(sizeof(double))}, m.data(), owner));
 }
 
 void bind_enums(py::module_& m) {
@@ -127,8 +152,12 @@ void bind_parts(py::module_& m) {
       .def_readonly("value", &PyLimitBreach::value)
       .def_readonly("limit", &PyLimitBreach::limit)
       .def_readonly("excess", &PyLimitBreach::excess)
+      .def_readonly("phase", &PyLimitBreach::phase,
+                    "\"a\", \"b\" or \"c\" on an unbalanced grid; None on a balanced one and "
+                    "for unbalance (value and limit in %)")
       .def("__repr__", [](const PyLimitBreach& b) {
-        return "LimitBreach(" + b.kind + ", " + b.element + " " + std::to_string(b.id) + ", " +
+        return "LimitBreach(" + b.kind + ", " + b.element + " " + std::to_string(b.id) +
+               (b.phase ? " phase " + *b.phase : std::string()) + ", " +
                std::to_string(b.value) + " vs " + std::to_string(b.limit) + ")";
       });
   py::class_<PyGridState>(m, "GridState", "One power flow's summary over non-slack nodes.")
@@ -137,6 +166,8 @@ void bind_parts(py::module_& m) {
       .def_readonly("vm_max_pu", &PyGridState::vm_max_pu)
       .def_readonly("loading_max_percent", &PyGridState::loading_max_percent)
       .def_readonly("losses_kw", &PyGridState::losses_kw)
+      .def_readonly("vuf_max_percent", &PyGridState::vuf_max_percent,
+                    "Largest voltage unbalance factor (%) of an unbalanced grid; NaN if balanced.")
       .def_readonly("violations", &PyGridState::violations);
   py::class_<ObjectiveParts>(m, "ObjectiveParts", "The objective's terms (EUR/h).")
       .def_readonly("loss_eur_per_h", &ObjectiveParts::loss_eur_per_h)
@@ -184,20 +215,32 @@ void def_household_arrays(py::class_<PyStepResult>& c) {
 }
 
 void def_grid_arrays(py::class_<PyStepResult>& c) {
-  const std::pair<const char*, const VectorXd& (*)(const StepResult&)> arrays[] = {
-      {"vm_pu_before", [](const StepResult& r) -> const VectorXd& { return r.power_flow_before.vm_pu; }},
-      {"vm_pu_after", [](const StepResult& r) -> const VectorXd& { return r.power_flow_after.vm_pu; }},
-      {"loading_percent_before",
-       [](const StepResult& r) -> const VectorXd& { return r.power_flow_before.loading_percent; }},
-      {"loading_percent_after",
-       [](const StepResult& r) -> const VectorXd& { return r.power_flow_after.loading_percent; }},
-      {"socp_vm_pu", [](const StepResult& r) -> const VectorXd& { return r.coordination.socp_vm_pu; }},
-      {"socp_loading_percent",
-       [](const StepResult& r) -> const VectorXd& { return r.coordination.socp_loading_percent; }}};
-  for (const auto& [name, get] : arrays)
-    c.def_property_readonly(name, [get = get](py::object self) {
-      return view(get(self.cast<const PyStepResult&>().r), self);
-    }, "Per node (case order) or per branch (lines, then transformers); read-only.");
+  using Pf = const PowerFlowResult& (*)(const StepResult&);
+  using Pf3 = const PowerFlowResult3& (*)(const StepResult&);
+  const std::tuple<const char*, Pf, Pf3> power_flows[] = {
+      {"before", [](const StepResult& r) -> const PowerFlowResult& { return r.power_flow_before; },
+       [](const StepResult& r) -> const PowerFlowResult3& { return r.power_flow_before_3ph; }},
+      {"after", [](const StepResult& r) -> const PowerFlowResult& { return r.power_flow_after; },
+       [](const StepResult& r) -> const PowerFlowResult3& { return r.power_flow_after_3ph; }}};
+  for (const auto& [when, get, get3] : power_flows) {
+    c.def_property_readonly(("vm_pu_" + std::string(when)).c_str(), [get = get, get3 = get3](py::object self) {
+      const PyStepResult& s = self.cast<const PyStepResult&>();
+      return s.unbalanced ? view(get3(s.r).vm_pu, self) : view(get(s.r).vm_pu, self);
+    }, "Per node (case order; (nodes, 3) on an unbalanced case); read-only.");
+    c.def_property_readonly(("loading_percent_" + std::string(when)).c_str(), [get = get, get3 = get3](py::object self) {
+      const PyStepResult& s = self.cast<const PyStepResult&>();
+      return s.unbalanced ? view(get3(s.r).loading_percent, self) : view(get(s.r).loading_percent, self);
+    }, "Per branch (lines, then transformers; (branches, 3) on an unbalanced case); read-only.");
+  }
+  c.def_property_readonly("socp_vm_pu", [](py::object self) {
+    const PyStepResult& s = self.cast<const PyStepResult&>();
+    return view(s.r.coordination.socp_vm_pu, self, s.unbalanced ? 3 : 1);
+  }, "The coordination model's voltage per node (case order; (nodes, 3) on an unbalanced case).");
+  c.def_property_readonly("socp_loading_percent", [](py::object self) {
+    const PyStepResult& s = self.cast<const PyStepResult&>();
+    return view(s.r.coordination.socp_loading_percent, self, s.unbalanced ? 3 : 1);
+  }, "The coordination model's loading per branch (lines, then transformers; (branches, 3) on "
+     "an unbalanced case).");
 }
 
 void bind_step_result(py::module_& m) {
@@ -235,6 +278,8 @@ void bind_step_result(py::module_& m) {
           d["limit"] = u.has_violation ? py::object(py::float_(u.violation.limit)) : py::object(py::none());
           d["excess"] = u.has_violation ? py::object(py::float_(u.violation.excess())) : py::object(py::none());
           d["cause"] = to_string(u.cause);
+          if (u.has_violation && u.violation.phase >= 0) d["phase"] = phase_name(u.violation.phase);
+          else if (u.has_violation && u.violation.kind == ViolationKind::Unbalance) d["phase"] = py::none();
           out.append(d);
         }
         return out;
@@ -277,6 +322,8 @@ void bind_step_result(py::module_& m) {
 /// The grid state of what was implemented, with its node and branch arrays.
 struct PyImplemented {
   PowerFlowResult pf;
+  PowerFlowResult3 pf3;
+  bool unbalanced = false;
   PyGridState state;
 };
 
@@ -290,11 +337,13 @@ void bind_implemented(py::module_& m) {
   py::class_<PyImplemented> c(m, "ImplementedState", "The power flow of what was implemented.");
   c.def_readonly("state", &PyImplemented::state);
   c.def_property_readonly("vm_pu", [](py::object self) {
-    return view(self.cast<const PyImplemented&>().pf.vm_pu, self);
-  });
+    const PyImplemented& s = self.cast<const PyImplemented&>();
+    return s.unbalanced ? view(s.pf3.vm_pu, self) : view(s.pf.vm_pu, self);
+  }, "Per node (case order; (nodes, 3) on an unbalanced case).");
   c.def_property_readonly("loading_percent", [](py::object self) {
-    return view(self.cast<const PyImplemented&>().pf.loading_percent, self);
-  });
+    const PyImplemented& s = self.cast<const PyImplemented&>();
+    return s.unbalanced ? view(s.pf3.loading_percent, self) : view(s.pf.loading_percent, self);
+  }, "Per branch (lines, then transformers; (branches, 3) on an unbalanced case).");
 }
 
 void bind_session(py::module_& m) {
@@ -330,7 +379,8 @@ void bind_session(py::module_& m) {
           py::gil_scoped_release release;
           r = self.session.step(in, opt);
         }
-        return typed_result(self.session.network(), std::move(r));
+        const bool unbalanced = self.session.current_case().phase_model == PhaseModel::Unbalanced;
+        return typed_result(self.session.network(), std::move(r), unbalanced);
       },
       py::arg("p_load_kw"), py::arg("q_load_kvar"), py::arg("pv_p_fore_kw"),
       py::arg("ev_p_sched_kw"), py::arg("ev_soc"), py::arg("hp_p_set_kw"),
@@ -351,6 +401,9 @@ void bind_session(py::module_& m) {
           lim.v_min_pu = d["v_min_pu"].cast<double>();
           lim.v_max_pu = d["v_max_pu"].cast<double>();
           lim.loading_max_percent = d["loading_max_percent"].cast<double>();
+          lim.vuf_max_percent.reset();
+          if (d.contains("vuf_max_percent") && !d["vuf_max_percent"].is_none())
+            lim.vuf_max_percent = d["vuf_max_percent"].cast<double>();
           validate_limits(lim, "limits");
         }
         std::vector<HouseholdSetpoint> sp = step.r.setpoints;
@@ -365,7 +418,9 @@ void bind_session(py::module_& m) {
           py::gil_scoped_release release;
           st = self.session.implemented(p_load_kw, q_load_kvar, sp, lim);
         }
-        PyImplemented out{std::move(st.power_flow), grid_state_of(self.session.network(), st.state)};
+        const bool unbalanced = self.session.current_case().phase_model == PhaseModel::Unbalanced;
+        PyImplemented out{std::move(st.power_flow), std::move(st.power_flow_3ph), unbalanced,
+                          grid_state_of(self.session.network(), st.state)};
         return out;
       },
       py::arg("p_load_kw"), py::arg("q_load_kvar"), py::arg("step"), py::arg("p_pv_kw") = py::none(),

@@ -53,12 +53,21 @@ py::dict step_dict(const CaseHandle& h, const StepResult& r) {
     households[py::int_(std::stoll(py::str(item.first)))] = item.second;
   }
   d["households"] = households;
-  d["vm_pu_before"] = array_of(r.power_flow_before.vm_pu);
-  d["vm_pu_after"] = array_of(r.power_flow_after.vm_pu);
-  d["loading_percent_before"] = array_of(r.power_flow_before.loading_percent);
-  d["loading_percent_after"] = array_of(r.power_flow_after.loading_percent);
-  d["socp_vm_pu"] = array_of(r.coordination.socp_vm_pu);
-  d["socp_loading_percent"] = array_of(r.coordination.socp_loading_percent);
+  if (h.case_.phase_model == PhaseModel::Unbalanced) {
+    // (nodes, 3) and (branches, 3): phases a, b, c
+    d["vm_pu_before"] = array_of(r.power_flow_before_3ph.vm_pu);
+    d["vm_pu_after"] = array_of(r.power_flow_after_3ph.vm_pu);
+    d["loading_percent_before"] = array_of(r.power_flow_before_3ph.loading_percent);
+    d["loading_percent_after"] = array_of(r.power_flow_after_3ph.loading_percent);
+  } else {
+    d["vm_pu_before"] = array_of(r.power_flow_before.vm_pu);
+    d["vm_pu_after"] = array_of(r.power_flow_after.vm_pu);
+    d["loading_percent_before"] = array_of(r.power_flow_before.loading_percent);
+    d["loading_percent_after"] = array_of(r.power_flow_after.loading_percent);
+  }
+  const Eigen::Index per_element = h.case_.phase_model == PhaseModel::Unbalanced ? 3 : 1;
+  d["socp_vm_pu"] = array_of(r.coordination.socp_vm_pu, per_element);
+  d["socp_loading_percent"] = array_of(r.coordination.socp_loading_percent, per_element);
   d["solver_point"] = solver_point_dict(r.coordination.solver_point);
   return d;
 }
@@ -87,7 +96,8 @@ void bind_step(py::module_& m) {
         StepResult r;
         {
           py::gil_scoped_release release;
-          r = run_step(h.net, h.case_, opt);
+          r = h.case_.phase_model == PhaseModel::Unbalanced ? run_step(*h.phase_net, h.case_, opt)
+                                                             : run_step(h.net, h.case_, opt);
         }
         return step_dict(h, r);
       },
@@ -97,7 +107,8 @@ void bind_step(py::module_& m) {
       "the case's `coordination` object (tol, max_iter, max_recheck_rounds, slack_penalty, "
       "...). Returns a dict: households keyed by id (kW / kvar), before / after grid state, "
       "status, iterations, objective parts (EUR/h), rounds, timings_s, and numpy arrays "
-      "vm_pu_before/after, loading_percent_before/after, socp_vm_pu, socp_loading_percent, "
+      "vm_pu_before/after, loading_percent_before/after, socp_vm_pu, socp_loading_percent "
+      "((nodes, 3) / (branches, 3) for a case with phase_model \"unbalanced\"), "
       "and solver_point (None unless the SOCP was solved). warm_start=<an earlier step's "
       "result or its solver_point> starts the solve there (result key \"warm_start\" says "
       "whether it was used).");

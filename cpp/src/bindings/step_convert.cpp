@@ -79,6 +79,19 @@ py::array_t<double> array_of(const VectorXd& v) {
 
 py::array_t<double> array_of(const std::vector<double>& v) { return vector_array(v); }
 
+py::array_t<double> array_of(const RowMatrixXd& m) {
+  py::array_t<double> a({m.rows(), m.cols()});
+  std::copy(m.data(), m.data() + m.size(), a.mutable_data());
+  return a;
+}
+
+py::array_t<double> array_of(const VectorXd& v, Eigen::Index cols) {
+  if (cols <= 1) return array_of(v);
+  py::array_t<double> a({v.size() / cols, cols});
+  std::copy(v.data(), v.data() + v.size(), a.mutable_data());
+  return a;
+}
+
 py::array_t<std::uint64_t> array_of(const std::vector<std::uint64_t>& v) {
   return vector_array(v);
 }

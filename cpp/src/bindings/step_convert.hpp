@@ -19,6 +19,10 @@ namespace dercoord::bindings {
 nlohmann::json options_json(const nlohmann::json& from_case, const pybind11::dict& kwargs);
 
 pybind11::array_t<double> array_of(const VectorXd& v);
+/// A (rows, cols) array of a row-major matrix; `cols` > 1 with a vector of rows * cols values
+/// reshapes it (a three-phase model's readouts, 3 k + phase).
+pybind11::array_t<double> array_of(const RowMatrixXd& m);
+pybind11::array_t<double> array_of(const VectorXd& v, Eigen::Index cols);
 pybind11::array_t<double> array_of(const std::vector<double>& v);
 pybind11::array_t<std::uint64_t> array_of(const std::vector<std::uint64_t>& v);
 

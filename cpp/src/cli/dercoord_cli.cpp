@@ -93,7 +93,8 @@ constexpr const char* kUsage =
     "                         not with --step nor the coordination options); a case with\n"
     "                         \"phase_model\": \"unbalanced\" gets the per-phase power flow\n"
     "  --step                 the real-time step (the default; solver options come from the\n"
-    "                         case's \"coordination\" object; balanced cases only)\n"
+    "                         case's \"coordination\" object; a case with \"phase_model\":\n"
+    "                         \"unbalanced\" is coordinated on the three-phase model)\n"
     "  -h, --help             show this help and exit\n"
     "  --version              show the version and exit\n"
     "\n"
@@ -546,7 +547,7 @@ nlohmann::json run_case_3ph(const dercoord::Case& c, const dercoord::Network& ne
   const dercoord::PowerFlowResult3 pf = dercoord::solve_power_flow_3ph(pnet, p_kw, q_kvar, c.power_flow);
   converged = pf.converged();
   const auto violations = converged ? dercoord::check_limits_3ph(net, pf, c.limits)
-                                    : std::vector<dercoord::PhaseViolation>{};
+                                    : std::vector<dercoord::Violation>{};
   nlohmann::json out = dercoord::power_flow_3ph_result_to_json(net, pf, violations);
   out["case"] = c.name;
   return out;
@@ -598,7 +599,8 @@ nlohmann::json run_step_case(const dercoord::ValidatedCase& loaded, const CliOpt
   try {
     r = dercoord::run_step(net, c, opt);
   } catch (const dercoord::InputError& e) {
-    if (e.path() != "phase_model") throw;
+    // What the case reader cannot see: e.g. a meshed grid for the coordination model, a
+    // transformer the three-phase model does not handle.
     throw BadInput(o.case_path + ": " + e.what());
   }
   converged = r.before.status == dercoord::PowerFlowStatus::Converged;

@@ -9,6 +9,12 @@ A coordinated step also returns its ``"solver_point"``, the warm start of the ne
 lists every limit it still violates with its ``"cause"`` (``soft_limit_slack``,
 ``rounds_exhausted``, ``solver_failure``, ``power_flow_not_converged``, ``not_controlled``;
 docs/bad_input.md, section 11). ``"unmet_limits"`` keeps the SOCP's own unmet soft limits.
+
+A case with ``"phase_model": "unbalanced"`` is decided on the three-phase model and judged in
+the unbalanced power flow (docs/coordination.md, "Three-phase model (LinDist3Flow)"): the
+result has ``"phase_model": "unbalanced"``, ``"vuf_max_percent"`` in ``"before"`` / ``"after"``,
+a ``"phase"`` (``"a"``, ``"b"``, ``"c"``; None for ``unbalance``) on every violation and unmet
+limit, and (nodes, 3) / (branches, 3) arrays for the voltages and loadings.
 """
 from __future__ import annotations
 
