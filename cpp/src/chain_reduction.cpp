@@ -253,7 +253,8 @@ void ReducedDistFlowModel::state(const std::vector<double>& x, VectorXd& vm_pu,
   }
 }
 
-void ReducedDistFlowModel::tighten(const std::vector<Violation>& violations) {
+void ReducedDistFlowModel::tighten(const std::vector<Violation>& violations,
+                                   const std::vector<double>& x) {
   // Worst violation per (kind, model element): voltage by its excess, loading by value / limit
   // (tighten_one scales the limit by limit / value).
   std::map<std::pair<int, Index>, Violation> worst;
@@ -278,7 +279,7 @@ void ReducedDistFlowModel::tighten(const std::vector<Violation>& violations) {
   }
   std::vector<Violation> mapped;
   for (const auto& kv : worst) mapped.push_back(kv.second);
-  inner_.tighten(mapped);
+  inner_.tighten(mapped, x);
 }
 
 }  // namespace dercoord

@@ -202,7 +202,7 @@ CoordinationResult rounds_on_grid(CoordinationModel& model, const Grid& grid, co
     }
     rep.loss_weight_raised =
         model.raise_loss_weights(sol.point.x, sol.point.lambda, rep.inexact_branches);
-    if (!rep.loss_weight_raised) model.tighten(to_chase);
+    if (!rep.loss_weight_raised) model.tighten(to_chase, sol.point.x);
     previous_round = std::move(sol.point);
     r.rounds.push_back(std::move(rep));
   }

@@ -250,7 +250,7 @@ bool DistFlowModel::raise_loss_weights(const std::vector<double>& x,
                                        n_inexact);
 }
 
-void DistFlowModel::tighten(const std::vector<Violation>& violations) {
+void DistFlowModel::tighten(const std::vector<Violation>& violations, const std::vector<double>&) {
   for (const Violation& v : violations) tighten_one(net_, v, opt_, lim_);
 }
 

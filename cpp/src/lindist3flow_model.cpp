@@ -646,22 +646,30 @@ void Lin3Model::state(const std::vector<double>& x, VectorXd& vm_pu,
   }
 }
 
-void Lin3Model::tighten(const std::vector<Violation>& violations) {
+void Lin3Model::tighten(const std::vector<Violation>& violations, const std::vector<double>& x) {
   const Network& net = pnet_.network();
   for (const Violation& v : violations) {
     if (v.phase < 0) continue;  // unbalance: its limit is in the structure (see the header)
     switch (v.kind) {
-      case ViolationKind::UnderVoltage:
-        lim_.vm_min_pu[3 * net.internal_of_node()[v.element] + v.phase] +=
-            (v.limit - v.value) + opt_.tighten_margin_vm_pu;
+      case ViolationKind::UnderVoltage: {
+        const Index k = 3 * net.internal_of_node()[v.element] + v.phase;
+        const double model = std::sqrt(std::max(0.0, x[s_.var_w[k]]));
+        lim_.vm_min_pu[k] = std::max(lim_.vm_min_pu[k],
+                                     model + (v.limit - v.value) + opt_.tighten_margin_vm_pu);
         break;
-      case ViolationKind::OverVoltage:
-        lim_.vm_max_pu[3 * net.internal_of_node()[v.element] + v.phase] -=
-            (v.value - v.limit) + opt_.tighten_margin_vm_pu;
+      }
+      case ViolationKind::OverVoltage: {
+        const Index k = 3 * net.internal_of_node()[v.element] + v.phase;
+        const double model = std::sqrt(std::max(0.0, x[s_.var_w[k]]));
+        lim_.vm_max_pu[k] = std::min(lim_.vm_max_pu[k],
+                                     model - (v.value - v.limit) - opt_.tighten_margin_vm_pu);
         break;
+      }
       case ViolationKind::Overloading: {
-        double& l = lim_.loading_max_percent[3 * net.branch_of_element()[v.element] + v.phase];
-        l = l * v.limit / v.value - opt_.tighten_margin_loading_percent;
+        const Index b = net.branch_of_element()[v.element];
+        const double model = 100.0 * std::sqrt(loading_fraction_sq(b, v.phase, x));
+        double& l = lim_.loading_max_percent[3 * b + v.phase];
+        l = std::min(l, model * v.limit / v.value - opt_.tighten_margin_loading_percent);
         break;
       }
       case ViolationKind::Unbalance: break;

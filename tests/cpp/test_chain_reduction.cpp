@@ -152,7 +152,7 @@ TEST(ChainReduction, AnInnerNodeViolationTightensTheNearerChainEnd) {
     return Violation{ViolationKind::OverVoltage, pos, id, vm, c.limits.v_max_pu};
   };
   const double vmax = c.limits.v_max_pu;
-  model.tighten({over(28, vmax + 0.005), over(27, vmax + 0.002), over(3, vmax + 0.001)});
+  model.tighten({over(28, vmax + 0.005), over(27, vmax + 0.002), over(3, vmax + 0.001)}, {});
   const QcqpStepData after = model.step_data();
   auto band_hi = [&](const QcqpStepData& d, Id id) {
     const Index ri = red->net.internal_of_node()[red->net.node_position(id, "test")];

@@ -98,7 +98,7 @@ class ReducedDistFlowModel final : public CoordinationModel {
   }
   /// Each violation moves to the model element that stands for it; of several on one model
   /// element (segments of one chain) only the worst tightens it.
-  void tighten(const std::vector<Violation>& violations) override;
+  void tighten(const std::vector<Violation>& violations, const std::vector<double>& x) override;
 
  private:
   const Network& full_;

@@ -159,8 +159,9 @@ class CoordinationModel {
   /// counts the elements that made it do so.
   virtual bool raise_loss_weights(const std::vector<double>& x, const std::vector<double>& lambda,
                                   int& n_inexact) = 0;
-  /// Tighten the enforced limits by the errors the power flow observed.
-  virtual void tighten(const std::vector<Violation>& violations) = 0;
+  /// Tighten the enforced limits by the errors the power flow observed at the round's
+  /// solution x.
+  virtual void tighten(const std::vector<Violation>& violations, const std::vector<double>& x) = 0;
 };
 
 }  // namespace dercoord

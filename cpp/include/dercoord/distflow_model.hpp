@@ -269,7 +269,7 @@ class DistFlowModel final : public CoordinationModel {
   /// bound would then be met with more fictitious losses (coordination.hpp).
   bool raise_loss_weights(const std::vector<double>& x, const std::vector<double>& lambda,
                           int& n_inexact) override;
-  void tighten(const std::vector<Violation>& violations) override;
+  void tighten(const std::vector<Violation>& violations, const std::vector<double>& x) override;
 
  private:
   const Network& net_;

@@ -122,7 +122,13 @@ class Lin3Model final : public CoordinationModel {
     n_inexact = 0;
     return false;
   }
-  void tighten(const std::vector<Violation>& violations) override;
+  /// From the model's own value at x, not from the enforced bound: the linear model's error
+  /// is large enough that a violated element's bound often does not bind (another one does),
+  /// and tightening a bound that does not bind changes nothing. A voltage bound becomes the
+  /// model's voltage plus the power flow's shortfall (plus the margin), a loading limit the
+  /// model's loading scaled by limit / power flow's loading (minus the margin); never looser
+  /// than before.
+  void tighten(const std::vector<Violation>& violations, const std::vector<double>& x) override;
   /// The first-order correction of `linear_bias_correction` from the power flow at the
   /// households' schedules (ignored unless converged).
   void correct_bias(const PowerFlowResult3& at_schedules);
