@@ -14,17 +14,6 @@ namespace dercoord {
 
 namespace {
 
-Index element_position(const Network& net, Index b) {
-  const BranchPu& br = net.branches()[b];
-  return br.kind == BranchKind::Line ? br.source : net.n_lines() + br.source;
-}
-
-Id element_id(const Network& net, Index b) {
-  const BranchPu& br = net.branches()[b];
-  return br.kind == BranchKind::Line ? net.data().lines[br.source].id
-                                     : net.data().transformers[br.source].id;
-}
-
 /// Internal nodes that the model leaves out: no household, one child, parent and child lines
 /// of the node's own voltage level without shunts (a shunt at an inner node would make the
 /// chain's current differ from section to section: moved to the chain's ends it changed the
@@ -199,8 +188,8 @@ RelaxationGap ReducedDistFlowModel::relaxation_gap(const std::vector<double>& x)
   RelaxationGap g = inner_.relaxation_gap(x);
   if (g.branch >= 0) {
     const Index b = red_.net.branch_of_element()[g.branch];
-    g.branch = element_position(full_, red_.segments[b].front());
-    g.branch_id = element_id(full_, red_.segments[b].front());
+    g.branch = full_.element_of_branch(red_.segments[b].front());
+    g.branch_id = full_.element_id(full_.element_of_branch(red_.segments[b].front()));
   }
   return g;
 }
@@ -211,8 +200,8 @@ std::vector<UnmetLimit> ReducedDistFlowModel::unmet(const std::vector<double>& x
     if (u.kind == ViolationKind::Overloading) {
       // The merged line's loading is its current over the tightest rating: that segment's.
       const Index seg = red_.tightest_segment[red_.net.branch_of_element()[u.element]];
-      u.element = element_position(full_, seg);
-      u.id = element_id(full_, seg);
+      u.element = full_.element_of_branch(seg);
+      u.id = full_.element_id(full_.element_of_branch(seg));
     } else {
       u.element = full_.node_position(u.id, "nodes");
     }
@@ -233,10 +222,10 @@ void ReducedDistFlowModel::state(const std::vector<double>& x, VectorXd& vm_pu,
   loading_percent.resize(full_.n_branches());
   for (Index b = 0; b < net.n_branches(); ++b) {
     const std::vector<Index>& seg = red_.segments[b];
-    const double loading = loading_red[element_position(net, b)];
+    const double loading = loading_red[net.element_of_branch(b)];
     const double i_max = full_.branches()[red_.tightest_segment[b]].i_max_from_a;
     for (Index f : seg) {
-      loading_percent[element_position(full_, f)] =
+      loading_percent[full_.element_of_branch(f)] =
           seg.size() == 1 ? loading : loading * i_max / full_.branches()[f].i_max_from_a;
     }
     // One current l through the chain: each segment's drop with the flow it receives (the
@@ -263,8 +252,8 @@ void ReducedDistFlowModel::tighten(const std::vector<Violation>& violations,
     Violation m = v;
     if (v.kind == ViolationKind::Overloading) {
       const Index b = red_.model_branch[full_.branch_of_element()[v.element]];
-      m.element = element_position(net, b);
-      m.id = element_id(net, b);
+      m.element = net.element_of_branch(b);
+      m.id = net.element_id(net.element_of_branch(b));
     } else {
       const Index ri = red_.model_node[full_.internal_of_node()[v.element]];
       m.element = net.order()[ri];
