@@ -7,6 +7,7 @@
 #include <Eigen/LU>
 
 #include "dercoord/errors.hpp"
+#include "dercoord/model_keys.hpp"
 
 namespace dercoord {
 
@@ -334,6 +335,9 @@ Lin3Structure build_lin3_structure(const PhaseNetwork& pnet, const Case& c) {
     add_household_rows(sb, c.households[k], s.households[k]);
   }
   sb.finish_patterns();
+  s.layout_hash = layout_hash_of(s, s.households);
+  assign_element_keys(s, c.households);
+  s.grid_hash = grid_hash_3ph_of(net);
   return s;
 }
 

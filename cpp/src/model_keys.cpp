@@ -3,6 +3,7 @@
 #include <string>
 
 #include "dercoord/distflow_model.hpp"
+#include "dercoord/lindist3flow_model.hpp"
 #include "dercoord/errors.hpp"
 
 namespace dercoord {
@@ -23,12 +24,14 @@ std::uint64_t household_key_owner(std::size_t position, Id id) {
   return (static_cast<std::uint64_t>(position) << kHouseholdIdBits) | (f.value() & kIdMask);
 }
 
-std::uint64_t layout_hash_of(const SocpStructure& s) {
+std::uint64_t layout_hash_of(const SocpStructure& s) { return layout_hash_of(s, s.households); }
+
+std::uint64_t layout_hash_of(const QcqpStructure& s, const std::vector<HouseholdVariables>& households) {
   Fingerprint f;
   auto mix = [&f](std::int64_t v) { f.mix(v); };
   mix(s.n_vars);
   mix(s.n_cons);
-  for (const HouseholdVariables& hv : s.households) {
+  for (const HouseholdVariables& hv : households) {
     for (Index k : {hv.p_ev, hv.q_ev, hv.p_pv, hv.q_pv, hv.p_hp_up, hv.p_hp_dn}) mix(k);
   }
   for (const auto* pattern : {&s.jac_row, &s.jac_col, &s.hess_row, &s.hess_col}) {
@@ -48,6 +51,13 @@ std::uint64_t grid_hash_of(const Network& net) {
     f.mix(br.kind == BranchKind::Line ? net.data().lines[br.source].id
                                       : net.data().transformers[br.source].id);
   }
+  return f.value();
+}
+
+std::uint64_t grid_hash_3ph_of(const Network& net) {
+  Fingerprint f;
+  f.mix(static_cast<std::int64_t>(grid_hash_of(net)));
+  f.mix(3);  // phases
   return f.value();
 }
 
@@ -100,7 +110,10 @@ constexpr ElementIndex kNodeIndices[] = {
 /// Writes keys into var_keys / row_keys; an index of -1 (element absent) gets none.
 class KeyWriter {
  public:
-  explicit KeyWriter(SocpStructure& s) : s_(s) {}
+  explicit KeyWriter(QcqpStructure& s) : s_(s) {
+    s_.var_keys.assign(s_.n_vars, 0);
+    s_.row_keys.assign(s_.n_cons, 0);
+  }
   void key(Index k, bool variable, SocpElement kind, std::int64_t owner) {
     if (k >= 0) (variable ? s_.var_keys : s_.row_keys)[k] = socp_element_key(kind, owner);
   }
@@ -109,23 +122,57 @@ class KeyWriter {
       key(indices[k], variable, kind, static_cast<std::int64_t>(k));
     }
   }
+  void households(const std::vector<HouseholdVariables>& vars,
+                  const std::vector<Household>& households) {
+    for (std::size_t h = 0; h < households.size(); ++h) {
+      for (const HouseholdIndex& e : kHouseholdIndices) {
+        key(vars[h].*e.member, e.variable, e.kind,
+            static_cast<std::int64_t>(household_key_owner(h, households[h].id)));
+      }
+    }
+  }
 
  private:
-  SocpStructure& s_;
+  QcqpStructure& s_;
+};
+
+using Lin3Index = KeyedIndex<std::vector<Index> Lin3Structure::*>;
+constexpr Lin3Index kLin3Indices[] = {
+    {&Lin3Structure::var_P, SocpElement::P3, true},
+    {&Lin3Structure::var_Q, SocpElement::Q3, true},
+    {&Lin3Structure::var_w, SocpElement::W3, true},
+    {&Lin3Structure::var_s_lo, SocpElement::SlackVlo3, true},
+    {&Lin3Structure::var_s_hi, SocpElement::SlackVhi3, true},
+    {&Lin3Structure::var_s_l, SocpElement::SlackLoading3, true},
+    {&Lin3Structure::var_loss, SocpElement::Loss3, true},
+    {&Lin3Structure::row_balance_p, SocpElement::BalanceP3, false},
+    {&Lin3Structure::row_balance_q, SocpElement::BalanceQ3, false},
+    {&Lin3Structure::row_band, SocpElement::VBand3, false},
+    {&Lin3Structure::row_drop, SocpElement::Drop3, false},
+    {&Lin3Structure::row_current_from, SocpElement::CurrentFrom3, false},
+    {&Lin3Structure::row_current_to, SocpElement::CurrentTo3, false},
+    {&Lin3Structure::row_loss, SocpElement::LossRow3, false},
+    {&Lin3Structure::var_vuf_re, SocpElement::VufRe, true},
+    {&Lin3Structure::var_vuf_im, SocpElement::VufIm, true},
+    {&Lin3Structure::var_vuf_d, SocpElement::VufD, true},
+    {&Lin3Structure::var_s_vuf, SocpElement::SlackVuf, true},
+    {&Lin3Structure::row_vuf_re, SocpElement::VufReRow, false},
+    {&Lin3Structure::row_vuf_im, SocpElement::VufImRow, false},
+    {&Lin3Structure::row_vuf_d, SocpElement::VufDRow, false},
+    {&Lin3Structure::row_vuf, SocpElement::VufRow, false},
 };
 
 }  // namespace
 
-void assign_element_keys(SocpStructure& s, const std::vector<Household>& households) {
-  s.var_keys.assign(s.n_vars, 0);
-  s.row_keys.assign(s.n_cons, 0);
+void assign_element_keys(Lin3Structure& s, const std::vector<Household>& households) {
   KeyWriter w(s);
-  for (std::size_t h = 0; h < households.size(); ++h) {
-    for (const HouseholdIndex& e : kHouseholdIndices) {
-      w.key(s.households[h].*e.member, e.variable, e.kind,
-            static_cast<std::int64_t>(household_key_owner(h, households[h].id)));
-    }
-  }
+  w.households(s.households, households);
+  for (const Lin3Index& e : kLin3Indices) w.keys_of(s.*e.member, e.variable, e.kind);
+}
+
+void assign_element_keys(SocpStructure& s, const std::vector<Household>& households) {
+  KeyWriter w(s);
+  w.households(s.households, households);
   for (const ElementIndex& e : kBranchIndices) {
     const bool qol_cone = e.kind == SocpElement::Cone && s.cone_form == ConeForm::QuadraticOverLinear;
     w.keys_of(s.*e.member, e.variable, qol_cone ? SocpElement::ConeQuadOverLin : e.kind);

@@ -257,8 +257,22 @@ TEST(Entry3ph, TheRealTimeStepOfAnUnbalancedCaseIsDecidedPerPhase) {
   }
   EXPECT_EQ(once.setpoints[0].p_ev_kw, kept.setpoints[0].p_ev_kw);
   EXPECT_EQ(session.structure_builds(), 1);
-  session.step();
+  // A warm start from the step before: used, and the same optimum to the solver's tolerance.
+  StepOptions warm;
+  warm.warm_start = kept.coordination.solver_point;
+  const StepResult again = session.step(warm);
+  EXPECT_EQ(again.warm_start, "used");
+  EXPECT_NEAR(again.setpoints[0].p_ev_kw, kept.setpoints[0].p_ev_kw, 1e-4);
   EXPECT_EQ(session.structure_builds(), 1);
+  // The balanced model's point of the same grid is never taken for the three-phase model's.
+  json jb = j;
+  jb.erase("phase_model");
+  jb["limits"] = {{"v_min_pu", 0.995}};  // balanced, the load is spread: make it coordinate
+  const ValidatedCase b = read_validated_case(jb);
+  StepOptions balanced_point;
+  balanced_point.warm_start = run_step(b.network, b.case_data).coordination.solver_point;
+  ASSERT_FALSE(balanced_point.warm_start.empty());
+  EXPECT_EQ(session.step(balanced_point).warm_start, "warm start not used: it belongs to another grid");
   const ValidatedCase balanced = read_validated_case(base_case());
   EXPECT_TRUE(std::isnan(run_step(balanced.network, balanced.case_data).after.vuf_max_percent));
 }

@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <set>
 #include <string>
 
 #include "dercoord/case_io.hpp"
@@ -153,6 +154,22 @@ TEST(LinDist3Flow, StateAtTheSchedulesMatchesTheReferencesLinearSolve) {
     const Index i = net.internal_of_node()[pos];
     for (int p = 0; p < 3; ++p) EXPECT_NEAR(std::sqrt(st.w[3 * i + p]), expected[pos][p], 1e-9);
   }
+}
+
+// Warm-start identity: every variable and row has its own key, the layout and grid hashes are
+// set, and the grid hash is not the balanced model's of the same grid.
+TEST(LinDist3Flow, KeysAreUniqueAndTheGridIsNotTheBalancedModels) {
+  const Case c = read_case_file(std::string(DERCOORD_TEST_DATA_DIR) + "/cases/three_bus_unbalanced/case.json");
+  const Network net = Network::build(c.network);
+  const Lin3Structure s = build_lin3_structure(PhaseNetwork(net), c);
+  for (const auto* keys : {&s.var_keys, &s.row_keys}) {
+    std::set<std::uint64_t> unique(keys->begin(), keys->end());
+    EXPECT_EQ(unique.size(), keys->size());
+    EXPECT_EQ(unique.count(0), 0u);
+  }
+  EXPECT_EQ(s.var_keys.size(), static_cast<std::size_t>(s.n_vars));
+  EXPECT_NE(s.layout_hash, 0u);
+  EXPECT_NE(s.grid_hash, build_socp_structure(net, c.households).grid_hash);
 }
 
 }  // namespace

@@ -17,6 +17,8 @@
 namespace dercoord {
 
 struct SocpStructure;
+struct QcqpStructure;
+struct HouseholdVariables;
 
 /// FNV-1a over 64-bit values, byte by byte (the hashes are stored in solver points: the
 /// mixing must not change).
@@ -47,9 +49,13 @@ enum class SocpElement : std::uint8_t {
   /// has another scale (a v_from times the product row's), so one form's multiplier is never
   /// carried to the other.
   ConeQuadOverLin,
+  // The three-phase model (lindist3flow_model.hpp): owner 3 k + phase, or the node / branch.
+  P3, Q3, W3, SlackVlo3, SlackVhi3, SlackLoading3, Loss3,               // variables
+  BalanceP3, BalanceQ3, VBand3, Drop3, CurrentFrom3, CurrentTo3, LossRow3,  // rows
+  VufRe, VufIm, VufD, SlackVuf, VufReRow, VufImRow, VufDRow, VufRow,   // per node
 };
 /// The last kind: a key of a kind above it comes from no model of this version.
-inline constexpr SocpElement kLastSocpElement = SocpElement::ConeQuadOverLin;
+inline constexpr SocpElement kLastSocpElement = SocpElement::VufRow;
 /// (kind, owner) as one integer: kind in the top byte, the owner's low 56 bits below.
 std::uint64_t socp_element_key(SocpElement kind, std::int64_t owner) noexcept;
 
@@ -69,9 +75,18 @@ std::uint64_t household_key_owner(std::size_t position, Id id);
 /// The layout of a DistFlow structure: sizes, every household's variable indices, both
 /// sparsity patterns.
 std::uint64_t layout_hash_of(const SocpStructure& s);
+/// The same of any structure with these household variables.
+std::uint64_t layout_hash_of(const QcqpStructure& s, const std::vector<HouseholdVariables>& households);
 
 /// The grid: node ids in internal order, each branch's ends, kind and element id.
 std::uint64_t grid_hash_of(const Network& net);
+/// The grid as the three-phase model sees it: another hash than the balanced model's of the
+/// same grid, so that neither model's point is ever taken for the other's.
+std::uint64_t grid_hash_3ph_of(const Network& net);
+
+struct Lin3Structure;
+/// var_keys / row_keys of a built three-phase structure.
+void assign_element_keys(Lin3Structure& s, const std::vector<Household>& households);
 
 /// var_keys / row_keys of a built structure, from its index vectors (households in the order
 /// the structure was built for).
