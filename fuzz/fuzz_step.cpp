@@ -1,5 +1,5 @@
 // libFuzzer harness: JSON text -> parse_case -> run_step (power flow, Ipopt SOCP when a limit
-// is violated, re-check), then the same step warm-started from its own solver point with some
+// is violated -- the three-phase model for an unbalanced case --, re-check), then the same step warm-started from its own solver point with some
 // entries overwritten by bytes of the input (a stale or damaged point must never crash or
 // change the answer's shape). Only small cases are stepped: Ipopt's time grows with the
 // network and the fuzzer needs many executions per second, not big grids.
@@ -33,6 +33,15 @@ void check_step(const dercoord::Network& net, const dercoord::Case& c,
     if (!finite_setpoint(s)) fuzz::fail("non-finite set-point");
   fuzz::check_power_flow(net, r.power_flow_before);
   fuzz::check_power_flow(net, r.power_flow_after);
+  fuzz::check_power_flow_3ph(net, r.power_flow_before_3ph);
+  fuzz::check_power_flow_3ph(net, r.power_flow_after_3ph);
+  // A step runs one phase model's power flows: the other pair stays empty.
+  const bool unbalanced = c.phase_model == PhaseModel::Unbalanced;
+  const PowerFlowResult& other = r.power_flow_before;
+  if (unbalanced ? other.vm_pu.size() != 0 || r.power_flow_after.vm_pu.size() != 0
+                 : r.power_flow_before_3ph.vm_pu.size() != 0 || r.power_flow_after_3ph.vm_pu.size() != 0)
+    fuzz::fail("the step ran the other phase model's power flow");
+  if (r.feasible != r.after_unmet.empty()) fuzz::fail("feasible while limits are unmet");
 }
 
 /// The point with every k-th entry replaced by a value made of the input's bytes.

@@ -650,30 +650,54 @@ void Lin3Model::state(const std::vector<double>& x, VectorXd& vm_pu,
   }
 }
 
+double Lin3Model::model_step(int kind, Index k, double model, double exact, double shortfall) {
+  // The power flow's value moves less (or more) than the model's where the model's row is not
+  // the power flow's quantity (a Dyn transformer's HV conductor current mixes two LV phases):
+  // after a first round, step by the slope the two rounds measured.
+  auto [it, first] = history_.try_emplace({kind, k}, model, exact);
+  double step = shortfall;
+  if (!first) {
+    const auto [model_before, exact_before] = it->second;
+    if (std::abs(model - model_before) > 1e-9) {
+      const double slope = (exact - exact_before) / (model - model_before);
+      if (slope >= 0.1 && slope <= 3.0) step = shortfall / slope;
+    }
+    it->second = {model, exact};
+  }
+  return step;
+}
+
 void Lin3Model::tighten(const std::vector<Violation>& violations, const std::vector<double>& x) {
   const Network& net = pnet_.network();
   for (const Violation& v : violations) {
     if (v.phase < 0) continue;  // unbalance: its limit is in the structure (see the header)
+    const int kind = static_cast<int>(v.kind);
     switch (v.kind) {
       case ViolationKind::UnderVoltage: {
         const Index k = 3 * net.internal_of_node()[v.element] + v.phase;
         const double model = std::sqrt(std::max(0.0, x[s_.var_w[k]]));
-        lim_.vm_min_pu[k] = std::max(lim_.vm_min_pu[k],
-                                     model + (v.limit - v.value) + opt_.tighten_margin_vm_pu);
+        const double target = model + model_step(kind, k, model, v.value, v.limit - v.value) +
+                              opt_.tighten_margin_vm_pu;
+        lim_.vm_min_pu[k] = std::max(lim_.vm_min_pu[k], target);
         break;
       }
       case ViolationKind::OverVoltage: {
         const Index k = 3 * net.internal_of_node()[v.element] + v.phase;
         const double model = std::sqrt(std::max(0.0, x[s_.var_w[k]]));
-        lim_.vm_max_pu[k] = std::min(lim_.vm_max_pu[k],
-                                     model - (v.value - v.limit) - opt_.tighten_margin_vm_pu);
+        const double target = model - model_step(kind, k, model, v.value, v.value - v.limit) -
+                              opt_.tighten_margin_vm_pu;
+        lim_.vm_max_pu[k] = std::min(lim_.vm_max_pu[k], target);
         break;
       }
       case ViolationKind::Overloading: {
         const Index b = net.branch_of_element()[v.element];
+        const Index k = 3 * b + v.phase;
         const double model = 100.0 * std::sqrt(loading_fraction_sq(b, v.phase, x));
-        double& l = lim_.loading_max_percent[3 * b + v.phase];
-        l = std::min(l, model * v.limit / v.value - opt_.tighten_margin_loading_percent);
+        const bool first = history_.count({kind, k}) == 0;
+        double step = model_step(kind, k, model, v.value, v.value - v.limit);
+        if (first) step = model - model * v.limit / v.value;  // currents scale together
+        double& l = lim_.loading_max_percent[k];
+        l = std::min(l, model - step - opt_.tighten_margin_loading_percent);
         break;
       }
       case ViolationKind::Unbalance: break;

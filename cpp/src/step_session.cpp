@@ -98,7 +98,11 @@ void scheduled_node_injections(const Network& net, const std::vector<Household>&
 }
 
 StepSession::StepSession(Network net, Case c) : net_(std::move(net)), case_(std::move(c)) {
-  if (case_.phase_model == PhaseModel::Unbalanced) pnet_.emplace(net_);
+  if (case_.phase_model != PhaseModel::Unbalanced) return;
+  pnet_.emplace(net_);
+  // What the three-phase model cannot take (a YNyn transformer) is refused now, naming the
+  // element, not at the first step that needs coordination.
+  lin3_branches(*pnet_);
 }
 
 StepResult StepSession::step(const StepInputs& in, const StepOptions& opt) {

@@ -277,6 +277,22 @@ TEST(Entry3ph, TheRealTimeStepOfAnUnbalancedCaseIsDecidedPerPhase) {
   EXPECT_TRUE(std::isnan(run_step(balanced.network, balanced.case_data).after.vuf_max_percent));
 }
 
+TEST(Entry3ph, ASessionRefusesWhatTheThreePhaseModelCannotTakeBeforeTheFirstStep) {
+  json j = base_case();
+  j["phase_model"] = "unbalanced";
+  j["transformers"][0]["vector_group"] = "YNyn";
+  const ValidatedCase v = read_validated_case(j);
+  try {
+    StepSession session(v.network, v.case_data);
+    ADD_FAILURE() << "accepted";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.path(), "transformers[0].vector_group");
+    EXPECT_NE(e.reason().find("Dyn"), std::string::npos);
+  }
+  // The power flow takes it (only the coordination model does not).
+  EXPECT_NO_THROW(run_step(v.network, v.case_data));
+}
+
 TEST(Entry3ph, PowerFlowDocumentHasPhaseArraysAndPhasedViolations) {
   json j = base_case();
   j["phase_model"] = "unbalanced";

@@ -27,6 +27,8 @@
 /// Not in this model: YNyn transformers (an InputError names the transformer) and the chain
 /// reduction. `Lin3Model` is the formulation as the round loop of `coordinate_3ph` sees it
 /// (re-checked in the unbalanced power flow).
+#include <map>
+#include <utility>
 #include <vector>
 
 #include "dercoord/case.hpp"
@@ -126,8 +128,9 @@ class Lin3Model final : public CoordinationModel {
   /// is large enough that a violated element's bound often does not bind (another one does),
   /// and tightening a bound that does not bind changes nothing. A voltage bound becomes the
   /// model's voltage plus the power flow's shortfall (plus the margin), a loading limit the
-  /// model's loading scaled by limit / power flow's loading (minus the margin); never looser
-  /// than before.
+  /// model's loading scaled by limit / power flow's loading (minus the margin); from an
+  /// element's second violation on, the shortfall is divided by the slope its two rounds
+  /// measured (exact change over model change). Never looser than before.
   void tighten(const std::vector<Violation>& violations, const std::vector<double>& x) override;
   /// The first-order correction of `linear_bias_correction` from the power flow at the
   /// households' schedules (ignored unless converged).
@@ -147,6 +150,12 @@ class Lin3Model final : public CoordinationModel {
   double loading_fraction_sq(Index b, int p, const std::vector<double>& x) const;
   /// The model's VUF (%) at internal node i: |V2| / V1 of its linearised sequence voltages.
   double vuf_percent(Index i, const std::vector<double>& x) const;
+  /// How far to move the model's value of element (kind, k) for the power flow's to move by
+  /// `shortfall`: the shortfall itself the first time, divided by the slope the element's last
+  /// two rounds measured after that (a secant step); remembers (model, exact).
+  double model_step(int kind, Index k, double model, double exact, double shortfall);
+
+  std::map<std::pair<int, Index>, std::pair<double, double>> history_;  ///< (model, exact)
 };
 
 }  // namespace dercoord

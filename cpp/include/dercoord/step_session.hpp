@@ -48,7 +48,8 @@ struct ImplementedState {
 
 class StepSession {
  public:
-  /// `c` must be valid for `net` (as the case reader returns them).
+  /// `c` must be valid for `net` (as the case reader returns them). Throws InputError for an
+  /// unbalanced case the three-phase model does not take (a YNyn transformer, named).
   StepSession(Network net, Case c);
 
   /// Start every coordinated step whose options carry no warm start from the solver point of
