@@ -29,7 +29,9 @@ namespace {
 // position in Lx of each entry; L's pattern is fixed by the analysis, so the numeric
 // factorisation does not walk the tree again. IKEEP (kept by the caller from MA27AD on):
 //   [perm (n) | late flag (n) | flags (n)]; flags[0] = 1 once a MA27BD has seen values;
-//   flags[1] (n > 1) = 1 once a MA27BD kept a factor that failed only the threshold 1 / u.
+//   flags[1] (n > 1) = 1 once a MA27BD kept a factor that failed only the threshold 1 / u;
+//   flags[2] (n > 2) = 1 when the order is the paired one (order_with_late_set);
+//   flags[3] (n > 3) = the entries of L of MA27AD's order (no late set), clamped to int.
 // perm[k] is the 0-based original index of the k-th pivot.
 constexpr int kHeader = 8;
 enum HeaderSlot { kMagic = 0, kN, kLnz, kNe, kNz, kPrintLo, kPrintHi, kFactorValid };
@@ -139,14 +141,17 @@ PermutedUpper permuted_upper(int n, const Entries& e, const std::vector<int>& pi
 }
 
 /// CAMD on the pattern (CAMD orders A + A', so one triangle is enough), the late rows
-/// (`late[i]` = 1) after all others. Returns false only if CAMD fails (out of memory).
-bool order(int n, const Entries& e, const int* late, int* perm) {
+/// (`late[i]` = 1) after all others. `lnz_bound`, if given, receives CAMD's estimate of the
+/// entries of L (a slight upper bound). Returns false only if CAMD fails (out of memory).
+bool order(int n, const Entries& e, const int* late, int* perm, double* lnz_bound = nullptr) {
   std::vector<int> ap(static_cast<size_t>(n) + 1, 0), ai(e.row.size());
   for (int j : e.col) ++ap[j + 1];
   for (int k = 0; k < n; ++k) ap[k + 1] += ap[k];
   std::vector<int> next(ap.begin(), ap.end() - 1);
   for (size_t t = 0; t < e.row.size(); ++t) ai[next[e.col[t]]++] = e.row[t];
-  const int status = camd_order(n, ap.data(), ai.data(), perm, nullptr, nullptr, late);
+  double info[CAMD_INFO];
+  const int status = camd_order(n, ap.data(), ai.data(), perm, nullptr, info, late);
+  if (lnz_bound != nullptr) *lnz_bound = info[CAMD_LNZ];
   return status == CAMD_OK || status == CAMD_OK_BUT_JUMBLED;
 }
 
@@ -341,6 +346,201 @@ bool move_after_neighbours(int n, const Entries& e, const double* values,
   return true;
 }
 
+/// Column counts of L for the pattern `e` in the order `perm` (what MA27AD reports).
+std::vector<int> column_counts(int n, const Entries& e, const int* perm) {
+  const PermutedUpper m = permuted_upper(n, e, inverse(n, perm));
+  std::vector<int> lp(static_cast<size_t>(n) + 1), parent(static_cast<size_t>(n)),
+      counts(static_cast<size_t>(n)), flag(static_cast<size_t>(n));
+  ldl_symbolic(n, const_cast<int*>(m.ap.data()), const_cast<int*>(m.ai.data()), lp.data(),
+               parent.data(), counts.data(), flag.data(), nullptr, nullptr);
+  return counts;
+}
+
+long long entries_of_l(int n, const Entries& e, const int* perm) {
+  long long lnz = 0;
+  for (int c : column_counts(n, e, perm)) lnz += c;
+  return lnz;
+}
+
+/// The off-diagonal pattern of `e` in both directions, with |value| of each entry.
+struct Adjacency {
+  std::vector<int> ptr, idx;
+  std::vector<double> weight;
+};
+
+Adjacency adjacency(int n, const Entries& e, const double* values) {
+  Adjacency g;
+  g.ptr.assign(static_cast<size_t>(n) + 1, 0);
+  for (size_t t = 0; t < e.row.size(); ++t) {
+    if (e.row[t] == e.col[t]) continue;
+    ++g.ptr[e.row[t] + 1];
+    ++g.ptr[e.col[t] + 1];
+  }
+  for (int k = 0; k < n; ++k) g.ptr[k + 1] += g.ptr[k];
+  g.idx.resize(static_cast<size_t>(g.ptr[n]));
+  g.weight.resize(static_cast<size_t>(g.ptr[n]));
+  std::vector<int> next(g.ptr.begin(), g.ptr.end() - 1);
+  for (size_t t = 0; t < e.row.size(); ++t) {
+    const int i = e.row[t], j = e.col[t];
+    if (i == j) continue;
+    const double v = std::abs(values[e.pos[t]]);
+    g.idx[next[i]] = j;
+    g.weight[next[i]++] = v;
+    g.idx[next[j]] = i;
+    g.weight[next[j]++] = v;
+  }
+  return g;
+}
+
+/// A partner for each late row (`late[i]` != 0) among its neighbours that are not late, each
+/// neighbour the partner of at most one row: greedily the strongest |entry| (rows with the
+/// fewest neighbours first), then augmenting paths for the rows left without one (a maximum
+/// matching of the late rows into the others). Among equally strong partners the one with the
+/// fewest neighbours: a variable that appears in many rows (a flow that is in the balance rows
+/// of both ends and in the voltage rows of three phases) is then left to the rows it alone can
+/// serve; on rural3 winter (three-phase) this left 19 pivots rejected in the first factorisation
+/// instead of 99. `mate[i]` = the partner, -1 for none.
+std::vector<int> match_late_rows(int n, const Adjacency& g, const int* late) {
+  std::vector<int> mate(static_cast<size_t>(n), -1), rows;
+  for (int i = 0; i < n; ++i) {
+    if (late[i] != 0) rows.push_back(i);
+  }
+  auto degree = [&g](int i) { return g.ptr[i + 1] - g.ptr[i]; };
+  std::stable_sort(rows.begin(), rows.end(),
+                   [&](int a, int b) { return degree(a) < degree(b); });
+  for (int i : rows) {
+    int best = -1;
+    double strongest = 0.0;
+    for (int p = g.ptr[i]; p < g.ptr[i + 1]; ++p) {
+      const int j = g.idx[p];
+      if (late[j] != 0 || mate[j] >= 0) continue;
+      if (g.weight[p] > strongest ||
+          (g.weight[p] == strongest && best >= 0 && degree(j) < degree(best))) {
+        strongest = g.weight[p];
+        best = j;
+      }
+    }
+    if (best >= 0) {
+      mate[i] = best;
+      mate[best] = i;
+    }
+  }
+  // Depth-first augmenting paths (late row -> free partner, or -> taken partner -> its row).
+  std::vector<int> visited(static_cast<size_t>(n), -1), path_rows, path_next, path_cols;
+  for (int root : rows) {
+    if (mate[root] >= 0) continue;
+    path_rows.assign(1, root);
+    path_next.assign(1, g.ptr[root]);
+    path_cols.clear();
+    visited[root] = root;
+    while (!path_rows.empty()) {
+      const int r = path_rows.back();
+      if (path_next.back() == g.ptr[r + 1]) {
+        path_rows.pop_back();
+        path_next.pop_back();
+        if (!path_cols.empty()) path_cols.pop_back();
+        continue;
+      }
+      const int j = g.idx[path_next.back()++];
+      if (late[j] != 0 || visited[j] == root) continue;
+      visited[j] = root;
+      if (mate[j] < 0) {
+        path_cols.push_back(j);
+        for (size_t k = 0; k < path_rows.size(); ++k) {
+          mate[path_rows[k]] = path_cols[k];
+          mate[path_cols[k]] = path_rows[k];
+        }
+        break;
+      }
+      const int r2 = mate[j];
+      if (visited[r2] == root) continue;
+      visited[r2] = root;
+      path_cols.push_back(j);
+      path_rows.push_back(r2);
+      path_next.push_back(g.ptr[r2]);
+    }
+  }
+  return mate;
+}
+
+/// The paired order: each late row and its partner (match_late_rows) form one node of a
+/// compressed graph, which CAMD orders without constraints; each pair is then expanded with
+/// the partner first, so that the late row's pivot gets its partner's update. Unlike the late
+/// set, this does not eliminate every other row before the late ones, which on a KKT matrix
+/// forms J H^-1 J': dense when the Hessian couples many variables (the three-phase model).
+/// Returns false only if CAMD fails (out of memory).
+bool paired_order(int n, const Entries& e, const double* values, const int* late, int* perm) {
+  const Adjacency g = adjacency(n, e, values);
+  const std::vector<int> mate = match_late_rows(n, g, late);
+  std::vector<int> node(static_cast<size_t>(n), -1), first, second;
+  for (int i = 0; i < n; ++i) {
+    if (node[i] >= 0) continue;
+    const int id = static_cast<int>(first.size());
+    if (mate[i] >= 0) {
+      const int partner = late[i] != 0 ? mate[i] : i;
+      node[i] = node[mate[i]] = id;
+      first.push_back(partner);
+      second.push_back(mate[partner]);
+    } else {
+      node[i] = id;
+      first.push_back(i);
+      second.push_back(-1);
+    }
+  }
+  const int nn = static_cast<int>(first.size());
+  std::vector<int> cp(static_cast<size_t>(nn) + 1, 0), ci, mark(static_cast<size_t>(nn), -1);
+  ci.reserve(g.idx.size());
+  for (int s = 0; s < nn; ++s) {
+    cp[s] = static_cast<int>(ci.size());
+    for (int v : {first[s], second[s]}) {
+      if (v < 0) continue;
+      for (int p = g.ptr[v]; p < g.ptr[v + 1]; ++p) {
+        const int t = node[g.idx[p]];
+        if (t != s && mark[t] != s) {
+          mark[t] = s;
+          ci.push_back(t);
+        }
+      }
+    }
+    std::sort(ci.begin() + cp[s], ci.end());
+  }
+  cp[nn] = static_cast<int>(ci.size());
+  std::vector<int> compressed(static_cast<size_t>(nn));
+  const int status = camd_order(nn, cp.data(), ci.data(), compressed.data(), nullptr, nullptr,
+                                nullptr);
+  if (status != CAMD_OK && status != CAMD_OK_BUT_JUMBLED) return false;
+  int k = 0;
+  for (int s : compressed) {
+    perm[k++] = first[s];
+    if (second[s] >= 0) perm[k++] = second[s];
+  }
+  return true;
+}
+
+/// The order for a new late set: CAMD with the late rows after all others, unless that fills
+/// L more than kLateSetFillLimit times `unconstrained` (the entries of L of MA27AD's order,
+/// which has no late set; -1 if not known: then of the order `perm` holds on entry) and the
+/// paired order fills less. Sets `paired` to whether the paired order was taken. Returns
+/// false only if CAMD fails.
+bool order_with_late_set(int n, const Entries& e, const double* values, const int* late,
+                         long long unconstrained, int* perm, bool& paired) {
+  paired = false;
+  if (unconstrained < 0) unconstrained = entries_of_l(n, e, perm);
+  double bound = 0.0;
+  if (!order(n, e, late, perm, &bound)) return false;
+  const double limit = static_cast<double>(kLateSetFillLimit) * static_cast<double>(unconstrained);
+  if (bound <= limit) return true;  // no symbolic analysis needed (the usual case)
+  const long long with_late_set = entries_of_l(n, e, perm);
+  if (static_cast<double>(with_late_set) <= limit) return true;
+  std::vector<int> alternative(static_cast<size_t>(n));
+  if (paired_order(n, e, values, late, alternative.data()) &&
+      entries_of_l(n, e, alternative.data()) < with_late_set) {
+    std::copy(alternative.begin(), alternative.end(), perm);
+    paired = true;
+  }
+  return true;
+}
+
 }  // namespace
 
 void ma27id(int* icntl, double* cntl) {
@@ -370,16 +570,6 @@ bool sizes_valid(int n, int nz, int* info) {
 }  // namespace
 
 namespace {
-
-/// Column counts of L for the pattern `e` in the order `perm` (what MA27AD reports).
-std::vector<int> column_counts(int n, const Entries& e, const int* perm) {
-  const PermutedUpper m = permuted_upper(n, e, inverse(n, perm));
-  std::vector<int> lp(static_cast<size_t>(n) + 1), parent(static_cast<size_t>(n)),
-      counts(static_cast<size_t>(n)), flag(static_cast<size_t>(n));
-  ldl_symbolic(n, const_cast<int*>(m.ap.data()), const_cast<int*>(m.ai.data()), lp.data(),
-               parent.data(), counts.data(), flag.data(), nullptr, nullptr);
-  return counts;
-}
 
 int clamp_to_int(long long v) {
   return static_cast<int>(std::min<long long>(v, std::numeric_limits<int>::max()));
@@ -411,6 +601,7 @@ void ma27ad(int* n, int* nz, const int* irn, const int* icn, int*, int*, int* ik
   info[4] = clamp_to_int(a_needed(nn, *nz, clamp_to_int(lnz)));
   info[5] = clamp_to_int(iw_needed(nn, static_cast<long long>(e.row.size()), lnz));
   info[8] = clamp_to_int(lnz);
+  if (nn > 3) ikeep[2 * nn + 3] = clamp_to_int(lnz);  // for order_with_late_set
   *nsteps = 1;  // MA27CD's IW1 has NSTEPS entries; this solver needs none
   if (ops != nullptr) *ops = flops;
 }
@@ -427,6 +618,9 @@ void ma27bd(int* n, int* nz, const int* irn, const int* icn, double* a, int* la,
   // (2 % of the IEEE feeder's instructions when its u was raised). n = 1 has no L to fail
   // the threshold.
   int* kept_unstable = nn > 1 ? ikeep + 2 * nn + 1 : nullptr;
+  // Whether the order is the paired one: its repairs are cheap (few entries in L) and may
+  // come in a chain, one rejected pivot after another, so it gets kMaxPairedReorders.
+  int* paired_flag = nn > 2 ? ikeep + 2 * nn + 2 : nullptr;
   const double u = std::min(std::max(cntl[0], 0.0), 0.5);
   const double growth_limit = u > 0.0 ? 1.0 / u : std::numeric_limits<double>::infinity();
   const double hard_growth_limit = std::max(growth_limit, kMaxPivotGrowth);
@@ -438,13 +632,24 @@ void ma27bd(int* n, int* nz, const int* irn, const int* icn, double* a, int* la,
     if (entries.empty()) entries.push_back(collect_entries(nn, *nz, irn, icn));
     return entries.front();
   };
+  auto set_order_for_late_set = [&]() {
+    bool paired = false;
+    const long long unconstrained = nn > 3 ? ikeep[2 * nn + 3] : -1;
+    const bool ok =
+        order_with_late_set(nn, pattern(), values.data(), late, unconstrained, perm, paired);
+    if (ok && paired_flag != nullptr) *paired_flag = paired ? 1 : 0;
+    return ok;
+  };
+  auto max_reorders = [&]() {
+    return paired_flag != nullptr && *paired_flag == 1 ? kMaxPairedReorders : kMaxReorders;
+  };
   int reorders = 0;
   if (*values_seen == 0) {
     // The first values after the analysis show which rows are dual rows without
     // regularisation: ordering them late now saves the factorisation that would find out.
     *values_seen = 1;
     if (mark_tiny_diagonals_late(nn, pattern(), values.data(), u, late)) {
-      if (!order(nn, pattern(), late, perm)) {
+      if (!set_order_for_late_set()) {
         info[0] = -4;
         return;
       }
@@ -500,7 +705,7 @@ void ma27bd(int* n, int* nz, const int* irn, const int* icn, double* a, int* la,
     // First let CAMD put the rows with a tiny diagonal late; if there are no new ones, move
     // the rejected pivots; if neither changes anything, the matrix is (numerically) singular.
     bool reordered = false;
-    if (attempt < kMaxReorders) {
+    if (attempt < max_reorders()) {
       // The first rows found tiny (the dual rows: the first values already show them) go into
       // CAMD's late set; rows that become tiny later (flow variables whose curvature, a cone
       // multiplier, is ~0) move just after their neighbours instead. Adding them to the late
@@ -508,7 +713,7 @@ void ma27bd(int* n, int* nz, const int* irn, const int* icn, double* a, int* la,
       // cases on rural3 winter, and left 9 % more entries in L (21,569 against 19,747).
       const bool late_known = std::any_of(late, late + nn, [](int v) { return v != 0; });
       if (!late_known && mark_tiny_diagonals_late(nn, pattern(), values.data(), u, late)) {
-        reordered = order(nn, pattern(), late, perm);
+        reordered = set_order_for_late_set();
       } else {
         reordered = move_after_neighbours(nn, pattern(), values.data(), bad.pivots, perm);
       }

@@ -175,6 +175,54 @@ TEST(SparseLdl, ZeroDualDiagonalsNeedAReorderThatIsKeptForTheNextFactorisation) 
   EXPECT_EQ(s.info[19], 0);  // the repaired order is in IKEEP
 }
 
+/// [H J'; J 0] with a tridiagonal H over x_0..x_{N-1} (every variable coupled to the next, as a
+/// Hessian that links many variables) and N - 1 equality rows r_i = x_i + x_{i+1} with a zero
+/// dual diagonal. H^-1 is full, so eliminating every x before the rows (the late set of the
+/// dual rows) leaves J H^-1 J' dense: L gets at least (N - 1)(N - 2) / 2 entries. The order
+/// x_0, r_0, x_1, r_1, ... has bandwidth 2 (entries (x_i, x_{i+1}), (r_i, x_i), (r_i, x_{i+1})),
+/// so an order with at most 2 entries per column of L exists.
+Triplets coupled_chain_kkt(int nx) {
+  Triplets t;
+  t.n = 2 * nx - 1;
+  for (int i = 0; i < nx; ++i) {
+    t.add(i, i, 2.0 + 0.01 * i);
+    if (i + 1 < nx) t.add(i + 1, i, -0.5);
+  }
+  for (int r = 0; r + 1 < nx; ++r) {
+    t.add(nx + r, r, 1.0);
+    t.add(nx + r, r + 1, 1.0 + 0.1 * (r % 3));
+    t.add(nx + r, nx + r, 0.0);
+  }
+  return t;
+}
+
+TEST(SparseLdl, ACoupledHessianDoesNotMakeTheDualRowsDense) {
+  const int nx = 150;
+  const Triplets t = coupled_chain_kkt(nx);
+  Ma27 s(t);
+  ASSERT_EQ(s.analyse(), 0);
+  ASSERT_EQ(s.factorize(), 0);
+  // Twice the banded order's 2 entries per column (measured: 447). The late set of the dual
+  // rows gave 12,398, more than (nx - 1)(nx - 2) / 2 = 11,026.
+  EXPECT_LE(s.info[8], 2 * 2 * t.n);
+  const Eigen::MatrixXd a = t.dense();
+  EXPECT_EQ(s.info[14], nx - 1);  // one negative pivot per equality row
+  EXPECT_EQ(s.info[14], negative_eigenvalues(a));
+  const std::vector<double> b = ones_rhs(t.n);
+  EXPECT_LT(relative_residual(a, s.solve(b), b), 1e-10);
+  // The next iteration's values: the order is kept, no reorder.
+  Triplets next = t;
+  for (std::size_t k = 0; k < next.val.size(); ++k) {
+    if (next.irn[k] == next.icn[k] && next.val[k] > 0.0) next.val[k] *= 1.3;
+  }
+  s.m = &next;
+  const int lnz = s.info[8];
+  ASSERT_EQ(s.factorize(), 0);
+  EXPECT_EQ(s.info[19], 0);
+  EXPECT_EQ(s.info[8], lnz);
+  EXPECT_LT(relative_residual(next.dense(), s.solve(b), b), 1e-10);
+}
+
 /// [[eps, 1], [1, eps]]: eigenvalues 1 +- eps, so well conditioned, but without 2x2 pivots each
 /// order divides by eps: |L(1,0)| = 1 / eps whichever pivot comes first.
 Triplets swapped_pair(double eps) {

@@ -20,7 +20,15 @@
 ///   rest of their row (the dual rows with delta_c = 0, and variables without curvature or
 ///   bounds at that point) form it, and CAMD orders the matrix again with them after all
 ///   others: a dual row then comes after its primal partners, whose updates make its pivot
-///   nonzero;
+///   nonzero. Unless that order leaves more than kLateSetFillLimit times the entries of L of
+///   MA27AD's unconstrained order: eliminating every other row first forms J H^-1 J' on the
+///   late rows, dense when the Hessian couples many variables (the three-phase model's did:
+///   3.0 million entries in L for n = 7,082 on rural3, 100 times the unconstrained order).
+///   Then each late row is paired with a neighbour that is not late (a maximum matching,
+///   strongest |entry| first), CAMD orders the graph of the pairs, and each pair is expanded
+///   partner first, so that the late row's pivot gets its partner's update ("paired order",
+///   38,509 entries there); pivots that still cancel are moved as below, up to
+///   kMaxPairedReorders times a call;
 /// - otherwise each rejected pivot moves to just after its strongest later neighbour (the
 ///   largest |entry| among the rows ordered after it: a slack with a tiny barrier term after
 ///   its dual row, a free variable that lost its curvature after a constraint row in which it
@@ -69,6 +77,15 @@ namespace dercoord {
 inline constexpr int kSparseLdlMagic = 0x4c444c32;  // "LDL2": with the rows of L
 /// Reorderings tried by one MA27BD call before it reports the matrix singular.
 inline constexpr int kMaxReorders = 4;
+/// The same for the paired order (kLateSetFillLimit): on the three-phase model of rural3 the
+/// first factorisation needs 4 (winter) and 5 (summer) moves of rejected pivots, one at a time
+/// at the end.
+inline constexpr int kMaxPairedReorders = 16;
+/// A late set whose CAMD order leaves more than this many times the entries of L of MA27AD's
+/// order (no late set) gives way to the paired order (see above), if that one has fewer. The
+/// balanced model's late sets leave 1.7-1.9 times as many (first factorisations of the 15
+/// coordinated SimBench snapshots), so it keeps them; the three-phase model's 100 times.
+inline constexpr long long kLateSetFillLimit = 4;
 /// Largest |L(i,j)| a factor may have when no order meets the threshold 1 / u asked for: such
 /// a factor is returned (INFO(19) counts the pivots past 1 / u) instead of "singular".
 inline constexpr double kMaxPivotGrowth = 1e12;
