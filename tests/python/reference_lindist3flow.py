@@ -490,3 +490,183 @@ def with_setpoints(case: dict, households: dict) -> dict:
         if "hp" in h and "p_hp_kw" in s:
             h["hp"]["p_set_kw"] = min(h["hp"]["p_max_kw"], max(0.0, s["p_hp_kw"]))
     return out
+
+
+# ---------------------------------------------------------------- parametrised (DPP) variant
+class ParametricLinDist3Flow(ReferenceLinDist3Flow):
+    """The same model with the step's data as ``cp.Parameter``s (DPP), for timing a re-solve
+    that skips CVXPY's canonicalisation: base loads per node-phase, EV schedules, PV forecasts,
+    HP set-points, the costs (already divided by the largest one), the voltage bounds per
+    node-phase, the loading limit per branch-phase, the VUF limit and the slack voltage. The
+    structure (grid, households, device ratings and power factors, which devices exist, whether
+    a VUF limit exists) is fixed at construction; ``set_step(case)`` takes the values of any
+    case with that structure, ``solve(case)`` sets them and solves.
+
+    The objective is the base model's written DPP-compatibly: c (p_sched - p) becomes
+    -c p + (c p_sched, one constant parameter), every cost scaled by the largest before it
+    becomes a parameter value. Same optimum and objective as ``ReferenceLinDist3Flow``."""
+
+    def _build(self, case: dict) -> None:
+        hh = case.get("households", [])
+        net = self.net
+        nb, nn = net.nb, net.nn
+        ev = [hh[k]["ev"] for k in self.ev_idx]
+        pv = [hh[k]["pv"] for k in self.pv_idx]
+        hp = [hh[k]["hp"] for k in self.hp_idx]
+        E, PV, HP = (self._device_matrix(self.ev_idx, "ev"), self._device_matrix(self.pv_idx, "pv"),
+                     self._device_matrix(self.hp_idx, "hp"))
+        s_ev = np.array([d.get("s_kva", 3.68) / 1000 for d in ev])
+        s_pv = np.array([d.get("s_kva", 4.5) / 1000 for d in pv])
+        tan_ev = np.array([_tan(d.get("pf_min", 0.9)) for d in ev])
+        tan_pv = np.array([_tan(d.get("pf_min", 0.9)) for d in pv])
+        tan_hp = np.array([_tan(d.get("pf", 0.95)) for d in hp])
+        p_hp_max = np.array([d["p_max_kw"] / 1000 for d in hp])
+        ne, npv, nh = len(ev), len(pv), len(hp)
+
+        par = cp.Parameter
+        self.p_base, self.q_base = par(3 * nn), par(3 * nn)
+        self.p_sched, self.p_fore = par(ne, nonneg=True), par(npv, nonneg=True)
+        self.p_set = par(nh, nonneg=True)
+        self.c_ev, self.c_pv = par(ne, nonneg=True), par(npv, nonneg=True)
+        self.c_up, self.c_dn = par(nh, nonneg=True), par(nh, nonneg=True)
+        self.c_loss = par(nonneg=True)
+        self.obj_const = par()
+        self.w_min, self.w_max = par(3 * nn, nonneg=True), par(3 * nn, nonneg=True)
+        self.frac_sq = par(3 * nb, nonneg=True)
+        self.w_slack = par(nonneg=True)
+        self.has_vuf = case.get("limits", {}).get("vuf_max_percent") is not None
+        self.vuf_k = par(nonneg=True) if self.has_vuf else None
+
+        self.P, self.Q = cp.Variable(3 * nb), cp.Variable(3 * nb)
+        self.w = cp.Variable(3 * nn)
+        self.p_ev, self.q_ev = cp.Variable(ne, nonneg=True), cp.Variable(ne)
+        self.p_pv, self.q_pv = cp.Variable(npv, nonneg=True), cp.Variable(npv)
+        self.p_hp = cp.Variable(nh, nonneg=True)
+        self.up, self.dn = cp.Variable(nh, nonneg=True), cp.Variable(nh, nonneg=True)
+        self.s_lo, self.s_hi = cp.Variable(3 * nn, nonneg=True), cp.Variable(3 * nn, nonneg=True)
+        self.s_l = cp.Variable(3 * nb, nonneg=True)
+        self.s_vuf = cp.Variable(nn, nonneg=True) if self.has_vuf else None
+
+        inj_p = self.p_base + PV @ self.p_pv - E @ self.p_ev - HP @ self.p_hp
+        inj_q = self.q_base + PV @ self.q_pv + E @ self.q_ev - HP @ cp.multiply(tan_hp, self.p_hp)
+        inc = net.C_to - net.C_from
+        keep = net.keep
+        w_from_eff = cp.multiply(net.a, net.C_from.T @ self.w)
+        w_to = net.C_to.T @ self.w
+        t_lim = cp.multiply(net.rating_sq, self.frac_sq + self.s_l)
+        cons = [
+            (inc @ self.P + inj_p - net.G_P @ self.w)[keep] == 0,
+            (inc @ self.Q + inj_q - net.G_Q @ self.w)[keep] == 0,
+            w_to == w_from_eff - net.M_P @ self.P - net.M_Q @ self.Q,
+            self.w[3 * net.slack:3 * net.slack + 3] == self.w_slack,
+            (self.w + self.s_lo)[keep] >= self.w_min[keep],
+            (self.w - self.s_hi)[keep] <= self.w_max[keep],
+            cp.SOC(t_lim + w_from_eff, cp.vstack([2 * self.P, 2 * self.Q, t_lim - w_from_eff]), axis=0),
+            cp.SOC(t_lim + w_to, cp.vstack([2 * self.P, 2 * self.Q, t_lim - w_to]), axis=0),
+            self.p_ev <= self.p_sched, self.p_pv <= self.p_fore, self.p_hp <= p_hp_max,
+            self.up >= self.p_hp - self.p_set, self.dn >= self.p_set - self.p_hp,
+        ]
+        if ne:
+            cons += [cp.SOC(s_ev, cp.vstack([self.p_ev, self.q_ev]), axis=0),
+                     cp.abs(self.q_ev) <= cp.multiply(tan_ev, self.p_ev)]
+        if npv:
+            cons += [cp.SOC(s_pv, cp.vstack([self.p_pv, self.q_pv]), axis=0),
+                     cp.abs(self.q_pv) <= cp.multiply(tan_pv, self.p_pv)]
+        if self.has_vuf:
+            kn = net.keep_nodes
+            m = [(1 + self.w[3 * kn + p]) / 2 for p in range(3)]
+            v1 = (m[0] + m[1] + m[2]) / 3
+            re_v2 = (m[0] - m[1] / 2 - m[2] / 2) / 3
+            im_v2 = (math.sqrt(3) / 2) * (m[1] - m[2]) / 3
+            cons.append(cp.SOC(self.vuf_k * v1 + self.s_vuf[kn], cp.vstack([re_v2, im_v2]), axis=0))
+        self.loss_pu = cp.sum_squares(net.loss_L @ cp.hstack([self.P, self.Q]))
+        slacks = cp.sum(self.s_lo[keep]) + cp.sum(self.s_hi[keep]) + cp.sum(self.s_l)
+        if self.has_vuf:
+            slacks = slacks + cp.sum(self.s_vuf[net.keep_nodes])
+        objective = (self.c_loss * self.loss_pu / 3 - self.c_ev @ self.p_ev
+                     - self.c_pv @ self.p_pv + self.c_up @ self.up + self.c_dn @ self.dn
+                     + self.obj_const + self.slack_penalty * slacks)
+        self.problem = cp.Problem(cp.Minimize(objective), cons)
+        self.set_step(case)
+
+    def set_step(self, case: dict, *, v_min_pu=None, v_max_pu=None,
+                 loading_max_percent=None) -> None:
+        """Parameter values from `case` (same structure as at construction). `v_min_pu`,
+        `v_max_pu` ((nodes, 3) arrays, case node order) and `loading_max_percent` ((branches,
+        3), the reference's branch order) override the case's limits per phase (a tightened
+        bound as a re-check round sets it)."""
+        self.case = case
+        hh = case.get("households", [])
+        net = self.net
+        costs = {"c_loss": 32.0, "c_pv": 200.0, "c0_ev": 1440.0, "c_hp_min": 10.0,
+                 "c_hp_slope": 150.0, **case.get("costs", {})}
+        step = {"t": 1, "t_max": 96, **case.get("step", {})}
+        lim = {"v_min_pu": 0.9, "v_max_pu": 1.1, "loading_max_percent": 100.0,
+               **case.get("limits", {})}
+        ev = [hh[k]["ev"] for k in self.ev_idx]
+        pv = [hh[k]["pv"] for k in self.pv_idx]
+        hp = [hh[k]["hp"] for k in self.hp_idx]
+        p_sched = np.array([d.get("p_sched_kw", 0.0) / 1000 for d in ev])
+        p_fore = np.array([d.get("p_fore_kw", 0.0) / 1000 for d in pv])
+        p_set = np.array([d.get("p_set_kw", 0.0) / 1000 for d in hp])
+        c_ev = np.array([cost_ev(d, step["t"], step["t_max"], costs["c0_ev"]) for d in ev])
+        c_pv = np.full(len(pv), costs["c_pv"])
+        c_hp = [cost_hp(d.get("temp_dev_degc", 0.0), d.get("temp_band_degc", 5.0),
+                        costs["c_hp_min"], costs["c_hp_slope"]) for d in hp]
+        c_up, c_dn = np.array([c[0] for c in c_hp]), np.array([c[1] for c in c_hp])
+        self.c_max = c_max = max(1e-6, costs["c_loss"], *c_ev, *c_pv, *c_up, *c_dn)
+        base = {h["id"]: {"p_ev_kw": 0.0, "q_ev_kvar": 0.0, "p_pv_kw": 0.0, "q_pv_kvar": 0.0,
+                          "p_hp_kw": 0.0} for h in hh}
+        self.p_base.value, self.q_base.value = node_phase_injections_mw(case, net.pos, base)
+        self.p_sched.value, self.p_fore.value, self.p_set.value = p_sched, p_fore, p_set
+        self.c_ev.value, self.c_pv.value = c_ev / c_max, c_pv / c_max
+        self.c_up.value, self.c_dn.value = c_up / c_max, c_dn / c_max
+        self.c_loss.value = costs["c_loss"] / c_max
+        self.obj_const.value = float(c_ev @ p_sched + c_pv @ p_fore) / c_max
+        v_lo = np.full((net.nn, 3), lim["v_min_pu"]) if v_min_pu is None else np.asarray(v_min_pu)
+        v_hi = np.full((net.nn, 3), lim["v_max_pu"]) if v_max_pu is None else np.asarray(v_max_pu)
+        self.w_min.value = (v_lo ** 2).ravel()
+        self.w_max.value = (v_hi ** 2).ravel()
+        frac = (np.full((net.nb, 3), lim["loading_max_percent"]) if loading_max_percent is None
+                else np.asarray(loading_max_percent)) / 100
+        self.frac_sq.value = (frac ** 2).ravel()
+        self.w_slack.value = case["slack"].get("vm_pu", 1.0) ** 2
+        if self.has_vuf:
+            self.vuf_k.value = lim["vuf_max_percent"] / 100
+
+    def solve(self, case: dict | None = None, **solver_options) -> dict:
+        if case is not None:
+            self.set_step(case)
+        return super().solve(**solver_options)
+
+
+def unmet_limits(result: dict, tol: float = 1e-7) -> set:
+    """The limits a solved reference leaves unmet: {(kind, element, id, phase)} with the kind
+    and element names of dercoord's violations ("under_voltage" / "over_voltage" of a node,
+    "overloading" of a line or transformer, "unbalance" of a node with phase None), every soft
+    slack above `tol` (in its own unit: w for the voltages, the squared fraction of the rating
+    for the currents, the VUF fraction)."""
+    out = set()
+    for kind, name in (("s_lo", "under_voltage"), ("s_hi", "over_voltage")):
+        for node, s in result[kind].items():
+            out |= {(name, "node", node, PHASES[p]) for p in range(3) if s[p] > tol}
+    for (element, bid), s in result["s_l"].items():
+        out |= {("overloading", element, bid, PHASES[p]) for p in range(3) if s[p] > tol}
+    out |= {("unbalance", "node", node, None) for node, s in result["s_vuf"].items() if s > tol}
+    return out
+
+
+def with_setpoints_for_power_flow(case: dict, households: dict) -> dict:
+    """``with_setpoints``, with every EV / PV rating raised to its set-point's apparent power
+    where the solver left the set-point on the rating circle a rounding error outside it (the
+    case format refuses a schedule above the rating; the power flow does not use the
+    rating)."""
+    out = with_setpoints(case, households)
+    for h in out.get("households", []):
+        for kind, p_key, default in (("ev", "p_sched_kw", 3.68), ("pv", "p_fore_kw", 4.5)):
+            if kind in h:
+                d = h[kind]
+                s = math.hypot(d.get(p_key, 0.0), d.get("q_sched_kvar", 0.0))
+                if s > d.get("s_kva", default):
+                    d["s_kva"] = s * (1 + 1e-12) + 1e-12
+    return out
