@@ -220,6 +220,7 @@ def test_model_optimum_matches_the_reference(name):
     assert worst <= SETPOINT_ATOL_KW, worst
 
 
+@slow
 def test_summer_case_is_not_unique_per_household():
     """Why the summer case is compared per node and phase: two households on the same node and
     phase with identical PV systems and costs, so that any split of that node-phase's PV
@@ -336,3 +337,44 @@ def test_balanced_coordination_leaves_a_phase_violation_the_unbalanced_removes(n
     assert unbalanced["feasible"] is True
     after = ours_state(case, unbalanced["households"])
     assert violations_beyond(case, after["vm_pu"], after["loading_percent"]) == []
+
+
+# ---------------------------------------------------------------- the benchmark's DPP reference
+def test_parametric_reference_resolves_with_new_values():
+    """bench/coordination_3ph.py times ParametricLinDist3Flow's re-solve: it is DPP, and after
+    new parameter values (another step of the same structure: loads, schedules, costs and a
+    tightened per-phase voltage bound changed) its optimum is the plain reference's of that
+    step, objective to 1e-8 relative and set-points to 1e-6 kW."""
+    from reference_lindist3flow import ParametricLinDist3Flow
+
+    first = make_case("reactive_only_3ph")
+    model = ParametricLinDist3Flow(first)
+    assert model.problem.is_dpp()
+    second = copy.deepcopy(first)
+    for h in second["households"]:
+        h["p_load_kw"] *= 1.1
+        if "ev" in h:
+            h["ev"]["p_sched_kw"] = 2.5
+            h["ev"]["soc"] = 0.4
+    second["step"] = {"t": 30, "t_max": 96}
+    second["limits"] = {"v_min_pu": 0.955}
+    for case in (first, second):
+        ours = model.solve(case)
+        plain = ReferenceLinDist3Flow(case).solve()
+        assert ours["objective_eur_per_h"] == pytest.approx(plain["objective_eur_per_h"], rel=1e-8)
+        worst = max(abs(ours["households"][h][k] - v)
+                    for h, sets in plain["households"].items() for k, v in sets.items())
+        assert worst <= 1e-6
+    # per-phase bounds (what a re-check round tightens): v_min 0.955 on phases a and c of
+    # node 1, 0.9 on b, is the plain model with v_min 0.955 everywhere, phase b being far
+    # above it at that optimum
+    v_min = np.full((2, 3), 0.9)
+    v_min[1, [0, 2]] = 0.955
+    model.set_step(first, v_min_pu=v_min)
+    res = model.solve()
+    everywhere = copy.deepcopy(first)
+    everywhere["limits"] = {"v_min_pu": 0.955}
+    plain = ReferenceLinDist3Flow(everywhere).solve()
+    assert plain["vm_pu"][1][1] > 0.955 + 1e-3
+    assert res["objective_eur_per_h"] == pytest.approx(plain["objective_eur_per_h"], rel=1e-8)
+    assert res["objective_eur_per_h"] > model.solve(first)["objective_eur_per_h"] * (1 + 1e-4)
