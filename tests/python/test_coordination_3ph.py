@@ -117,9 +117,10 @@ def limit_key(entry: dict) -> tuple:
 # ---------------------------------------------------------------- PGM, the independent power flow
 def pgm_state(case: dict, households: dict) -> dict:
     """power-grid-model's asymmetric power flow of `case` at the set-points `households`: vm
-    (nodes, 3, pu, case node order) and the loading (%) per phase of every line (by id; the
-    larger end current over i_max_a) and transformer (by id; the larger of the HV current over
-    the rated HV current and the LV current over the rated LV current)."""
+    (nodes, 3, pu, case node order), the VUF |V2| / |V1| per node (%) and the loading (%) per
+    phase of every line (by id; the larger end current over i_max_a) and transformer (by id;
+    the larger of the HV current over the rated HV current and the LV current over the rated
+    LV current)."""
     from power_grid_model import ComponentType, PowerGridModel
 
     at = with_setpoints_for_power_flow(case, households)
@@ -127,6 +128,10 @@ def pgm_state(case: dict, households: dict) -> dict:
     model = PowerGridModel(data, system_frequency=float(at.get("f_hz", 50.0)))
     out = model.calculate_power_flow(symmetric=False, error_tolerance=1e-12, max_iterations=100)
     vm = np.asarray(out[ComponentType.node]["u_pu"])
+    v = vm * np.exp(1j * np.asarray(out[ComponentType.node]["u_angle"]))
+    a = np.exp(2j * np.pi / 3)
+    v1 = (v[:, 0] + a * v[:, 1] + a * a * v[:, 2]) / 3
+    v2 = (v[:, 0] + a * a * v[:, 1] + a * v[:, 2]) / 3
     loading = {}
     lines = {row["id"]: k for k, row in enumerate(out[ComponentType.line])}
     for ln in at.get("lines", []):
@@ -141,7 +146,7 @@ def pgm_state(case: dict, households: dict) -> dict:
         i_lv = t["sn_kva"] * 1e3 / (math.sqrt(3) * t["vn_lv_kv"] * 1e3)
         loading[("transformer", t["id"])] = 100 * np.maximum(res["i_from"][k] / i_hv,
                                                              res["i_to"][k] / i_lv)
-    return {"vm_pu": vm, "loading_percent": loading}
+    return {"vm_pu": vm, "loading_percent": loading, "vuf_percent": 100 * np.abs(v2) / np.abs(v1)}
 
 
 def violations_beyond(case: dict, vm: np.ndarray, loading: dict) -> list[tuple]:
@@ -250,6 +255,8 @@ def test_after_state_has_no_violation_ours_and_pgm(name):
     after = np.asarray(result["vm_pu_after"])
     assert after.shape == (len(case["nodes"]), 3)
     assert np.abs(after - pgm["vm_pu"]).max() <= VM_ATOL_PU
+    assert result["after"]["vuf_max_percent"] == pytest.approx(pgm["vuf_percent"].max(),
+                                                               abs=1e-4)
     # the step's own after-state is the power flow at its set-points
     assert np.abs(after - mine["vm_pu"]).max() <= 1e-9
     # and the case did violate before (so the step had work to do)
