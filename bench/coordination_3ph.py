@@ -156,7 +156,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--grids", nargs="*", default=GRIDS)
-    ap.add_argument("--linear-solvers", nargs="*", default=["ldl", "mumps"])
+    ap.add_argument("--linear-solvers", nargs="*", default=["ldl", "mumps"],
+                    help="none: time the Clarabel side alone")
     ap.add_argument("--max-repeat-s", type=float, default=60.0,
                     help="stop repeating a measurement once its runs took this long")
     ap.add_argument("--no-write", action="store_true")
@@ -182,6 +183,14 @@ def main() -> None:
         case = grid_case(name)
         before = violations_summary(case)
         clar = bench_clarabel(case, args.repeat, args.max_repeat_s)
+        if not args.linear_solvers:  # the Clarabel side alone
+            row = (f"| {name} | {len(case['nodes'])} | - | {before} | - | - | - | - | - | - | - | "
+                   f"{clar['iterations']} | {1e3 * clar['first_s']:.0f} | "
+                   f"{1e3 * clar['dpp_first_s']:.0f} | {1e3 * clar['dpp_s']:.1f} "
+                   f"({clar['dpp_repeats']}) | - | - | - | {load_before:.1f} / "
+                   f"{os.getloadavg()[0]:.1f} |")
+            print(row, flush=True)
+            lines.append(row)
         for solver in args.linear_solvers:
             ours = bench_ours(case, solver, args.repeat, args.max_repeat_s)
             load_after = os.getloadavg()[0]
