@@ -135,7 +135,8 @@ def bench_ours(case: dict, linear_solver: str, repeat: int, max_total_s: float) 
     case.setdefault("coordination", {})["linear_solver"] = linear_solver
     handle = _core.CaseHandle.from_json(json.dumps(case))
     e2e_s, times, r = timed(lambda: _core.run_step(handle), repeat, max_total_s)
-    round0 = _core.run_step(handle, max_recheck_rounds=0)
+    # the model as the case states it (no bias correction): what the reference solves
+    round0 = _core.run_step(handle, max_recheck_rounds=0, linear_bias_correction=False)
     session = _core.StepSession(dercoord.Case.from_dict(case).handle)
     inputs = step_inputs(case)
     session.step(**inputs)  # builds the structure
@@ -145,7 +146,8 @@ def bench_ours(case: dict, linear_solver: str, repeat: int, max_total_s: float) 
         "iterations": r["iterations"], "rounds": len(r["rounds"]),
         "solve_s": r["timings_s"]["solve"], "e2e_s": e2e_s, "e2e_repeats": len(times),
         "session_s": session_s, "session_repeats": len(session_times),
-        "session_iterations": s.iterations, "session_structure_builds": session.structure_builds,
+        "session_iterations": s.iterations, "session_rounds": len(s.rounds),
+        "session_structure_builds": session.structure_builds,
         "round0_objective": round0["objective_eur_per_h"]["total"],
         "round0_iterations": round0["iterations"], "model_size": r["model_size"],
         "after_unmet": len(r["after_unmet"]),
@@ -160,6 +162,9 @@ def main() -> None:
                     help="none: time the Clarabel side alone")
     ap.add_argument("--max-repeat-s", type=float, default=60.0,
                     help="stop repeating a measurement once its runs took this long")
+    ap.add_argument("--skip", nargs="*", default=["ieee-eu-lv:ldl"],
+                    help="GRID:SOLVER pairs not timed (default: LDL' on the IEEE feeder, where "
+                         "one step took over 200 s on 2026-12-17)")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
     head = (f"machine: {describe_machine()}; dercoord {_core.__version__}; repeat {args.repeat} "
@@ -169,13 +174,14 @@ def main() -> None:
              "Times in ms, medians. cvx first: ReferenceLinDist3Flow built and solved; DPP first: "
              "ParametricLinDist3Flow built and solved; DPP: its parameter re-solve. run_step: end "
              "to end, every re-check round; session: StepSession.step with the structure kept. "
-             "obj rel: |objective of run_step(max_recheck_rounds=0) - Clarabel's (tol 1e-12)| / "
-             "Clarabel's. Ratios: Clarabel DPP over ours (above 1: ours faster).", "",
-             "| grid | nodes | model nodes / branches | before | lin. solver | Ipopt it (round 0) "
-             "| rounds | status | solve ms | run_step ms (n) | session ms (n) | Clarabel it | "
+             "obj rel: |objective of run_step(max_recheck_rounds=0, linear_bias_correction=False), "
+             "the model alone, - Clarabel's (tol 1e-12)| / Clarabel's; 'model alone' its Ipopt "
+             "iterations. Ratios: Clarabel DPP over ours (above 1: ours faster).", "",
+             "| grid | nodes | model nodes / branches | before | lin. solver | Ipopt it (model alone) "
+             "| rounds | session it / rounds | status | solve ms | run_step ms (n) | session ms (n) | Clarabel it | "
              "cvx first ms | DPP first ms | DPP ms (n) | obj rel | DPP / run_step | DPP / session "
              "| load before / after |",
-             "|---|---:|---|---|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+             "|---|---:|---|---|---|---:|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     print(head, flush=True)
     goals = []
     for name in args.grids:
@@ -184,7 +190,7 @@ def main() -> None:
         before = violations_summary(case)
         clar = bench_clarabel(case, args.repeat, args.max_repeat_s)
         if not args.linear_solvers:  # the Clarabel side alone
-            row = (f"| {name} | {len(case['nodes'])} | - | {before} | - | - | - | - | - | - | - | "
+            row = (f"| {name} | {len(case['nodes'])} | - | {before} | - | - | - | - | - | - | - | - | "
                    f"{clar['iterations']} | {1e3 * clar['first_s']:.0f} | "
                    f"{1e3 * clar['dpp_first_s']:.0f} | {1e3 * clar['dpp_s']:.1f} "
                    f"({clar['dpp_repeats']}) | - | - | - | {load_before:.1f} / "
@@ -192,13 +198,20 @@ def main() -> None:
             print(row, flush=True)
             lines.append(row)
         for solver in args.linear_solvers:
+            if f"{name}:{solver}" in args.skip:
+                row = f"| {name} | {len(case['nodes'])} | | {before} | {solver} | not run (--skip) | |"
+                print(row, flush=True)
+                lines.append(row)
+                goals.append(f"- {name}, {solver}: not run")
+                continue
             ours = bench_ours(case, solver, args.repeat, args.max_repeat_s)
             load_after = os.getloadavg()[0]
             ms = ours["model_size"]
             rel = abs(ours["round0_objective"] - clar["objective"]) / abs(clar["objective"])
             row = (f"| {name} | {len(case['nodes'])} | {ms.get('model_nodes')} / "
                    f"{ms.get('model_branches')} | {before} | {solver} | {ours['iterations']} "
-                   f"({ours['round0_iterations']}) | {ours['rounds']} | {ours['status']}"
+                   f"({ours['round0_iterations']}) | {ours['rounds']} | {ours['session_iterations']} / "
+                   f"{ours['session_rounds']} | {ours['status']}"
                    f"{'' if ours['feasible'] else ', not feasible'} | "
                    f"{1e3 * ours['solve_s']:.1f} | {1e3 * ours['e2e_s']:.1f} ({ours['e2e_repeats']}) | "
                    f"{1e3 * ours['session_s']:.1f} ({ours['session_repeats']}) | "
