@@ -134,7 +134,14 @@ def bench_ours(case: dict, linear_solver: str, repeat: int, max_total_s: float) 
     case = copy.deepcopy(case)
     case.setdefault("coordination", {})["linear_solver"] = linear_solver
     handle = _core.CaseHandle.from_json(json.dumps(case))
-    e2e_s, times, r = timed(lambda: _core.run_step(handle), repeat, max_total_s)
+    solve_times = []
+
+    def one_step():
+        result = _core.run_step(handle)
+        solve_times.append(result["timings_s"]["solve"])
+        return result
+
+    e2e_s, times, r = timed(one_step, repeat, max_total_s)
     # the model as the case states it (no bias correction): what the reference solves
     round0 = _core.run_step(handle, max_recheck_rounds=0, linear_bias_correction=False)
     session = _core.StepSession(dercoord.Case.from_dict(case).handle)
@@ -144,7 +151,7 @@ def bench_ours(case: dict, linear_solver: str, repeat: int, max_total_s: float) 
     return {
         "linear_solver": linear_solver, "status": r["status"], "feasible": r["feasible"],
         "iterations": r["iterations"], "rounds": len(r["rounds"]),
-        "solve_s": r["timings_s"]["solve"], "e2e_s": e2e_s, "e2e_repeats": len(times),
+        "solve_s": statistics.median(solve_times), "e2e_s": e2e_s, "e2e_repeats": len(times),
         "session_s": session_s, "session_repeats": len(session_times),
         "session_iterations": s.iterations, "session_rounds": len(s.rounds),
         "session_structure_builds": session.structure_builds,
