@@ -1,9 +1,9 @@
 """The real-time step on three-phase cases (``"phase_model": "unbalanced"``) against independent
 references.
 
-- The model's optimum (``max_recheck_rounds=0, linear_bias_correction=False``) against the CVXPY + Clarabel implementation
-  of the same model (``reference_lindist3flow.py``, from the case dict only): objectives to
-  1e-6 relative, set-points to 1e-3 kW / kvar where the optimum is unique. The summer case is
+- The model's optimum (``max_recheck_rounds=0, linear_bias_correction=False``: round 0 of the
+  model as the case states it) against the CVXPY + Clarabel implementation of the same model
+  (``reference_lindist3flow.py``, from the case dict only): objectives to 1e-6 relative, set-points to 1e-3 kW / kvar where the optimum is unique. The summer case is
   not: its 153 PV systems are identical devices with equal costs (20 node-phases hold two of
   them, and any split between those two is optimal), and PV systems at different nodes that
   share the path from the slack to the binding over-voltage move that voltage alike, so which
@@ -24,7 +24,7 @@ references.
   unmet: phase a of the line, and nothing on phases b and c.
 - The balanced model, deciding on the same cases with the phases dropped, leaves phase
   violations in the exact unbalanced power flow (phase b over-voltage on the summer case, a
-  phase's overloading on the winter case; one voltage cross-checked with PGM) that the
+  phase's overloading on the winter case; the worst of them cross-checked with PGM) that the
   unbalanced step removes.
 
 Tolerances are stated next to each check; none of them concerns time.
