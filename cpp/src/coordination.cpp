@@ -161,6 +161,8 @@ CoordinationResult rounds_on_grid(CoordinationModel& model, const Grid& grid, co
   const auto t_start = Clock::now();
   CoordinationResult r = schedules_kept(c);
   const IpoptSettings settings = ipopt_settings(opt);
+  IpoptSettings recheck_settings = settings;
+  recheck_settings.warm_bound_push = opt.recheck_warm_start_bound_push;
   // Round 0 starts from the given point (in this step's layout), each later round where the
   // one before stopped (its bounds moved only a little).
   PrimalDualPoint previous_round;
@@ -178,7 +180,7 @@ CoordinationResult rounds_on_grid(CoordinationModel& model, const Grid& grid, co
       if (!problem.empty()) r.warm_start_note = "warm start not used: " + problem;
     }
     const PrimalDualPoint* start = previous_round.empty() ? nullptr : &previous_round;
-    SocpSolution sol = solve_round(model, d, settings, start, rep, r);
+    SocpSolution sol = solve_round(model, d, round == 0 ? settings : recheck_settings, start, rep, r);
     if (!solve_usable(sol.status)) {
       // Keep the last usable round (or the schedules); the status says what happened.
       if (round == 0) {

@@ -212,6 +212,7 @@ void update_coordination_options(const json& obj, CoordinationOptions& o, const 
       {"print_level", integer(o.print_level, 0, 12)},
       {"linear_solver", one_of(o.linear_solver, {kLinearSolverLdl, kLinearSolverMumps})},
       {"warm_start_bound_push", fraction(o.warm_start_bound_push)},
+      {"recheck_warm_start_bound_push", fraction(o.recheck_warm_start_bound_push)},
       {"reduce_chains", boolean(o.reduce_chains)},
       {"cone_form", cone_form(o.cone_form)},
       {"linear_bias_correction", boolean(o.linear_bias_correction)},

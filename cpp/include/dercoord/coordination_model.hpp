@@ -83,6 +83,11 @@ struct CoordinationOptions {
   /// Warm starts only: how far Ipopt moves the given point and multipliers inside their bounds
   /// (its warm_start_*bound_push; docs/coordination.md, "Warm start").
   double warm_start_bound_push = 3e-2;
+  /// The same for the re-check rounds, each started where the round before stopped: only
+  /// the violated bounds moved, a little, so the point may stay close to them (three-phase
+  /// rural3 summer: the rounds after the first took 43 and 33 iterations at 3e-2, 21 and 15
+  /// at 1e-4; docs/coordination.md, "Three-phase model").
+  double recheck_warm_start_bound_push = 1e-4;
 };
 
 /// Deviation of one household from its schedules (kW, all >= 0).

@@ -45,6 +45,7 @@ py::dict coordination_defaults() {
   d["warm_start_bound_push"] = o.warm_start_bound_push;
   d["reduce_chains"] = o.reduce_chains;
   d["linear_bias_correction"] = o.linear_bias_correction;
+  d["recheck_warm_start_bound_push"] = o.recheck_warm_start_bound_push;
   d["cone_form"] = cone_form_name(o.cone_form);
   return d;
 }
