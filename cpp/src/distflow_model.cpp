@@ -530,13 +530,7 @@ SocpStepData build_socp_step_data(const SocpStructure& s, const Network& net, co
                                   const std::vector<HouseholdCosts>& costs,
                                   const EffectiveLimits& limits, double slack_penalty,
                                   const std::vector<double>& loss_cost_eur_per_mwh) {
-  SocpStepData d;
-  d.x_lo.assign(s.n_vars, -kSocpInfinity);
-  d.x_hi.assign(s.n_vars, kSocpInfinity);
-  d.g_lo.assign(s.n_cons, 0.0);
-  d.g_hi.assign(s.n_cons, 0.0);
-  d.objective_coef.assign(s.n_vars, 0.0);
-  d.x_start.assign(s.n_vars, 0.0);
+  SocpStepData d = unbounded_step_data(s);
 
   const NodePowers n = fill_households(d, s, net, c, costs);
   for (Index j = 1; j < net.n_nodes(); ++j) {

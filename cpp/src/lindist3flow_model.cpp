@@ -400,13 +400,7 @@ QcqpStepData build_lin3_step_data(const Lin3Structure& s, const PhaseNetwork& pn
                                   const Lin3Limits& limits, double slack_penalty) {
   const Network& net = pnet.network();
   const Index n = net.n_nodes(), nb = net.n_branches();
-  QcqpStepData d;
-  d.x_lo.assign(s.n_vars, -kSocpInfinity);
-  d.x_hi.assign(s.n_vars, kSocpInfinity);
-  d.g_lo.assign(s.n_cons, 0.0);
-  d.g_hi.assign(s.n_cons, 0.0);
-  d.objective_coef.assign(s.n_vars, 0.0);
-  d.x_start.assign(s.n_vars, 0.0);
+  QcqpStepData d = unbounded_step_data(s);
   for (std::size_t k = 0; k < c.households.size(); ++k) {
     fill_household_step_data(d, c.households[k], s.households[k], costs[k]);
   }

@@ -143,4 +143,15 @@ void socp_hessian_values(const QcqpStructure& s, const double* x, const double* 
   }
 }
 
+QcqpStepData unbounded_step_data(const QcqpStructure& s) {
+  QcqpStepData d;
+  d.x_lo.assign(s.n_vars, -kSocpInfinity);
+  d.x_hi.assign(s.n_vars, kSocpInfinity);
+  d.g_lo.assign(s.n_cons, 0.0);
+  d.g_hi.assign(s.n_cons, 0.0);
+  d.objective_coef.assign(s.n_vars, 0.0);
+  d.x_start.assign(s.n_vars, 0.0);
+  return d;
+}
+
 }  // namespace dercoord

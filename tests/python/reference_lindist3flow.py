@@ -344,15 +344,8 @@ class ReferenceLinDist3Flow:
                 vals.append(wgt)
         return sp.csr_matrix((vals, (rows, cols)), shape=(3 * self.net.nn, len(idx)))
 
-    def _build(self, case: dict) -> None:
-        hh = case.get("households", [])
-        net = self.net
-        nb, nn = net.nb, net.nn
-        costs = {"c_loss": 32.0, "c_pv": 200.0, "c0_ev": 1440.0, "c_hp_min": 10.0,
-                 "c_hp_slope": 150.0, **case.get("costs", {})}
-        step = {"t": 1, "t_max": 96, **case.get("step", {})}
-        lim = {"v_min_pu": 0.9, "v_max_pu": 1.1, "loading_max_percent": 100.0,
-               **case.get("limits", {})}
+    def _devices(self, hh: list[dict]):
+        """The devices of each kind, their node-phase matrices, ratings (MVA) and tan(phi)."""
         ev = [hh[k]["ev"] for k in self.ev_idx]
         pv = [hh[k]["pv"] for k in self.pv_idx]
         hp = [hh[k]["hp"] for k in self.hp_idx]
@@ -363,6 +356,18 @@ class ReferenceLinDist3Flow:
         tan_ev = np.array([_tan(d.get("pf_min", 0.9)) for d in ev])
         tan_pv = np.array([_tan(d.get("pf_min", 0.9)) for d in pv])
         tan_hp = np.array([_tan(d.get("pf", 0.95)) for d in hp])
+        return ev, pv, hp, E, PV, HP, s_ev, s_pv, tan_ev, tan_pv, tan_hp
+
+    def _build(self, case: dict) -> None:
+        hh = case.get("households", [])
+        net = self.net
+        nb, nn = net.nb, net.nn
+        costs = {"c_loss": 32.0, "c_pv": 200.0, "c0_ev": 1440.0, "c_hp_min": 10.0,
+                 "c_hp_slope": 150.0, **case.get("costs", {})}
+        step = {"t": 1, "t_max": 96, **case.get("step", {})}
+        lim = {"v_min_pu": 0.9, "v_max_pu": 1.1, "loading_max_percent": 100.0,
+               **case.get("limits", {})}
+        ev, pv, hp, E, PV, HP, s_ev, s_pv, tan_ev, tan_pv, tan_hp = self._devices(hh)
         p_sched = np.array([d.get("p_sched_kw", 0.0) / 1000 for d in ev])
         p_fore = np.array([d.get("p_fore_kw", 0.0) / 1000 for d in pv])
         p_set = np.array([d.get("p_set_kw", 0.0) / 1000 for d in hp])
@@ -510,16 +515,7 @@ class ParametricLinDist3Flow(ReferenceLinDist3Flow):
         hh = case.get("households", [])
         net = self.net
         nb, nn = net.nb, net.nn
-        ev = [hh[k]["ev"] for k in self.ev_idx]
-        pv = [hh[k]["pv"] for k in self.pv_idx]
-        hp = [hh[k]["hp"] for k in self.hp_idx]
-        E, PV, HP = (self._device_matrix(self.ev_idx, "ev"), self._device_matrix(self.pv_idx, "pv"),
-                     self._device_matrix(self.hp_idx, "hp"))
-        s_ev = np.array([d.get("s_kva", 3.68) / 1000 for d in ev])
-        s_pv = np.array([d.get("s_kva", 4.5) / 1000 for d in pv])
-        tan_ev = np.array([_tan(d.get("pf_min", 0.9)) for d in ev])
-        tan_pv = np.array([_tan(d.get("pf_min", 0.9)) for d in pv])
-        tan_hp = np.array([_tan(d.get("pf", 0.95)) for d in hp])
+        ev, pv, hp, E, PV, HP, s_ev, s_pv, tan_ev, tan_pv, tan_hp = self._devices(hh)
         p_hp_max = np.array([d["p_max_kw"] / 1000 for d in hp])
         ne, npv, nh = len(ev), len(pv), len(hp)
 

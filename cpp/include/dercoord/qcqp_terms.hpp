@@ -130,6 +130,10 @@ struct QcqpStepData {
   double objective_scale = 1.0;        ///< Ipopt sees objective * scale (see distflow_model.cpp)
 };
 
+/// Step data of `s` with every variable free, every row an equality to 0, no objective, the
+/// start at 0: what a formulation's step data fill in.
+QcqpStepData unbounded_step_data(const QcqpStructure& s);
+
 // Values of the model at x (unscaled: EUR/h and the rows as the formulation documents them).
 double socp_objective(const QcqpStepData& d, const double* x);
 void socp_objective_gradient(const QcqpStructure& s, const QcqpStepData& d, double* grad);
