@@ -14,7 +14,7 @@ from dercoord.power_flow import power_flow, power_flow_batch
 from dercoord.step import PowerFlowStatus, SolveStatus, StepSession, run_step
 from dercoord.forecast import ForecastModel
 from dercoord.scenario import DevicePlan, ScenarioParameters
-from dercoord.study import Study, StudyResult, simulate, write
+from dercoord.study import Study, StudyResult, ThreePhase, simulate, write
 from dercoord.writeback import apply_setpoints
 
 __all__ = [
@@ -38,6 +38,7 @@ __all__ = [
     "ScenarioParameters",
     "Study",
     "StudyResult",
+    "ThreePhase",
     "simulate",
     "write",
 ]

@@ -78,6 +78,11 @@ def _simulate(args: argparse.Namespace) -> int:
     print(f"  grid {summary['grid']}, {summary['households']} households, window "
           f"{summary['window']['start']} + {summary['window']['steps']} steps")
     print(f"  {SIMULATE_DEVICES}")
+    if study.three_phase is not None:
+        counts = summary["three_phase"]["phasing"]["counts"]["load"]
+        print(f"  three-phase grid: households dealt to phases {study.three_phase.phasing} "
+              f"(a {counts['a']}, b {counts['b']}, c {counts['c']}); every step judged per "
+              f"phase; the coordination decides on the {study.three_phase.decision} model")
     if study.source:
         print(f"  study {study.source['file']} (sha256 {study.source['sha256'][:12]})")
     print(f"  year scan {timings['year_scan_power_flow_s']:.2f} s (power flow), closed loop "
@@ -179,7 +184,9 @@ def _study_of_args(args: argparse.Namespace):
         from dercoord.study_file import output_options
 
         given = [flag for flag, value in (("--grid", args.grid), ("--day", args.day),
-                                          ("--seed", args.seed)) if value is not None]
+                                          ("--seed", args.seed),
+                                          ("--three-phase", args.three_phase),
+                                          ("--decision", args.decision)) if value is not None]
         if given:
             raise UsageError(f"{', '.join(given)} cannot be combined with --study (set it in "
                              "the study file)")
@@ -200,12 +207,27 @@ def _study_of_args(args: argparse.Namespace):
         out = _check_out(args.out if args.out is not None else "out/simulate")
         figures, parquet = not args.no_figures, True
         _check_day(args.day)
+        study = dataclasses.replace(study, three_phase=_three_phase_of_args(args))
     if args.cold_start:
         study = dataclasses.replace(study, warm_start=False)
     if args.cache_dir is not None:
         study = dataclasses.replace(study, cache_dir=args.cache_dir)
     check_study(study)
     return study, out, figures, parquet
+
+
+def _three_phase_of_args(args: argparse.Namespace):
+    """The --three-phase / --decision options as the study's ThreePhase (None: balanced)."""
+    from dercoord.study import ThreePhase
+
+    if args.three_phase is None:
+        if args.decision is not None:
+            raise UsageError("--decision needs --three-phase (round_robin or random)")
+        return None
+    if args.validate:
+        raise UsageError("--validate re-runs the balanced power flow in pandapower; it cannot be "
+                         "combined with --three-phase")
+    return ThreePhase(phasing=args.three_phase, decision=args.decision or "unbalanced")
 
 
 def _check_grid(code: str) -> None:
@@ -313,6 +335,16 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--validate", action="store_true",
                      help="re-run the controlled window in pandapower and report the difference")
     sim.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    sim.add_argument("--three-phase", default=None, choices=("round_robin", "random"),
+                     help="study the three-phase grid: households, PV and EV chargers "
+                          "single-phase, dealt to phases round robin or at random (--seed), "
+                          "heat pumps three-phase; the year scan and both runs are judged per "
+                          "phase (default: the balanced grid; a study file's [three_phase] "
+                          "section has every option)")
+    sim.add_argument("--decision", default=None, choices=("unbalanced", "balanced"),
+                     help="with --three-phase: the model the coordination decides on "
+                          "(default unbalanced; balanced: its set-points judged in three "
+                          "phases)")
     sim.add_argument("--cold-start", action="store_true",
                      help="solve every coordinated step from the cold start (default: from the "
                           "previous coordinated step's solver point)")

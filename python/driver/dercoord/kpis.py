@@ -20,15 +20,19 @@ LOADING_TOL_PERCENT = _TOLERANCES["recheck_tol_loading_percent"]
 
 
 def grid_kpis(run: LoopResult) -> dict:
-    """Violations and extremes of the implemented grid state over the window."""
-    limits = run.scenario.case.handle.limits
+    """Violations and extremes of the implemented grid state over the window. On a three-phase
+    run every phase of every non-slack node and every conductor is checked, and the steps with
+    a violation on each phase are counted (``violating_steps_phase_a``, ...), as is the
+    largest voltage unbalance factor."""
+    limits = dict(run.limits or run.scenario.case.handle.limits)
     vm = run.vm_pu[:, non_slack(run.scenario.case)]
     loading = run.loading_percent
-    under = (vm < limits["v_min_pu"] - VOLTAGE_TOL_PU).any(axis=1)
-    over = (vm > limits["v_max_pu"] + VOLTAGE_TOL_PU).any(axis=1)
-    overloaded = (loading > limits["loading_max_percent"] + LOADING_TOL_PERCENT).any(axis=1)
-    step_h = run.scenario.params.step_h
-    return {
+    under_by = vm < limits["v_min_pu"] - VOLTAGE_TOL_PU
+    over_by = vm > limits["v_max_pu"] + VOLTAGE_TOL_PU
+    overloaded_by = loading > limits["loading_max_percent"] + LOADING_TOL_PERCENT
+    under, over, overloaded = (_any_per_step(m) for m in (under_by, over_by, overloaded_by))
+    steps = run.steps
+    out = {
         "steps": int(run.window.n_steps),
         "violating_steps": int((under | over | overloaded).sum()),
         "under_voltage_steps": int(under.sum()),
@@ -37,13 +41,40 @@ def grid_kpis(run: LoopResult) -> dict:
         "min_vm_pu": float(vm.min()),
         "max_vm_pu": float(vm.max()),
         "max_loading_percent": float(loading.max()),
-        "losses_kwh": float(run.steps["implemented_losses_kw"].sum() * step_h),
-        "not_converged_steps": int((run.steps["implemented_status"] != "converged").sum()),
+        "losses_kwh": float(steps["implemented_losses_kw"].sum() * run.scenario.params.step_h),
+        "not_converged_steps": int((steps["implemented_status"] != "converged").sum()),
         # Steps that violate as implemented although the decision's own (forecast) after-state
         # did not: the forecast was wrong.
         "violating_steps_from_forecast_error": int(
-            ((under | over | overloaded) & (run.steps["decided_n_violations"] == 0).to_numpy()).sum()),
+            ((under | over | overloaded) & (steps["decided_n_violations"] == 0).to_numpy()).sum()),
     }
+    if run.three_phase:
+        out.update(_phase_kpis(run, limits, under_by | over_by, overloaded_by))
+        out["violating_steps"] = int((under | over | overloaded | out.pop("_unbalanced")).sum())
+    return out
+
+
+def _any_per_step(mask: np.ndarray) -> np.ndarray:
+    """(steps,) whether any value of a step's (steps x ...) mask is set."""
+    return mask.reshape(len(mask), -1).any(axis=1)
+
+
+def _phase_kpis(run: LoopResult, limits: dict, voltage_by: np.ndarray,
+                overloaded_by: np.ndarray) -> dict:
+    """Per phase: the steps with a voltage or loading violation on it, its extremes; the
+    largest VUF over the window and the steps above the case's VUF limit (if it sets one)."""
+    out = {}
+    for k, phase in enumerate("abc"):
+        on_phase = voltage_by[..., k].any(axis=1) | overloaded_by[..., k].any(axis=1)
+        out[f"violating_steps_phase_{phase}"] = int(on_phase.sum())
+        out[f"min_vm_pu_phase_{phase}"] = float(run.vm_pu[:, non_slack(run.scenario.case), k].min())
+    vuf = run.steps["implemented_max_vuf_percent"].to_numpy(float)
+    out["max_vuf_percent"] = float(np.nanmax(vuf))
+    vuf_max = limits.get("vuf_max_percent")
+    unbalanced = (vuf > vuf_max) if vuf_max is not None else np.zeros(len(vuf), bool)
+    out["unbalance_steps"] = int(unbalanced.sum())
+    out["_unbalanced"] = unbalanced
+    return out
 
 
 def device_kpis(run: LoopResult) -> dict:
@@ -123,45 +154,68 @@ def _r(value: float, digits: int) -> float:
 
 def kpi_table(uncontrolled: LoopResult, controlled: LoopResult) -> list[tuple[str, object, object]]:
     """(KPI, uncontrolled, controlled) rows for the report."""
-    u, c = window_kpis(uncontrolled), window_kpis(controlled)
-    rows = [
-        ("steps with a violation", u["grid"]["violating_steps"], c["grid"]["violating_steps"]),
-        ("  under-voltage steps", u["grid"]["under_voltage_steps"], c["grid"]["under_voltage_steps"]),
-        ("  overloading steps", u["grid"]["overloading_steps"], c["grid"]["overloading_steps"]),
-        ("  of them from forecast error", u["grid"]["violating_steps_from_forecast_error"],
-         c["grid"]["violating_steps_from_forecast_error"]),
-        ("lowest voltage (pu)", round(u["grid"]["min_vm_pu"], 4), round(c["grid"]["min_vm_pu"], 4)),
-        ("highest voltage (pu)", round(u["grid"]["max_vm_pu"], 4), round(c["grid"]["max_vm_pu"], 4)),
-        ("highest loading (%)", round(u["grid"]["max_loading_percent"], 1),
-         round(c["grid"]["max_loading_percent"], 1)),
-        ("losses (kWh)", round(u["grid"]["losses_kwh"], 1), round(c["grid"]["losses_kwh"], 1)),
-        ("coordinated steps", 0, c["coordination"]["coordinated_steps"]),
-        ("PV curtailed (kWh)", 0.0, round(c["devices"]["pv_curtailed_kwh"], 2)),
-        ("EV curtailed vs the step's schedule (kWh, summed over steps)", 0.0,
-         round(c["devices"]["ev_curtailed_kwh"], 2)),
-        ("EV energy missing at departure (kWh)",
-         _r(u["devices"]["ev_energy_needed_kwh"] - u["devices"]["ev_energy_delivered_kwh"], 4),
-         _r(c["devices"]["ev_energy_needed_kwh"] - c["devices"]["ev_energy_delivered_kwh"], 4)),
-        ("HP down-regulated vs the step's schedule (kWh, summed)", 0.0,
-         round(c["devices"]["hp_down_regulated_kwh"], 2)),
-        ("HP up-regulated (kWh)", 0.0, round(c["devices"]["hp_up_regulated_kwh"], 2)),
-        ("HP energy vs its profile (kWh)",
-         _r(u["devices"]["hp_energy_kwh"] - u["devices"]["hp_profile_energy_kwh"], 2),
-         _r(c["devices"]["hp_energy_kwh"] - c["devices"]["hp_profile_energy_kwh"], 2)),
-        ("tank heat missing at the end (kWh_th)", _r(u["devices"]["heat_deficit_at_end_kwh"], 2),
-         _r(c["devices"]["heat_deficit_at_end_kwh"], 2)),
-        ("EVs full at departure", f"{u['devices']['evs_full_at_departure']}/{u['devices']['ev_sessions']}",
-         f"{c['devices']['evs_full_at_departure']}/{c['devices']['ev_sessions']}"),
-        ("tanks within +-5 degC", f"{u['devices']['tanks_within_band']}/{u['devices']['tanks']}",
-         f"{c['devices']['tanks_within_band']}/{c['devices']['tanks']}"),
-        ("largest tank deviation (degC)", round(u["devices"]["tank_max_abs_dev_degc"], 2),
-         round(c["devices"]["tank_max_abs_dev_degc"], 2)),
-        ("time per step, mean (s)", round(u["coordination"]["time_per_step_s_mean"], 4),
-         round(c["coordination"]["time_per_step_s_mean"], 4)),
+    return kpi_rows(uncontrolled, controlled)
+
+
+def kpi_rows(*runs: LoopResult) -> list[tuple]:
+    """(KPI, one value per run) rows: the report's table for any number of runs of the same
+    window (e.g. uncontrolled, balanced and unbalanced coordination). Three-phase runs add the
+    steps with a violation per phase, the worst voltage per phase and the largest VUF."""
+    k = [window_kpis(run) for run in runs]
+
+    def row(name: str, value) -> tuple:
+        return (name, *(value(x) for x in k))
+
+    def g(key: str, digits: int | None = None):
+        return lambda x: x["grid"][key] if digits is None else _r(x["grid"][key], digits)
+
+    rows = [row("steps with a violation", g("violating_steps"))]
+    if all(run.three_phase for run in runs):
+        rows += [row(f"  with a violation on phase {p}", g(f"violating_steps_phase_{p}"))
+                 for p in "abc"]
+    rows += [
+        row("  under-voltage steps", g("under_voltage_steps")),
+        row("  overloading steps", g("overloading_steps")),
+        row("  of them from forecast error", g("violating_steps_from_forecast_error")),
+        row("lowest voltage (pu)", g("min_vm_pu", 4)),
+        row("highest voltage (pu)", g("max_vm_pu", 4)),
     ]
-    if "relaxation_gap_max_pu" in c["coordination"]:
-        rows.append(("largest relaxation gap (pu)", "-",
-                     f"{c['coordination']['relaxation_gap_max_pu']:.2e}"))
-        rows.append(("time per coordinated step, mean (s)", "-",
-                     round(c["coordination"]["time_per_coordinated_step_s_mean"], 3)))
+    if all(run.three_phase for run in runs):
+        rows += [row(f"  lowest voltage on phase {p} (pu)", g(f"min_vm_pu_phase_{p}", 4))
+                 for p in "abc"]
+        rows.append(row("highest voltage unbalance (VUF, %)", g("max_vuf_percent", 3)))
+    def dev(key: str, digits: int):
+        return lambda x: _r(x["devices"][key], digits)
+
+    rows += [
+        row("highest loading (%)", g("max_loading_percent", 1)),
+        row("losses (kWh)", g("losses_kwh", 1)),
+        row("coordinated steps", lambda x: x["coordination"]["coordinated_steps"]),
+        row("PV curtailed (kWh)", dev("pv_curtailed_kwh", 2)),
+        row("EV curtailed vs the step's schedule (kWh, summed over steps)",
+            dev("ev_curtailed_kwh", 2)),
+        row("EV energy missing at departure (kWh)", lambda x: _r(
+            x["devices"]["ev_energy_needed_kwh"] - x["devices"]["ev_energy_delivered_kwh"], 4)),
+        row("HP down-regulated vs the step's schedule (kWh, summed)",
+            dev("hp_down_regulated_kwh", 2)),
+        row("HP up-regulated (kWh)", dev("hp_up_regulated_kwh", 2)),
+        row("HP energy vs its profile (kWh)", lambda x: _r(
+            x["devices"]["hp_energy_kwh"] - x["devices"]["hp_profile_energy_kwh"], 2)),
+        row("tank heat missing at the end (kWh_th)",
+            lambda x: _r(x["devices"]["heat_deficit_at_end_kwh"], 2)),
+        row("EVs full at departure", lambda x: f"{x['devices']['evs_full_at_departure']}/"
+                                              f"{x['devices']['ev_sessions']}"),
+        row("tanks within +-5 degC", lambda x: f"{x['devices']['tanks_within_band']}/"
+                                              f"{x['devices']['tanks']}"),
+        row("largest tank deviation (degC)", dev("tank_max_abs_dev_degc", 2)),
+        row("time per step, mean (s)",
+            lambda x: round(x["coordination"]["time_per_step_s_mean"], 4)),
+    ]
+    if any("relaxation_gap_max_pu" in x["coordination"] for x in k):
+        rows.append(row("largest relaxation gap (pu)", lambda x: (
+            f"{x['coordination']['relaxation_gap_max_pu']:.2e}"
+            if "relaxation_gap_max_pu" in x["coordination"] else "-")))
+        rows.append(row("time per coordinated step, mean (s)", lambda x: (
+            round(x["coordination"]["time_per_coordinated_step_s_mean"], 3)
+            if "time_per_coordinated_step_s_mean" in x["coordination"] else "-")))
     return rows

@@ -13,6 +13,15 @@ coordinated one R + 1 for R solves (each followed by its re-check). Each coordin
 its solve from the solver point of the last coordinated step (``LoopOptions.warm_start``; the
 step's ``warm_start`` column says whether it was used). Every step is recorded, whatever its
 status. The year scan and the choice of the window are in ``dercoord.scan``.
+
+On a three-phase case (``LoopOptions.phased_case``, e.g. from ``dercoord.assign_phases``) every
+step is judged in the unbalanced power flow, each device on its phase: the state at the
+schedules and the state of what was implemented, the violations per phase and conductor, the
+voltage unbalance. ``decision="unbalanced"`` (the default there) decides on the unbalanced grid
+(the step session on the phased case); ``decision="balanced"`` decides with the balanced model
+and judges its set-points in three phases (``dercoord.phase_states``), which is what a balanced
+coordination would do on the real grid. Without control the schedules are judged in three
+phases.
 """
 from __future__ import annotations
 
@@ -27,6 +36,7 @@ from dercoord.devices import EvFleet, TankFleet
 from dercoord.errors import Error
 from dercoord.scan import Window, window_of_day, worst_winter_window, year_scan  # noqa: F401
 from dercoord.case import Case
+from dercoord.phase_states import PhaseJudge
 from dercoord.scenario import Scenario
 from dercoord.sessions import window_sessions
 
@@ -52,6 +62,26 @@ class LoopOptions:
     #: checked against the case's own limits.
     margin_vm_pu: float = 0.0
     margin_loading_percent: float = 0.0
+    #: The scenario's case dict with phase data (``dercoord.assign_phases``; its households in
+    #: the scenario's order): every step is judged in the unbalanced power flow.
+    phased_case: dict | None = None
+    #: With ``phased_case``: "unbalanced" (default) decides on the unbalanced grid, "balanced"
+    #: with the balanced model (its set-points judged in three phases).
+    decision: str | None = None
+
+    def decision_model(self) -> str:
+        """The model the coordination decides on: "balanced" or "unbalanced"."""
+        if self.decision not in (None, "balanced", "unbalanced"):
+            raise Error(f"decision must be 'balanced' or 'unbalanced', got {self.decision!r}")
+        if self.phased_case is None:
+            if self.decision == "unbalanced":
+                raise Error("decision 'unbalanced' needs a phased_case (the grid's phases)")
+            return "balanced"
+        return self.decision or "unbalanced"
+
+
+#: The phase model the steps were judged in, per run: "balanced" or "unbalanced".
+JUDGED_BALANCED, JUDGED_UNBALANCED = "balanced", "unbalanced"
 
 
 @dataclass
@@ -71,6 +101,18 @@ class LoopResult:
     ev: EvFleet
     tanks: TankFleet
     seconds_total: float
+    #: "balanced", or "unbalanced": then vm_pu* are (steps x nodes x 3), loading_percent*
+    #: (steps x branches x 3), per phase a, b, c, and the steps carry the VUF.
+    phase_model: str = JUDGED_BALANCED
+    #: The model the coordination decided on ("balanced" or "unbalanced").
+    decision: str = JUDGED_BALANCED
+    phased_case: dict | None = None
+    #: The limits the implemented states were checked against (the case's own, no margins).
+    limits: dict | None = None
+
+    @property
+    def three_phase(self) -> bool:
+        return self.phase_model == JUDGED_UNBALANCED
 
     @property
     def time_index(self) -> pd.DatetimeIndex:
@@ -97,64 +139,135 @@ def run_window(scenario: Scenario, window: Window, options: LoopOptions | None =
     params = scenario.params
     ev = EvFleet(window_sessions(scenario, window.start_step, window.n_steps), params.step_h)
     tanks = TankFleet(scenario.hp_p_max_kw, scenario.tank_volume_l, params.hp_cop, params.step_h)
-    recorder = _Recorder(scenario, window)
-    session = _core.StepSession(_decision_case(scenario, options).handle,
-                                warm_start=options.warm_start)
+    context = _context(scenario, window, options)
     label = f"{scenario.grid} {'controlled' if options.control else 'uncontrolled'}"
     for k in tqdm(range(window.n_steps), desc=label, unit="step", disable=not options.progress,
                   leave=False):
-        _one_step(scenario, window, k, ev, tanks, options, recorder, session)
-    return recorder.result(ev, tanks, options.control, time.perf_counter() - started)
+        _one_step(context, k, ev, tanks)
+    return context.recorder.result(ev, tanks, options.control, time.perf_counter() - started,
+                                   context)
 
 
-def _decision_case(scenario: Scenario, options: LoopOptions) -> Case:
-    """The case the coordination decides on: the scenario's, with the safety margins."""
+@dataclass
+class _Context:
+    """What every step of one run shares: the decision session, and how steps are judged."""
+
+    scenario: Scenario
+    window: Window
+    options: LoopOptions
+    session: object                  # dercoord._core.StepSession of the decision model
+    judge: PhaseJudge | None         # three-phase judge of balanced set-points (or None)
+    limits: dict                     # the limits the implemented state is checked against
+    decision: str
+    phase_model: str
+    recorder: "_Recorder"
+
+
+def _context(scenario: Scenario, window: Window, options: LoopOptions) -> _Context:
+    """The session and the judging of a run: the decision session's own states (balanced
+    grid, or the unbalanced session on the phased case), or, when the balanced model decides on
+    a three-phase grid (and without control), the balanced session with a three-phase judge."""
+    decision = options.decision_model()
+    phased = options.phased_case is not None
+    native = not phased or (decision == JUDGED_UNBALANCED and options.control)
+    judged_on = Case.from_dict(options.phased_case) if phased else scenario.case
+    decides_on = judged_on if decision == JUDGED_UNBALANCED and options.control else scenario.case
+    session = _core.StepSession(_decision_case(decides_on, options).handle,
+                                warm_start=options.warm_start)
+    judge = None if native else PhaseJudge(scenario, options.phased_case)
+    phase_model = JUDGED_UNBALANCED if phased else JUDGED_BALANCED
+    return _Context(scenario, window, options, session, judge, dict(judged_on.handle.limits),
+                    decision, phase_model, _Recorder(scenario, window))
+
+
+def _decision_case(case: Case, options: LoopOptions) -> Case:
+    """The case the coordination decides on: ``case`` with the safety margins."""
     if options.margin_vm_pu == 0.0 and options.margin_loading_percent == 0.0:
-        return scenario.case
-    limits = scenario.case.handle.limits
-    return scenario.case.with_changes(limits={
+        return case
+    limits = dict(case.handle.limits)
+    limits.update({
         "v_min_pu": limits["v_min_pu"] + options.margin_vm_pu,
         "v_max_pu": limits["v_max_pu"] - options.margin_vm_pu,
         "loading_max_percent": limits["loading_max_percent"] - options.margin_loading_percent})
+    return case.with_changes(limits=limits)
 
 
-def _one_step(scenario: Scenario, window: Window, k: int, ev: EvFleet, tanks: TankFleet,
-              options: LoopOptions, recorder: "_Recorder", session) -> None:
+@dataclass
+class _Flow:
+    """A grid state with its arrays (balanced: (nodes,), (branches,); three-phase: x 3)."""
+
+    state: object
+    vm_pu: np.ndarray
+    loading_percent: np.ndarray
+
+
+def _before(context: _Context, plan: dict, result) -> _Flow:
+    """The grid at the schedules: the step's own before-state, or the three-phase judge's."""
+    if context.judge is None:
+        return _Flow(result.before, result.vm_pu_before, result.loading_percent_before)
+    return _flow(context.judge.of_schedules(plan))
+
+
+def _decided(context: _Context, plan: dict, result, before: _Flow) -> _Flow:
+    """What the decision's set-points give on the forecasts: the step's own after-state, or the
+    three-phase judge's (the before-state itself where nothing was coordinated)."""
+    if context.judge is None:
+        return _Flow(result.after, result.vm_pu_after, result.loading_percent_after)
+    if not result.coordinated:
+        return before
+    return _flow(context.judge.of_setpoints(plan["p_load_kw"], plan["q_load_kvar"],
+                                            _setpoints_of_step(result)))
+
+
+def _flow(phase_flow) -> _Flow:
+    return _Flow(phase_flow.state, phase_flow.vm_pu, phase_flow.loading_percent)
+
+
+def _one_step(context: _Context, k: int, ev: EvFleet, tanks: TankFleet) -> None:
     step_started = time.perf_counter()
-    row = window.start_step + k
-    plan = _step_plan(scenario, row, k, ev, tanks, window.n_steps)
+    scenario, options, session = context.scenario, context.options, context.session
+    row = context.window.start_step + k
+    plan = _step_plan(scenario, row, k, ev, tanks, context.window.n_steps)
     result, outcome = _step(session, plan, options.coordination, options.control)
-    if result.coordinated and _n_violations(result.after) != 0:
-        result, outcome = _retry_coordination(session, plan, options, result, outcome)
+    before = _before(context, plan, result)
+    decided = _decided(context, plan, result, before)
+    if result.coordinated and _n_violations(decided.state) != 0:
+        result, outcome, decided = _retry_coordination(context, plan, result, outcome, decided,
+                                                       before)
     setpoints = _setpoints_of_step(result)
-    actual = _implemented(scenario, row, session, result, setpoints, plan)
+    actual = _implemented(context, row, result, setpoints, plan, decided)
     ev.apply(k, setpoints["ev_p_kw"])
     tanks.apply(setpoints["hp_p_kw"], actual["hp_p_profile_kw"])
     outcome["time_step_s"] = time.perf_counter() - step_started
-    recorder.add(k, plan, setpoints, result, outcome, actual)
+    context.recorder.add(k, plan, setpoints, result, outcome, actual, before, decided)
 
 
-def _implemented(scenario: Scenario, row: int, session, result, setpoints: dict,
-                 plan: dict) -> dict:
+def _implemented(context: _Context, row: int, result, setpoints: dict, plan: dict,
+                 decided: _Flow) -> dict:
     """What happened in the step: the actual base loads, PV and heat demand, and the power
-    flow of the set-points under them (the step's own after-state where the forecasts are
-    perfect). The PV gives the actual sun, capped by its set-point only where it was curtailed;
+    flow of the set-points under them (the decided state where the forecasts are perfect).
+    The PV gives the actual sun, capped by its set-point only where it was curtailed;
     ``setpoints["pv_p_kw"]`` becomes what it gave."""
+    scenario = context.scenario
     if scenario.actual is None:
         return {"p_load_kw": plan["p_load_kw"], "q_load_kvar": plan["q_load_kvar"],
                 "pv_p_kw": plan["pv_p_fore_kw"], "hp_p_profile_kw": plan["hp_p_profile_kw"],
-                "state": result.after, "vm_pu": result.vm_pu_after,
-                "loading_percent": result.loading_percent_after}
+                "state": decided.state, "vm_pu": decided.vm_pu,
+                "loading_percent": decided.loading_percent}
     sun_kw = np.minimum(scenario.actual["pv_p_fore_kw"][row], scenario.ratings["pv_s_kva"])
     curtailed = result.p_pv_dn_kw > 0.0
     setpoints["pv_p_kw"] = np.where(curtailed, np.minimum(setpoints["pv_p_kw"], sun_kw), sun_kw)
     p_load = scenario.actual["base_p_kw"][row]
     q_load = scenario.actual["base_q_kvar"][row]
-    state = session.implemented_power_flow(p_load, q_load, result, p_pv_kw=setpoints["pv_p_kw"],
-                                           limits=scenario.case.handle.limits)
+    if context.judge is None:
+        flow = context.session.implemented_power_flow(p_load, q_load, result,
+                                                      p_pv_kw=setpoints["pv_p_kw"],
+                                                      limits=context.limits)
+    else:
+        flow = context.judge.of_setpoints(p_load, q_load, setpoints)
     return {"p_load_kw": p_load, "q_load_kvar": q_load, "pv_p_kw": sun_kw,
-            "hp_p_profile_kw": scenario.actual["hp_p_profile_kw"][row], "state": state.state,
-            "vm_pu": state.vm_pu, "loading_percent": state.loading_percent}
+            "hp_p_profile_kw": scenario.actual["hp_p_profile_kw"][row], "state": flow.state,
+            "vm_pu": flow.vm_pu, "loading_percent": flow.loading_percent}
 
 
 def _step_plan(scenario: Scenario, row: int, k: int, ev: EvFleet, tanks: TankFleet,
@@ -222,12 +335,15 @@ def _n_violations(state) -> int:
     return len(state.violations)
 
 
-def _retry_coordination(session, plan: dict, options: LoopOptions, result, outcome: dict):
-    """Coordinate again with RETRY_COORDINATION_OPTIONS; keep whichever result violates less
-    (the step's ``retried`` column says it happened, ``status`` which one was kept)."""
-    retry_options = {**options.coordination, **RETRY_COORDINATION_OPTIONS}
-    second, second_outcome = _step(session, plan, retry_options)
-    first_n, second_n = _n_violations(result.after), _n_violations(second.after)
+def _retry_coordination(context: _Context, plan: dict, result, outcome: dict,
+                        decided: _Flow, before: _Flow):
+    """Coordinate again with RETRY_COORDINATION_OPTIONS; keep whichever result violates less in
+    the state it is judged in (three-phase where the run is; the step's ``retried`` column says
+    it happened, ``status`` which one was kept). Returns (result, outcome, decided state)."""
+    retry_options = {**context.options.coordination, **RETRY_COORDINATION_OPTIONS}
+    second, second_outcome = _step(context.session, plan, retry_options)
+    second_decided = _decided(context, plan, second, before)
+    first_n, second_n = _n_violations(decided.state), _n_violations(second_decided.state)
     first_time = outcome.get("time_coordination_s", 0.0)
     for count in ("power_flow_solves", "structure_builds"):
         second_outcome[count] = second_outcome.get(count, 0) + outcome.get(count, 0)
@@ -236,10 +352,10 @@ def _retry_coordination(session, plan: dict, options: LoopOptions, result, outco
         second_outcome["retried"] = True
         second_outcome["time_coordination_s"] = (first_time
                                                  + second_outcome.get("time_coordination_s", 0.0))
-        return second, second_outcome
+        return second, second_outcome, second_decided
     outcome["retried"] = True
     outcome["status"] = f"{outcome['status']} (retry did not help)"
-    return result, outcome
+    return result, outcome, decided
 
 
 def _setpoints_of_step(result) -> dict:
@@ -281,58 +397,79 @@ def _household_of_step(household: dict, plan: dict, j: int) -> dict:
 
 
 def _state_row(state) -> dict:
-    """The step table's columns of one grid state (NaN extremes when it did not converge)."""
+    """The step table's columns of one grid state (NaN extremes when it did not converge); the
+    VUF is NaN on a balanced grid."""
     converged = state.status == _core.PowerFlowStatus.converged
     nan = float("nan")
+    vuf = getattr(state, "vuf_max_percent", nan)
     return {"status": state.status.name, "n_violations": _n_violations(state),
             "min_vm_pu": state.vm_min_pu if converged else nan,
             "max_vm_pu": state.vm_max_pu if converged else nan,
             "max_loading_percent": state.loading_max_percent if converged else nan,
-            "losses_kw": state.losses_kw if converged else nan}
+            "losses_kw": state.losses_kw if converged else nan,
+            "max_vuf_percent": vuf if converged and vuf is not None else nan}
+
+
+def _phase_counts(state) -> dict:
+    """Violations of a three-phase state per phase ("unbalance" has none)."""
+    phases = [getattr(v, "phase", None) for v in state.violations]
+    return {f"n_violations_{p}": sum(1 for q in phases if q == p) for p in "abc"}
 
 
 class _Recorder:
     def __init__(self, scenario: Scenario, window: Window):
         self.scenario, self.window = scenario, window
         n, h = window.n_steps, scenario.n_households
-        handle = scenario.case.handle
-        n_nodes, n_branches = handle.n_nodes, handle.n_lines + handle.n_transformers
         self.households = {name: np.zeros((n, h)) for name in
                            _HOUSEHOLD_FIELDS + tuple(_ACTUAL_FIELDS.values())}
-        self.vm_schedule, self.vm = np.zeros((n, n_nodes)), np.zeros((n, n_nodes))
-        self.loading_schedule = np.zeros((n, n_branches))
-        self.loading = np.zeros((n, n_branches))
+        # (steps x nodes) or (steps x nodes x 3), shaped by the first step's arrays.
+        self.arrays: dict[str, np.ndarray] = {}
         self.rows: list[dict] = []
         self.socp: dict = {}
 
+    def _store(self, name: str, k: int, values) -> None:
+        values = np.asarray(values, float)
+        if name not in self.arrays:
+            self.arrays[name] = np.zeros((self.window.n_steps,) + values.shape)
+        self.arrays[name][k] = values
+
     def add(self, k: int, plan: dict, setpoints: dict, result, outcome: dict,
-            actual: dict) -> None:
+            actual: dict, before: "_Flow", decided: "_Flow") -> None:
         for name in _HOUSEHOLD_FIELDS:
             self.households[name][k] = plan[name] if name in plan else setpoints[name]
         for name, recorded in _ACTUAL_FIELDS.items():
             self.households[recorded][k] = actual[name]
-        self.vm_schedule[k], self.vm[k] = result.vm_pu_before, actual["vm_pu"]
-        self.loading_schedule[k] = result.loading_percent_before
-        self.loading[k] = actual["loading_percent"]
+        self._store("vm_schedule", k, before.vm_pu)
+        self._store("vm", k, actual["vm_pu"])
+        self._store("loading_schedule", k, before.loading_percent)
+        self._store("loading", k, actual["loading_percent"])
         socp = outcome.pop("socp", None)
         if socp is not None:
-            self.socp[k] = {**socp, "vm_pu": self.vm[k].copy(),
-                            "loading_percent": self.loading[k].copy()}
+            self.socp[k] = {**socp, "vm_pu": self.arrays["vm"][k].copy(),
+                            "loading_percent": self.arrays["loading"][k].copy()}
         row = {"step": k, "t": plan["t"], "t_max": plan["t_max"], **outcome}
-        for prefix, state in (("schedule", result.before), ("implemented", actual["state"])):
+        three_phase = np.ndim(actual["vm_pu"]) == 2
+        for prefix, state in (("schedule", before.state), ("implemented", actual["state"])):
             row.update({f"{prefix}_{key}": value for key, value in _state_row(state).items()})
-        # What the decision expected of its set-points (the forecast's after-state): a step
-        # violating only in the implemented state violates because the forecast was wrong.
-        row["decided_n_violations"] = _n_violations(result.after)
+            if three_phase:
+                row.update({f"{prefix}_{key}": value
+                            for key, value in _phase_counts(state).items()})
+        # What the decision expected of its set-points (the forecast's after-state, judged as
+        # the run is): a step violating only in the implemented state violates because the
+        # forecast was wrong.
+        row["decided_n_violations"] = _n_violations(decided.state)
         timings = result.timings_s
         row["time_power_flow_s"] = timings["power_flow_before"] + timings["recheck"]
         self.rows.append(row)
 
     def result(self, ev: EvFleet, tanks: TankFleet, controlled: bool,
-               seconds: float) -> LoopResult:
+               seconds: float, context: "_Context") -> LoopResult:
         steps = pd.DataFrame(self.rows)
         steps.index = self.scenario.time_index[self.window.rows]
         steps.index.name = "time"
+        a = self.arrays
         return LoopResult(self.scenario, self.window, controlled, steps, self.households,
-                          self.vm_schedule, self.vm, self.loading_schedule, self.loading,
-                          self.socp, ev, tanks, seconds)
+                          a["vm_schedule"], a["vm"], a["loading_schedule"], a["loading"],
+                          self.socp, ev, tanks, seconds, phase_model=context.phase_model,
+                          decision=context.decision if controlled else "none",
+                          phased_case=context.options.phased_case, limits=context.limits)

@@ -1,7 +1,10 @@
 """The paper's figures (model.md section 7) as PNG files, from the runs with and without control.
 
 network_map, household_profiles, voltage_cdf, loading_cdf, slot_before_after,
-ev_charging_profiles, tank_temperature, socp_vs_power_flow (all in ``figures/``).
+ev_charging_profiles, tank_temperature, socp_vs_power_flow (all in ``figures/``); on a
+three-phase grid also phase_voltages (the lowest voltage of each phase and the largest VUF,
+step by step). On a three-phase grid a node's voltage in the map and the feeder profile is its
+lowest phase; the CDFs hold every phase and conductor.
 """
 from __future__ import annotations
 
@@ -39,6 +42,9 @@ def write_figures(uncontrolled: LoopResult, controlled: LoopResult, out_dir: Pat
         "tank_temperature": lambda: tank_temperature(controlled),
         "socp_vs_power_flow": lambda: socp_vs_power_flow(controlled),
     }
+    if controlled.three_phase:
+        figures["phase_voltages"] = lambda: phase_voltages(
+            {"without coordination": uncontrolled, "with coordination": controlled})
     plt = _pyplot()
     paths = []
     for name, draw in figures.items():
@@ -110,7 +116,9 @@ def network_map(uncontrolled: LoopResult, controlled: LoopResult):
         for line in data.get("lines", []):
             a, b = position[line["from_node"]], position[line["to_node"]]
             ax.plot(xy[[a, b], 0], xy[[a, b], 1], color="0.6", lw=0.8, zorder=1)
-        dots = ax.scatter(xy[:, 0], xy[:, 1], c=run.vm_pu.min(axis=0), cmap="RdYlGn",
+        lowest = run.vm_pu.min(axis=0)
+        lowest = lowest.min(axis=-1) if run.three_phase else lowest
+        dots = ax.scatter(xy[:, 0], xy[:, 1], c=lowest, cmap="RdYlGn",
                           vmin=0.85, vmax=1.0, s=18, zorder=2)
         slack = position[data["slack"]["node"]]
         ax.scatter(*xy[slack], marker="s", s=60, color="k", zorder=3, label="MV/LV substation")
@@ -153,7 +161,8 @@ def voltage_cdf(uncontrolled: LoopResult, controlled: LoopResult):
     _cdf(ax, controlled.vm_pu[:, keep], "with coordination")
     ax.axvline(controlled.scenario.case.handle.limits["v_min_pu"], color="k", ls="--", lw=0.8,
                label="limit")
-    ax.set_xlabel("node voltage (pu), all nodes and steps (power flow)")
+    ax.set_xlabel("node voltage (pu), all nodes"
+                  f"{', phases' if controlled.three_phase else ''} and steps (power flow)")
     ax.set_ylabel("CDF")
     ax.legend()
     fig.tight_layout()
@@ -167,7 +176,8 @@ def loading_cdf(uncontrolled: LoopResult, controlled: LoopResult):
     _cdf(ax, controlled.loading_percent, "with coordination")
     ax.axvline(controlled.scenario.case.handle.limits["loading_max_percent"], color="k",
                ls="--", lw=0.8, label="limit")
-    ax.set_xlabel("branch loading (%), all branches and steps (power flow)")
+    ax.set_xlabel(f"{'conductor' if controlled.three_phase else 'branch'} loading (%), all "
+                  "branches and steps (power flow)")
     ax.set_ylabel("CDF")
     ax.legend()
     fig.tight_layout()
@@ -252,22 +262,25 @@ def slot_before_after(run: LoopResult):
     colour = {f: f"C{n % 10}" for n, f in enumerate(feeders)}
     fig, axes = plt.subplots(3, 1, figsize=(10, 10), gridspec_kw={"height_ratios": [3, 2, 1.4]})
     ax = axes[0]
+    vm_before, vm_after = run.vm_pu_schedule[k], run.vm_pu[k]
+    if run.three_phase:
+        vm_before, vm_after = vm_before.min(axis=-1), vm_after.min(axis=-1)
     for line in data.get("lines", []):
         a, b = position[line["from_node"]], position[line["to_node"]]
         f = max(feeder[a], feeder[b])
-        for vm, style in ((run.vm_pu_schedule[k], ":"), (run.vm_pu[k], "-")):
+        for vm, style in ((vm_before, ":"), (vm_after, "-")):
             ax.plot(distance[[a, b]], vm[[a, b]], style, color=colour.get(f, "0.5"), lw=0.9)
     for f in feeders:
         on = feeder == f
-        ax.scatter(distance[on], run.vm_pu_schedule[k][on], s=12, facecolors="none",
+        ax.scatter(distance[on], vm_before[on], s=12, facecolors="none",
                    edgecolors=colour[f])
-        ax.scatter(distance[on], run.vm_pu[k][on], s=12, color=colour[f],
+        ax.scatter(distance[on], vm_after[on], s=12, color=colour[f],
                    label=f"feeder {f + 1}")
     ax.plot([], [], ":o", color="0.3", mfc="none", ms=4, label="before (schedules)")
     ax.plot([], [], "-o", color="0.3", ms=4, label="after (set-points)")
     ax.axhline(run.scenario.case.handle.limits["v_min_pu"], color="k", ls="--", lw=0.8,
                label="lower limit")
-    ax.set_ylabel("voltage (pu), power flow")
+    ax.set_ylabel(f"voltage (pu){', lowest phase' if run.three_phase else ''}, power flow")
     ax.set_xlabel(unit)
     ax.legend(fontsize=7, ncol=2, loc="best")
     ax.set_title("voltage along each feeder", fontsize=10)
@@ -381,17 +394,59 @@ def socp_vs_power_flow(run: LoopResult):
     slot = run.socp[k]
     keep = non_slack(run.scenario.case)
     fig, (ax_v, ax_l) = plt.subplots(2, 1, figsize=(10, 7))
-    ax_v.plot(slot["socp_vm_pu"][keep], "o", ms=4, label="SOCP")
-    ax_v.plot(slot["vm_pu"][keep], "x", ms=4, label="power flow")
+    model = "LinDist3Flow model" if run.decision == "unbalanced" else "SOCP"
+    _model_vs_flow(ax_v, slot["socp_vm_pu"][keep], slot["vm_pu"][keep], model)
     ax_v.set_ylabel("voltage (pu)")
     ax_v.set_xlabel("node")
-    ax_l.plot(slot["socp_loading_percent"], "o", ms=4, label="SOCP")
-    ax_l.plot(slot["loading_percent"], "x", ms=4, label="power flow")
+    _model_vs_flow(ax_l, slot["socp_loading_percent"], slot["loading_percent"], model)
     ax_l.set_ylabel("loading (%)")
     ax_l.set_xlabel("branch")
     for ax in (ax_v, ax_l):
         ax.legend()
-    fig.suptitle(f"slot {run.time_index[k]}: SOCP vs power flow (last re-check round)")
+    fig.suptitle(f"slot {run.time_index[k]}: {model} vs power flow (last re-check round)")
+    fig.tight_layout()
+    return fig
+
+
+def _model_vs_flow(ax, model_values, flow_values, model: str) -> None:
+    """The model's values (o) against the power flow's (x), per phase where either has phases
+    (a balanced model on a three-phase grid: its one value per element against each phase)."""
+    model_values, flow_values = np.asarray(model_values), np.asarray(flow_values)
+    if model_values.ndim == 1 and flow_values.ndim == 1:
+        ax.plot(model_values, "o", ms=4, label=model)
+        ax.plot(flow_values, "x", ms=4, label="power flow")
+        return
+    if model_values.ndim == 1:
+        ax.plot(model_values, "o", ms=4, color="0.3", mfc="none", label=model)
+    for k, phase in enumerate("abc"):
+        if model_values.ndim == 2:
+            ax.plot(model_values[:, k], "o", ms=4, color=f"C{k}", mfc="none",
+                    label=f"{model}, phase {phase}")
+        ax.plot(flow_values[:, k], "x", ms=4, color=f"C{k}", label=f"power flow, phase {phase}")
+
+
+def phase_voltages(runs: dict):
+    """Three-phase runs of one window, step by step: the lowest voltage of each phase (non-slack
+    nodes, implemented power flow) and the largest voltage unbalance factor."""
+    first = next(iter(runs.values()))
+    plt = _pyplot()
+    keep = non_slack(first.scenario.case)
+    hours = _hours(first)
+    fig, axes = plt.subplots(4, 1, figsize=(10, 10), sharex=True)
+    for n, (label, run) in enumerate(runs.items()):
+        lowest = run.vm_pu[:, keep, :].min(axis=1)
+        for k, phase in enumerate("abc"):
+            axes[k].step(hours, lowest[:, k], where="post", color=f"C{n}", label=label)
+        axes[3].step(hours, run.steps["implemented_max_vuf_percent"], where="post",
+                     color=f"C{n}", label=label)
+    limit = (first.limits or first.scenario.case.handle.limits)["v_min_pu"]
+    for k, phase in enumerate("abc"):
+        axes[k].axhline(limit, color="k", ls="--", lw=0.8)
+        axes[k].set_ylabel(f"lowest voltage,\nphase {phase} (pu)")
+    axes[3].set_ylabel("largest VUF (%)")
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel(CLOCK_HOUR_LABEL)
+    fig.suptitle(f"{first.scenario.grid}: the three phases, implemented power flow")
     fig.tight_layout()
     return fig
 

@@ -6,7 +6,8 @@ Layout (``out/``):
 - ``steps_{uncontrolled,controlled}.csv``: per step: statuses, grid state at the schedules and
   at what was implemented (min/max voltage, max loading, losses, violations), timings;
 - ``vm_pu_{...}.csv`` (steps x node ids), ``loading_percent_{...}.csv`` (steps x branches,
-  ``line <id>`` / ``trafo <id>``): the implemented power flow;
+  ``line <id>`` / ``trafo <id>``): the implemented power flow; on a three-phase grid one
+  column per node and phase (``<id> a``, ...) and per conductor (``line <id> a``, ...);
 - ``households_{...}.csv``: one row per step and household: forecasts, schedules, set-points
   (kW / kvar) and states (EV SoC, tank deviation in degC) at the start of the step;
 - ``figures/*.png`` (see :mod:`dercoord.plots`).
@@ -29,6 +30,29 @@ from dercoord.loop import LoopResult
 def branch_labels(run: LoopResult) -> list[str]:
     handle = run.scenario.case.handle
     return ([f"line {i}" for i in handle.line_ids] + [f"trafo {i}" for i in handle.trafo_ids])
+
+
+def _per_phase(run: LoopResult, labels: list) -> list:
+    """Column labels of a run's (steps x elements [x 3]) arrays, flattened row-major."""
+    if not run.three_phase:
+        return list(labels)
+    return [f"{label} {phase}" for label in labels for phase in "abc"]
+
+
+def voltage_frame(run: LoopResult) -> pd.DataFrame:
+    """Implemented voltages: steps x node ids (three-phase: x phases, ``<id> a``), pu."""
+    frame = pd.DataFrame(run.vm_pu.reshape(len(run.vm_pu), -1), index=run.time_index,
+                         columns=_per_phase(run, list(run.scenario.case.handle.node_ids)))
+    frame.index.name = "time"
+    return frame
+
+
+def loading_frame(run: LoopResult) -> pd.DataFrame:
+    """Implemented loadings: steps x branches (three-phase: x conductors), percent."""
+    frame = pd.DataFrame(run.loading_percent.reshape(len(run.loading_percent), -1),
+                         index=run.time_index, columns=_per_phase(run, branch_labels(run)))
+    frame.index.name = "time"
+    return frame
 
 
 #: Set-point columns and the schedule each one snaps to (writeback.snap: the solver's accuracy).
@@ -116,11 +140,7 @@ def write_results(uncontrolled: LoopResult, controlled: LoopResult, out_dir: Pat
 
 
 def _write_run(run: LoopResult, label: str, out_dir: Path, parquet: bool) -> list[Path]:
-    node_ids = run.scenario.case.handle.node_ids
-    vm = pd.DataFrame(run.vm_pu, index=run.time_index, columns=node_ids)
-    loading = pd.DataFrame(run.loading_percent, index=run.time_index, columns=branch_labels(run))
-    for frame in (vm, loading):
-        frame.index.name = "time"
+    vm, loading = voltage_frame(run), loading_frame(run)
     tables = {"steps": (run.steps, True), "vm_pu": (vm, True), "loading_percent": (loading, True),
               "households": (households_frame(run), False)}
     written = []

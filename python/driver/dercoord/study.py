@@ -38,12 +38,43 @@ from dercoord.scenario import (DEFAULT_GRID, DevicePlan, HouseholdProfiles, Scen
 
 log = logging.getLogger("dercoord")
 
-__all__ = ["Study", "StudyResult", "simulate", "write"]
+__all__ = ["Study", "StudyResult", "ThreePhase", "simulate", "write"]
 
 #: What a study's grid model holds, in its summary and the command's output: the scan and the
 #: closed loop model the study's devices, not the grid data's own.
 DEVICE_MODELS = ("devices: the study's PV, EVs and heat pumps (SimBench's own device loads, "
                  "sgens and storages are out of service)")
+
+
+@dataclass
+class ThreePhase:
+    """A study on the three-phase grid: households and devices dealt to phases
+    (:func:`dercoord.assign_phases`), the year scan and both closed-loop runs judged in the
+    unbalanced power flow, the coordination deciding on the unbalanced grid (``decision``
+    "unbalanced") or with the balanced model ("balanced")."""
+
+    phasing: str = "round_robin"         # "round_robin" or "random"
+    seed: int | None = None              # of "random" (None: the study's seed)
+    decision: str = "unbalanced"         # "unbalanced" or "balanced"
+    devices: str = "household"           # single-phase devices on the household's phase, or
+    #                                      "independent": dealt phases of their own
+    ev: str = "single"                   # "single" (3.7 kW) or "abc" (11 kW wallboxes)
+    pv: str = "single"                   # "single" or "abc"
+    hp: str = "abc"                      # "abc" or "single"
+
+    def phased_case(self, scenario: Scenario) -> dict:
+        """The scenario's case dict with the phases."""
+        from dercoord.phasing import assign_phases
+
+        seed = scenario.params.seed if self.seed is None else self.seed
+        return assign_phases(scenario.case, method=self.phasing, seed=seed,
+                             devices=self.devices, ev=self.ev, pv=self.pv, hp=self.hp)
+
+
+#: ThreePhase's fields, their study-file keys and allowed values.
+THREE_PHASE_CHOICES = {"phasing": ("round_robin", "random"), "decision": ("unbalanced", "balanced"),
+                       "devices": ("household", "independent"), "ev": ("single", "abc"),
+                       "pv": ("single", "abc"), "hp": ("abc", "single")}
 
 
 @dataclass
@@ -67,6 +98,7 @@ class Study:
     start_hour: float = 8.0              # window start, hour of the day
     n_steps: int = 96                    # window length (15-minute steps)
     warm_start: bool = True              # each coordinated step starts from the previous one
+    three_phase: ThreePhase | None = None  # None: the balanced grid
     cache_dir: str | None = None         # pickle cache for SimBench nets
     source: dict = field(default_factory=dict)  # where the study came from (file, sha256)
 
@@ -103,11 +135,14 @@ class Study:
             scenario = dataclasses.replace(scenario, ev_session_table=self.ev_sessions)
         return scenario
 
-    def loop_options(self, control: bool, progress: bool) -> LoopOptions:
+    def loop_options(self, control: bool, progress: bool, phased_case: dict | None = None
+                     ) -> LoopOptions:
+        decision = self.three_phase.decision if phased_case is not None else None
         return LoopOptions(control=control, coordination=dict(self.coordination),
                            progress=progress and control, warm_start=self.warm_start,
                            margin_vm_pu=self.margin_vm_pu,
-                           margin_loading_percent=self.margin_loading_percent)
+                           margin_loading_percent=self.margin_loading_percent,
+                           phased_case=phased_case, decision=decision)
 
 
 def check_study(study: Study) -> None:
@@ -131,6 +166,20 @@ def check_study(study: Study) -> None:
         value = getattr(study.devices, share)
         if not (0.0 <= value <= 1.0):
             raise input_error(f"devices.{share}.penetration", f"must be within [0, 1], got {value!r}")
+    if study.three_phase is not None:
+        _check_three_phase(study.three_phase)
+
+
+def _check_three_phase(options: ThreePhase) -> None:
+    for name, allowed in THREE_PHASE_CHOICES.items():
+        value = getattr(options, name)
+        if value not in allowed:
+            raise input_error(f"three_phase.{name}", f"must be one of {', '.join(allowed)}, "
+                                                    f"got {value!r}")
+    seed = options.seed
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))
+                             or seed < 0):
+        raise input_error("three_phase.seed", f"must be an integer >= 0, got {seed!r}")
 
 
 @dataclass
@@ -181,17 +230,18 @@ class StudyResult:
         return households_frame(self.run(which))
 
     def branches(self, which: str = "controlled") -> pd.DataFrame:
-        """Loading per step (rows) and branch (columns ``line <id>`` / ``trafo <id>``), percent."""
-        from dercoord.results import branch_labels
+        """Loading per step (rows) and branch (columns ``line <id>`` / ``trafo <id>``; on a
+        three-phase grid per conductor, ``line <id> a``), percent."""
+        from dercoord.results import loading_frame
 
-        run = self.run(which)
-        return pd.DataFrame(run.loading_percent, index=run.time_index, columns=branch_labels(run))
+        return loading_frame(self.run(which))
 
     def voltages(self, which: str = "controlled") -> pd.DataFrame:
-        """Voltage per step (rows) and node id (columns), pu, of the implemented power flow."""
-        run = self.run(which)
-        return pd.DataFrame(run.vm_pu, index=run.time_index,
-                            columns=run.scenario.case.handle.node_ids)
+        """Voltage per step (rows) and node id (columns; on a three-phase grid per node and
+        phase, ``<id> a``), pu, of the implemented power flow."""
+        from dercoord.results import voltage_frame
+
+        return voltage_frame(self.run(which))
 
     def summary(self) -> dict:
         """summary.json: KPIs of both runs, window, limits, parameters, timings, the year scan,
@@ -210,10 +260,18 @@ class StudyResult:
                  "forecast": dataclasses.asdict(self.study.forecast),
                  "margin": {"vm_pu": self.study.margin_vm_pu,
                             "loading_percent": self.study.margin_loading_percent},
-                 "timings_s": self.timings_s, "year_scan": _scan_summary(self.scan)}
+                 "timings_s": self.timings_s, "year_scan": _scan_summary(self.scan),
+                 "three_phase": _three_phase_summary(self.controlled)}
         if self.validation is not None:
             extra["validation_pandapower"] = self.validation
         return extra
+
+
+def _three_phase_summary(run: LoopResult) -> dict | None:
+    """The phasing of a three-phase study (method, seed, counts per phase) and its decision."""
+    if not run.three_phase:
+        return None
+    return {"decision": run.decision, "phasing": run.phased_case["meta"].get("phasing")}
 
 
 def _scan_summary(scan: YearScan) -> dict:
@@ -247,13 +305,18 @@ def simulate(study: Study | None = None, *, progress: bool = True,
     """Scenario, year scan, the window without and with coordination. ``validate`` re-runs the
     controlled window in pandapower and reports the largest difference."""
     study = study or Study()
+    if validate and study.three_phase is not None:
+        raise input_error("validate", "the pandapower re-run checks the balanced power flow; "
+                                      "a three-phase study has no such re-run")
     started_at, started = _now(), time.perf_counter()
     timings = {}
     log.info("building the scenario on %s", study.grid)
     scenario = study.scenario()
     timings["scenario_s"] = time.perf_counter() - started
-    log.info("year scan: %d steps, %d households", scenario.n_steps, scenario.n_households)
-    scan, _ = year_scan(scenario, study.start_hour)
+    phased = study.three_phase.phased_case(scenario) if study.three_phase else None
+    log.info("year scan: %d steps, %d households%s", scenario.n_steps, scenario.n_households,
+             ", three-phase" if phased else "")
+    scan, _ = year_scan(scenario, study.start_hour, phased_case=phased)
     timings["year_scan_s"], timings["year_scan_power_flow_s"] = (scan.seconds_total,
                                                                  scan.seconds_power_flow)
     window = choose_window(study, scan, scenario)
@@ -263,8 +326,8 @@ def simulate(study: Study | None = None, *, progress: bool = True,
                                        "the profiles' end")
     log.info("closed loop from %s, %d steps", scenario.time_index[window.start_step],
              window.n_steps)
-    uncontrolled = run_window(scenario, window, study.loop_options(False, progress))
-    controlled = run_window(scenario, window, study.loop_options(True, progress))
+    uncontrolled = run_window(scenario, window, study.loop_options(False, progress, phased))
+    controlled = run_window(scenario, window, study.loop_options(True, progress, phased))
     timings["loop_uncontrolled_s"] = uncontrolled.seconds_total
     timings["loop_controlled_s"] = controlled.seconds_total
     validation = None

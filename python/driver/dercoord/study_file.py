@@ -145,6 +145,25 @@ SPEC: dict[str, dict[str, Key]] = {
                      low=0),
         "loading_percent": Key(N, 0.0, "%", "and this far below the loading limit", low=0),
     },
+    "three_phase": {
+        "phasing": Key("string", None, "-", "deal households and devices to phases and study "
+                       "the three-phase grid: round_robin (a, b, c, a, ... in case order) or "
+                       "random (uniform, seeded); default: the balanced grid",
+                       choices=("round_robin", "random")),
+        "seed": Key("integer", None, "-", "seed of the random phasing (default: seed)", low=0),
+        "decision": Key("string", "unbalanced", "-", "the model the coordination decides on: "
+                        "unbalanced, or balanced (its set-points are still judged in three "
+                        "phases)", choices=("unbalanced", "balanced")),
+        "devices": Key("string", "household", "-", "single-phase devices on their household's "
+                       "phase, or independent: dealt phases of their own",
+                       choices=("household", "independent")),
+        "ev_three_phase": Key("bool", False, "-", "three-phase EV chargers (11 kW wallboxes); "
+                              "default single-phase"),
+        "pv_three_phase": Key("bool", False, "-", "three-phase PV inverters; default "
+                              "single-phase"),
+        "hp_three_phase": Key("bool", True, "-", "three-phase heat pumps (false: "
+                              "single-phase)"),
+    },
     "output": {
         "folder": Key("path", "out/study", "-", "result folder (replaced whole at the end)"),
         "figures": Key("bool", True, "-", "write the PNG figures"),
@@ -216,6 +235,10 @@ def _checked(raw: dict) -> dict:
                                             "base loads)")
     if out["limits"]["v_min_pu"] >= out["limits"]["v_max_pu"]:
         raise input_error("limits.v_min_pu", "must be below limits.v_max_pu")
+    three = _table_at(raw, "three_phase")
+    if three and out["three_phase"]["phasing"] is None:
+        raise input_error(f"three_phase.{next(iter(three))}", "needs three_phase.phasing "
+                                                             "(round_robin or random)")
     return out
 
 
@@ -357,6 +380,7 @@ def _study_of(values: dict, base: Path):
                   margin_loading_percent=values["margin"]["loading_percent"],
                   day=time["day"], start_hour=float(time["start_hour"]), n_steps=time["steps"],
                   warm_start=values["coordination"]["warm_start"])
+    common["three_phase"] = _three_phase_of(values["three_phase"])
     grid, profile_paths = values["grid"], values["profiles"]
     profiles = None
     if profile_paths["load_p"] is not None:
@@ -369,6 +393,19 @@ def _study_of(values: dict, base: Path):
     net = _read_pandapower(_resolve(grid["pandapower"], base))
     name = values[""]["name"] or Path(grid["pandapower"]).stem
     return Study(grid=name, net=net, profiles=profiles, **common)
+
+
+def _three_phase_of(values: dict):
+    """The study's ThreePhase options ([three_phase]), or None for the balanced grid."""
+    from dercoord.study import ThreePhase
+
+    if values["phasing"] is None:
+        return None
+    return ThreePhase(phasing=values["phasing"], seed=values["seed"],
+                      decision=values["decision"], devices=values["devices"],
+                      ev="abc" if values["ev_three_phase"] else "single",
+                      pv="abc" if values["pv_three_phase"] else "single",
+                      hp="abc" if values["hp_three_phase"] else "single")
 
 
 def _read_pandapower(path: Path):
