@@ -66,7 +66,7 @@ def _hours(run: LoopResult) -> np.ndarray:
 def _node_xy(run: LoopResult) -> np.ndarray | None:
     """(nodes x 2) bus coordinates from pandapower's ``bus.geo`` (GeoJSON points), if any."""
     net = run.scenario.net
-    if "geo" not in net.bus:
+    if net is None or "geo" not in net.bus:
         return None
     xy = []
     for node_id in run.scenario.case.handle.node_ids:

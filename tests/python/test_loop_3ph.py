@@ -1,0 +1,168 @@
+"""The closed loop judged on the three-phase grid (LoopOptions.phased_case).
+
+Grid: 1-LV-rural1--2-sw (13 households, 100 % PV / EV / heat pumps) with the tightened limits
+of the loop tests, phases dealt round robin (base loads, PV and EV chargers single-phase on
+their household's phase, heat pumps three-phase). References, none of them the loop's own
+arithmetic:
+
+- uncontrolled: the unbalanced year scan (``year_scan(phased_case=...)``, one batched power
+  flow of the core's per-phase injections) on the same day;
+- every recorded three-phase state: the loop's set-points written into the phased case dict
+  (base loads, PV / EV / heat-pump powers and reactive powers as the devices' schedules) and
+  solved by ``dercoord.power_flow``, which places each device on its phase from the case dict;
+- the KPI counts: recounted from that power flow's own violation list.
+"""
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+import dercoord
+from dercoord.kpis import grid_kpis, kpi_rows
+from dercoord.loop import LoopOptions, run_window
+from dercoord.phasing import assign_phases
+from dercoord.scan import Window, non_slack, worst_winter_window, year_scan
+from dercoord.scenario import build_scenario
+
+from conftest import RURAL1, RURAL1_LIMITS
+
+#: Re-check tolerances of the step (a violation is beyond the limit by more than these).
+TOL_VM_PU, TOL_LOADING_PERCENT = 1e-6, 1e-4
+SHORT_STEPS = 6
+
+
+@pytest.fixture(scope="module")
+def grid(simbench_grid):
+    """(scenario, phased case, unbalanced year scan, its worst winter window)."""
+    scenario = build_scenario(RURAL1, net=simbench_grid(RURAL1).fresh_net(), limits=RURAL1_LIMITS)
+    phased = assign_phases(scenario.case, method="round_robin")
+    scan, _ = year_scan(scenario, phased_case=phased)
+    return scenario, phased, scan, worst_winter_window(scan, scenario)
+
+
+@pytest.fixture(scope="module")
+def uncontrolled_day(grid):
+    scenario, phased, _, window = grid
+    return run_window(scenario, window, LoopOptions(control=False, progress=False,
+                                                    phased_case=phased))
+
+
+@pytest.fixture(scope="module")
+def short_window(grid, uncontrolled_day):
+    """SHORT_STEPS steps from the first step of the day that violates in three phases."""
+    _, _, _, window = grid
+    first = int(np.flatnonzero(uncontrolled_day.steps["implemented_n_violations"] > 0)[0])
+    return Window(window.start_step + first, SHORT_STEPS)
+
+
+@pytest.fixture(scope="module")
+def balanced_decision(grid, short_window):
+    scenario, phased, _, _ = grid
+    return run_window(scenario, short_window, LoopOptions(
+        control=True, progress=False, phased_case=phased, decision="balanced"))
+
+
+def _reference(phased: dict, run, k: int):
+    """dercoord.power_flow of step k's base loads and set-points, written into the phased
+    case dict as the households' loads and the devices' schedules."""
+    data = copy.deepcopy(phased)
+    hh = run.households
+    for j, household in enumerate(data["households"]):
+        household["p_load_kw"] = float(hh["p_load_actual_kw"][k, j])
+        household["q_load_kvar"] = float(hh["q_load_actual_kvar"][k, j])
+        pv, ev, hp = household["pv"], household["ev"], household["hp"]
+        pv["p_fore_kw"] = float(np.clip(hh["pv_p_kw"][k, j], 0.0, pv["s_kva"]))
+        pv["q_sched_kvar"] = float(hh["pv_q_kvar"][k, j])
+        ev["p_sched_kw"] = float(np.clip(hh["ev_p_kw"][k, j], 0.0, ev["s_kva"]))
+        ev["q_sched_kvar"] = float(hh["ev_q_kvar"][k, j])
+        hp["p_set_kw"] = float(np.clip(hh["hp_p_kw"][k, j], 0.0, hp["p_max_kw"]))
+    return dercoord.power_flow(data)
+
+
+def _violating_steps(phased: dict, run) -> dict:
+    """Steps with a violation beyond the re-check tolerances, and those per phase, counted on
+    the reference power flow's own violation list."""
+    per_phase = {p: 0 for p in "abc"}
+    total = 0
+    for k in range(run.window.n_steps):
+        frame = _reference(phased, run, k).violations_frame
+        excess = (frame["value"] - frame["limit"]).abs()
+        tol = np.where(frame["kind"] == "overloading", TOL_LOADING_PERCENT, TOL_VM_PU)
+        frame = frame[excess.to_numpy() > tol]
+        total += int(len(frame) > 0)
+        for p in "abc":
+            per_phase[p] += int((frame["phase"] == p).any())
+    return {"violating_steps": total, **{f"violating_steps_phase_{p}": n
+                                         for p, n in per_phase.items()}}
+
+
+def test_uncontrolled_three_phase_day_equals_the_unbalanced_year_scan(grid, uncontrolled_day):
+    _, _, scan, window = grid
+    loop, ref = uncontrolled_day.steps, scan.steps.iloc[window.rows]
+    assert uncontrolled_day.vm_pu.shape[1:] == (uncontrolled_day.scenario.case.handle.n_nodes, 3)
+    for ours, theirs, tol in (("min_vm_pu", "min_vm_pu", 1e-9), ("max_vm_pu", "max_vm_pu", 1e-9),
+                              ("max_vuf_percent", "max_vuf_percent", 1e-7),
+                              ("max_loading_percent", "max_loading_percent", 1e-6),
+                              ("losses_kw", "losses_kw", 1e-6)):
+        np.testing.assert_allclose(loop[f"implemented_{ours}"].to_numpy(),
+                                   ref[theirs].to_numpy(), rtol=0, atol=tol, err_msg=ours)
+    # The scan counts without tolerance; no value of this day lies within it of a limit.
+    np.testing.assert_array_equal(loop["implemented_n_violations"].to_numpy(),
+                                  ref["n_violations"].to_numpy())
+    kpis = grid_kpis(uncontrolled_day)
+    assert kpis["violating_steps"] == int((ref["n_violations"] > 0).sum()) > 0
+    assert kpis["max_vuf_percent"] == pytest.approx(ref["max_vuf_percent"].max(), abs=1e-7)
+
+
+def test_balanced_decision_is_judged_in_the_unbalanced_power_flow(grid, balanced_decision):
+    _, phased, _, _ = grid
+    run = balanced_decision
+    assert run.three_phase and run.decision == "balanced"
+    assert run.steps["coordinated"].sum() > 0      # the check has coordinated set-points to see
+    checked = non_slack(run.scenario.case)
+    worst = 0.0
+    for k in range(run.window.n_steps):
+        ref = _reference(phased, run, k)
+        worst = max(worst, float(np.abs(run.vm_pu[k] - np.asarray(ref.vm_pu)).max()))
+        loading = np.concatenate([np.asarray(ref.line_loading_percent),
+                                  np.asarray(ref.trafo_loading_percent)])
+        np.testing.assert_allclose(run.loading_percent[k], loading, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(run.steps["implemented_max_vuf_percent"].iloc[k],
+                                   np.asarray(ref.vuf_percent)[checked].max(), rtol=0,
+                                   atol=1e-7)
+    assert worst <= 1e-9
+
+
+def test_violation_kpis_recount_from_the_reference_power_flow(grid, balanced_decision,
+                                                              uncontrolled_day):
+    _, phased, _, _ = grid
+    for run in (balanced_decision,):
+        expected = _violating_steps(phased, run)
+        kpis = grid_kpis(run)
+        assert {key: kpis[key] for key in expected} == expected
+    # The balanced decision on this grid leaves violations on phase a (the balanced model sees
+    # the sum of the phases): a three-phase judge is needed to see them.
+    assert grid_kpis(balanced_decision)["violating_steps_phase_a"] > 0
+
+
+def test_kpi_table_has_the_phase_rows(balanced_decision, uncontrolled_day):
+    rows = {name.strip(): values for name, *values in kpi_rows(uncontrolled_day,
+                                                               balanced_decision)}
+    kpis = grid_kpis(balanced_decision)
+    assert rows["with a violation on phase b"][1] == kpis["violating_steps_phase_b"]
+    assert rows["highest voltage unbalance (VUF, %)"][1] == round(kpis["max_vuf_percent"], 3)
+    checked = non_slack(balanced_decision.scenario.case)
+    assert rows["lowest voltage on phase a (pu)"][1] == round(
+        float(balanced_decision.vm_pu[:, checked, 0].min()), 4)
+
+
+def test_decision_needs_a_phased_case(grid):
+    scenario, _, _, window = grid
+    with pytest.raises(dercoord.Error, match="decision 'unbalanced' needs a phased_case"):
+        run_window(scenario, Window(window.start_step, 1),
+                   LoopOptions(progress=False, decision="unbalanced"))
+    with pytest.raises(dercoord.Error, match="decision must be 'balanced' or 'unbalanced'"):
+        run_window(scenario, Window(window.start_step, 1),
+                   LoopOptions(progress=False, phased_case=grid[1], decision="3ph"))
