@@ -166,3 +166,100 @@ def test_decision_needs_a_phased_case(grid):
     with pytest.raises(dercoord.Error, match="decision must be 'balanced' or 'unbalanced'"):
         run_window(scenario, Window(window.start_step, 1),
                    LoopOptions(progress=False, phased_case=grid[1], decision="3ph"))
+
+
+# ------------------------------------------------------------------ study file and command line
+
+VALID = '[grid]\nsimbench = "1-LV-rural1--2-sw"\n'
+
+
+@pytest.mark.parametrize("text, path, reason", [
+    (VALID + '[three_phase]\nphasing = "alternate"\n', "three_phase.phasing", "must be one of"),
+    (VALID + '[three_phase]\nphasing = "random"\ndecision = "mixed"\n', "three_phase.decision",
+     "must be one of"),
+    (VALID + '[three_phase]\nphasing = "random"\nseed = -2\n', "three_phase.seed", "must be >= 0"),
+    (VALID + '[three_phase]\nphasing = "random"\nev_three_phase = "yes"\n',
+     "three_phase.ev_three_phase", "true or false"),
+    (VALID + '[three_phase]\ndecision = "balanced"\n', "three_phase.decision",
+     "needs three_phase.phasing"),
+    (VALID + '[three_phase]\nphasing = "random"\nphases = 3\n', "three_phase.phases",
+     "unknown key"),
+])
+def test_three_phase_study_file_errors_name_the_key(tmp_path, text, path, reason):
+    from dercoord.study_file import read_study
+
+    study = tmp_path / "study.toml"
+    study.write_text(text)
+    with pytest.raises(dercoord.InputError) as info:
+        read_study(study)
+    assert info.value.path == path and reason in str(info.value)
+
+
+def test_three_phase_study_file_section_gives_the_phasing(tmp_path):
+    from dercoord.study_file import read_study
+
+    study = tmp_path / "study.toml"
+    study.write_text(VALID + '[three_phase]\nphasing = "random"\nseed = 4\ndecision = "balanced"\n'
+                     'ev_three_phase = true\n')
+    options = read_study(study).three_phase
+    assert (options.phasing, options.seed, options.decision, options.ev, options.pv,
+            options.hp) == ("random", 4, "balanced", "abc", "single", "abc")
+    study.write_text(VALID)
+    assert read_study(study).three_phase is None
+
+
+def test_three_phase_study_checks_its_options():
+    bad = dercoord.Study(three_phase=dercoord.ThreePhase(phasing="zigzag"))
+    with pytest.raises(dercoord.InputError) as info:
+        dercoord.simulate(bad, progress=False)
+    assert info.value.path == "three_phase.phasing"
+    with pytest.raises(dercoord.InputError) as info:
+        dercoord.simulate(dercoord.Study(three_phase=dercoord.ThreePhase()), validate=True,
+                          progress=False)
+    assert info.value.path == "validate"
+
+
+def test_three_phase_study_runs_both_loops_on_the_phased_grid(grid, simbench_grid):
+    """simulate() with ThreePhase: the phasing of assign_phases, the unbalanced scan's worst
+    winter day, both runs judged in three phases (the uncontrolled one equal to the loop's
+    own uncontrolled run on that phasing)."""
+    scenario, phased, _, window = grid
+    study = dercoord.Study.from_simbench(
+        RURAL1, net=simbench_grid(RURAL1).fresh_net(), limits=RURAL1_LIMITS, n_steps=4,
+        three_phase=dercoord.ThreePhase(decision="balanced"))
+    result = dercoord.simulate(study, progress=False)
+    assert result.window.start_step == window.start_step
+    assert result.controlled.three_phase and result.uncontrolled.three_phase
+    assert result.summary()["three_phase"]["phasing"]["counts"] == phased["meta"]["phasing"]["counts"]
+    reference = run_window(scenario, Window(window.start_step, 4),
+                           LoopOptions(control=False, progress=False, phased_case=phased))
+    np.testing.assert_allclose(result.uncontrolled.vm_pu, reference.vm_pu, rtol=0, atol=1e-12)
+    assert list(result.voltages().columns[:3]) == [f"{result.scenario.case.handle.node_ids[0]} {p}"
+                                                   for p in "abc"]
+
+
+def _cli(*args):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "dercoord.cli", *args], capture_output=True,
+                          text=True, timeout=300)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["simulate", "--three-phase", "zigzag"], "invalid choice: 'zigzag'"),
+    (["simulate", "--decision", "balanced"], "--decision needs --three-phase"),
+    (["simulate", "--three-phase", "random", "--validate"], "cannot be combined with --three-phase"),
+    (["simulate", "--three-phase", "random", "--decision", "sum"], "invalid choice: 'sum'"),
+])
+def test_three_phase_command_line_mistakes_exit_2(args, message):
+    done = _cli(*args)
+    assert done.returncode == 2
+    assert message in done.stderr.strip().splitlines()[-1] and "Traceback" not in done.stderr
+
+
+def test_three_phase_options_are_in_the_help():
+    done = _cli("simulate", "--help")
+    assert done.returncode == 0
+    text = " ".join(done.stdout.split())
+    assert "--three-phase {round_robin,random}" in text and "--decision {unbalanced,balanced}" in text
