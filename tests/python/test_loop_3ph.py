@@ -65,19 +65,26 @@ def balanced_decision(grid, short_window):
 
 
 def _reference(phased: dict, run, k: int):
-    """dercoord.power_flow of step k's base loads and set-points, written into the phased
-    case dict as the households' loads and the devices' schedules."""
-    data = copy.deepcopy(phased)
+    """dercoord.power_flow of step k's base loads and set-points."""
     hh = run.households
+    return _reference_of(phased, hh["p_load_actual_kw"][k], hh["q_load_actual_kvar"][k],
+                         {name: hh[name][k] for name in ("pv_p_kw", "pv_q_kvar", "ev_p_kw",
+                                                         "ev_q_kvar", "hp_p_kw")})
+
+
+def _reference_of(phased: dict, p_load_kw, q_load_kvar, setpoints: dict):
+    """dercoord.power_flow of base loads and set-points (per household) written into the
+    phased case dict as the households' loads and the devices' schedules."""
+    data = copy.deepcopy(phased)
     for j, household in enumerate(data["households"]):
-        household["p_load_kw"] = float(hh["p_load_actual_kw"][k, j])
-        household["q_load_kvar"] = float(hh["q_load_actual_kvar"][k, j])
+        household["p_load_kw"] = float(p_load_kw[j])
+        household["q_load_kvar"] = float(q_load_kvar[j])
         pv, ev, hp = household["pv"], household["ev"], household["hp"]
-        pv["p_fore_kw"] = float(np.clip(hh["pv_p_kw"][k, j], 0.0, pv["s_kva"]))
-        pv["q_sched_kvar"] = float(hh["pv_q_kvar"][k, j])
-        ev["p_sched_kw"] = float(np.clip(hh["ev_p_kw"][k, j], 0.0, ev["s_kva"]))
-        ev["q_sched_kvar"] = float(hh["ev_q_kvar"][k, j])
-        hp["p_set_kw"] = float(np.clip(hh["hp_p_kw"][k, j], 0.0, hp["p_max_kw"]))
+        pv["p_fore_kw"] = float(np.clip(setpoints["pv_p_kw"][j], 0.0, pv["s_kva"]))
+        pv["q_sched_kvar"] = float(setpoints["pv_q_kvar"][j])
+        ev["p_sched_kw"] = float(np.clip(setpoints["ev_p_kw"][j], 0.0, ev["s_kva"]))
+        ev["q_sched_kvar"] = float(setpoints["ev_q_kvar"][j])
+        hp["p_set_kw"] = float(np.clip(setpoints["hp_p_kw"][j], 0.0, hp["p_max_kw"]))
     return dercoord.power_flow(data)
 
 
