@@ -30,6 +30,15 @@ IEEE_MASTER = ROOT / "examples" / "ieee_eu_lv_opendss" / "Master.dss"
 LOAD_SCALE = 3.0
 VARIANTS = {"a": "(a) uncontrolled", "b": "(b) balanced coordination",
             "c": "(c) unbalanced coordination"}
+DESCRIPTIONS = {
+    "a": "**(a) uncontrolled**: every device at its schedule;",
+    "b": "**(b) balanced coordination**: the coordination decides on the balanced model (the "
+         "phases\n  summed, what a balanced planning or control tool sees); its set-points are "
+         "implemented on\n  the three-phase grid and judged there;",
+    "c": "**(c) unbalanced coordination**: the coordination decides on the three-phase grid\n"
+         "  (`decision=\"unbalanced\"`, its LinDist3Flow model, re-checked in the exact "
+         "unbalanced power\n  flow).",
+}
 
 
 def runs_of(scenario, phased, window, progress: bool) -> dict:
@@ -46,6 +55,8 @@ def runs_of(scenario, phased, window, progress: bool) -> dict:
     }
     out = {}
     for key, option in options.items():
+        if key not in VARIANTS and key != "balanced_view":
+            continue
         started = time.perf_counter()
         out[key] = run_window(scenario, window, option)
         print(f"  {key}: {time.perf_counter() - started:.1f} s", flush=True)
@@ -99,7 +110,7 @@ def _cell(value, digits: int) -> str:
         return "-"
     if isinstance(value, (int, np.integer)):
         return str(int(value))
-    return f"{value:.{digits}f}"
+    return f"{round(value, digits) + 0.0:.{digits}f}"
 
 
 ROWS = [  # (label, key or function of the numbers, digits)
@@ -206,15 +217,9 @@ phases carry different loads, and the phase that carries the most decides whethe
 violated. [three_phase.md](three_phase.md) shows what the balanced power flow misses over a
 year without control. This page asks what that means for the coordination: the same 100 %
 scenario (every household a 4.5 kWp PV system, a 3.68 kW EV charger and a heat pump with a
-tank), judged in the unbalanced power flow, in three variants:
+tank), judged in the unbalanced power flow, in {n_variants} variants:
 
-- **(a) uncontrolled**: every device at its schedule;
-- **(b) balanced coordination**: the coordination decides on the balanced model (the phases
-  summed, what a balanced planning or control tool sees); its set-points are implemented on
-  the three-phase grid and judged there;
-- **(c) unbalanced coordination**: the coordination decides on the three-phase grid
-  (`decision="unbalanced"`, its LinDist3Flow model, re-checked in the exact unbalanced power
-  flow).
+{variants}
 
 Every grid number is the unbalanced power flow of what was implemented: every phase of every
 node, every conductor, limits {v_min} to {v_max} pu and {loading:g} % loading, a violation
@@ -294,6 +299,8 @@ def document(sb: dict, ie: dict, runtime: float) -> str:
     limits = _core.defaults()["limits"]
     n_sb, n_ie = sb["numbers"], ie["numbers"]
     return TEXT.format(
+        n_variants={2: "two", 3: "three"}.get(len(VARIANTS), str(len(VARIANTS))),
+        variants="\n".join(f"- {DESCRIPTIONS[v]}" for v in VARIANTS),
         v_min=limits["v_min_pu"], v_max=limits["v_max_pu"], loading=limits["loading_max_percent"],
         sb_grid=sb["grid"], sb_households=sb["households"], sb_nodes=sb["nodes"],
         sb_a=sb["counts"]["load"]["a"], sb_b=sb["counts"]["load"]["b"],
@@ -319,7 +326,10 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=96, help="window length (15-minute steps)")
     ap.add_argument("--cache-dir", default=None, help="pickle cache for SimBench nets")
     ap.add_argument("--progress", action="store_true", help="progress bars")
+    ap.add_argument("--variants", default="abc", help="which of a, b, c to run")
     args = ap.parse_args()
+    for key in [k for k in VARIANTS if k not in args.variants]:
+        del VARIANTS[key]
     started = time.perf_counter()
     results = {"SimBench 1-LV-rural2--2-sw": simbench(args.steps, args.cache_dir, args.progress),
                "IEEE European LV": ieee(args.steps, args.cache_dir, args.progress)}
