@@ -270,3 +270,81 @@ def test_three_phase_options_are_in_the_help():
     assert done.returncode == 0
     text = " ".join(done.stdout.split())
     assert "--three-phase {round_robin,random}" in text and "--decision {unbalanced,balanced}" in text
+
+
+# ------------------------------------------------------------- deciding on the unbalanced grid
+
+
+@pytest.fixture(scope="module")
+def unbalanced_decision(grid, short_window):
+    scenario, phased, _, _ = grid
+    return run_window(scenario, short_window, LoopOptions(control=True, progress=False,
+                                                          phased_case=phased))
+
+
+def test_unbalanced_decision_state_is_the_power_flow_of_its_set_points(grid,
+                                                                       unbalanced_decision):
+    _, phased, _, _ = grid
+    run = unbalanced_decision
+    assert run.three_phase and run.decision == "unbalanced"
+    assert run.steps["coordinated"].sum() > 0
+    worst = max(float(np.abs(run.vm_pu[k] - np.asarray(_reference(phased, run, k).vm_pu)).max())
+                for k in range(run.window.n_steps))
+    assert worst <= 1e-9
+
+
+def test_unbalanced_decision_violates_only_where_no_set_points_can_help(grid,
+                                                                        unbalanced_decision):
+    """The KPI counts recount from the reference power flow; every step still violating is
+    one where the model reports unmet limits and whose lowest phase voltage is at least that
+    of every device off (the base loads alone violate the tightened limit there)."""
+    _, phased, _, _ = grid
+    run = unbalanced_decision
+    expected = _violating_steps(phased, run)
+    kpis = grid_kpis(run)
+    assert {key: kpis[key] for key in expected} == expected
+    steps = run.steps
+    violating = np.flatnonzero(steps["implemented_n_violations"].to_numpy() > 0)
+    assert expected["violating_steps"] == len(violating) < run.window.n_steps
+    hh = run.households
+    off = {name: np.zeros(run.scenario.n_households) for name in
+           ("pv_p_kw", "pv_q_kvar", "ev_p_kw", "ev_q_kvar", "hp_p_kw")}
+    checked = non_slack(run.scenario.case)
+    for k in violating:
+        assert steps["unmet_limits"].iloc[k] > 0
+        base_only = _reference_of(phased, hh["p_load_kw"][k], hh["q_load_kvar"][k], off)
+        assert steps["implemented_min_vm_pu"].iloc[k] >= \
+            float(np.asarray(base_only.vm_pu)[checked].min()) - 1e-9
+    # The uncontrolled steps of this window violate; the coordination clears the others.
+    assert (steps["schedule_n_violations"] > 0).all()
+
+
+def test_the_unbalanced_sessions_states_equal_the_judges(grid, short_window, balanced_decision):
+    """The unbalanced session's before-state (control=False) and its implemented_power_flow of
+    a balanced session's set-points against the reference power flow of the phased case."""
+    from dercoord import _core
+
+    scenario, phased, _, _ = grid
+    session = _core.StepSession(dercoord.Case.from_dict(phased).handle)
+    run = balanced_decision
+    k = int(np.flatnonzero(run.steps["coordinated"].to_numpy())[0])
+    hh = run.households
+    inputs = dict(p_load_kw=hh["p_load_kw"][k], q_load_kvar=hh["q_load_kvar"][k],
+                  pv_p_fore_kw=hh["pv_p_fore_kw"][k], ev_p_sched_kw=hh["ev_p_sched_kw"][k],
+                  ev_soc=hh["ev_soc"][k], hp_p_set_kw=hh["hp_p_sched_kw"][k],
+                  hp_temp_dev_degc=hh["hp_temp_dev_degc"][k], t=k + 1, t_max=SHORT_STEPS)
+    before = session.step(**inputs, control=False)
+    np.testing.assert_allclose(np.asarray(before.vm_pu_before), run.vm_pu_schedule[k], rtol=0,
+                               atol=1e-9)
+    balanced = _core.StepSession(scenario.case.handle).step(**inputs)
+    assert balanced.coordinated
+    implemented = session.implemented_power_flow(hh["p_load_kw"][k], hh["q_load_kvar"][k],
+                                                 balanced)
+    ref = _reference_of(phased, hh["p_load_kw"][k], hh["q_load_kvar"][k], {
+        "pv_p_kw": balanced.p_pv_kw, "pv_q_kvar": balanced.q_pv_kvar, "ev_p_kw": balanced.p_ev_kw,
+        "ev_q_kvar": balanced.q_ev_kvar, "hp_p_kw": balanced.p_hp_kw})
+    np.testing.assert_allclose(np.asarray(implemented.vm_pu), np.asarray(ref.vm_pu), rtol=0,
+                               atol=1e-9)
+    checked = non_slack(scenario.case)
+    assert implemented.state.vuf_max_percent == pytest.approx(
+        float(np.asarray(ref.vuf_percent)[checked].max()), abs=1e-7)

@@ -18,10 +18,11 @@ On a three-phase case (``LoopOptions.phased_case``, e.g. from ``dercoord.assign_
 step is judged in the unbalanced power flow, each device on its phase: the state at the
 schedules and the state of what was implemented, the violations per phase and conductor, the
 voltage unbalance. ``decision="unbalanced"`` (the default there) decides on the unbalanced grid
-(the step session on the phased case); ``decision="balanced"`` decides with the balanced model
-and judges its set-points in three phases (``dercoord.phase_states``), which is what a balanced
-coordination would do on the real grid. Without control the schedules are judged in three
-phases.
+(the step session on the phased case: its LinDist3Flow model, re-checked in the unbalanced
+power flow); ``decision="balanced"`` decides with the balanced model and judges its set-points
+in three phases (``dercoord.phase_states``), which is what a balanced coordination would do on
+the real grid. Without control the schedules are judged in three phases (the session on the
+phased case, never coordinating).
 """
 from __future__ import annotations
 
@@ -44,6 +45,11 @@ from dercoord.sessions import window_sessions
 #: the power flow (its re-check rounds ran out): more rounds, wider tightening per round.
 RETRY_COORDINATION_OPTIONS = {"max_recheck_rounds": 8, "tighten_margin_vm_pu": 1e-3,
                               "tighten_margin_loading_percent": 0.5}
+#: ... and, when the first one's solver did not converge (e.g. Ipopt's iteration limit), with
+#: Ipopt's other linear solver: on a phased rural1 winter step the three-phase model stops at
+#: 500 iterations with ldl and solves in 61 with MUMPS.
+RETRY_LINEAR_SOLVER = {"ldl": "mumps", "mumps": "ldl"}
+_CONVERGED = ("solved", "solved_acceptable")
 
 
 # ----------------------------------------------------------------------------------- the loop
@@ -164,17 +170,18 @@ class _Context:
 
 
 def _context(scenario: Scenario, window: Window, options: LoopOptions) -> _Context:
-    """The session and the judging of a run: the decision session's own states (balanced
-    grid, or the unbalanced session on the phased case), or, when the balanced model decides on
-    a three-phase grid (and without control), the balanced session with a three-phase judge."""
+    """The session and the judging of a run: the decision session's own states (the balanced
+    grid; or the session on the phased case, deciding on the unbalanced grid or, without
+    control, judging the schedules there), or, when the balanced model decides on a
+    three-phase grid, the balanced session with a three-phase judge."""
     decision = options.decision_model()
     phased = options.phased_case is not None
-    native = not phased or (decision == JUDGED_UNBALANCED and options.control)
     judged_on = Case.from_dict(options.phased_case) if phased else scenario.case
-    decides_on = judged_on if decision == JUDGED_UNBALANCED and options.control else scenario.case
+    balanced_decides = decision == JUDGED_BALANCED and options.control
+    decides_on = scenario.case if balanced_decides else judged_on
     session = _core.StepSession(_decision_case(decides_on, options).handle,
                                 warm_start=options.warm_start)
-    judge = None if native else PhaseJudge(scenario, options.phased_case)
+    judge = PhaseJudge(scenario, options.phased_case) if phased and balanced_decides else None
     phase_model = JUDGED_UNBALANCED if phased else JUDGED_BALANCED
     return _Context(scenario, window, options, session, judge, dict(judged_on.handle.limits),
                     decision, phase_model, _Recorder(scenario, window))
@@ -205,7 +212,7 @@ def _before(context: _Context, plan: dict, result) -> _Flow:
     """The grid at the schedules: the step's own before-state, or the three-phase judge's."""
     if context.judge is None:
         return _Flow(result.before, result.vm_pu_before, result.loading_percent_before)
-    return _flow(context.judge.of_schedules(plan))
+    return _flow(context.judge.of_schedules(_step_inputs(plan)))
 
 
 def _decided(context: _Context, plan: dict, result, before: _Flow) -> _Flow:
@@ -215,8 +222,7 @@ def _decided(context: _Context, plan: dict, result, before: _Flow) -> _Flow:
         return _Flow(result.after, result.vm_pu_after, result.loading_percent_after)
     if not result.coordinated:
         return before
-    return _flow(context.judge.of_setpoints(plan["p_load_kw"], plan["q_load_kvar"],
-                                            _setpoints_of_step(result)))
+    return _flow(context.judge.of_step(plan["p_load_kw"], plan["q_load_kvar"], result))
 
 
 def _flow(phase_flow) -> _Flow:
@@ -264,7 +270,7 @@ def _implemented(context: _Context, row: int, result, setpoints: dict, plan: dic
                                                       p_pv_kw=setpoints["pv_p_kw"],
                                                       limits=context.limits)
     else:
-        flow = context.judge.of_setpoints(p_load, q_load, setpoints)
+        flow = context.judge.of_step(p_load, q_load, result, p_pv_kw=setpoints["pv_p_kw"])
     return {"p_load_kw": p_load, "q_load_kvar": q_load, "pv_p_kw": sun_kw,
             "hp_p_profile_kw": scenario.actual["hp_p_profile_kw"][row], "state": flow.state,
             "vm_pu": flow.vm_pu, "loading_percent": flow.loading_percent}
@@ -296,12 +302,7 @@ def _step(session, plan: dict, options: dict, control: bool = True):
     A step the coordination refuses (e.g. a meshed grid) is recorded with its reason as the
     status, and the schedules stand; inputs the case refuses raise."""
     started = time.perf_counter()
-    inputs = {"p_load_kw": plan["p_load_kw"], "q_load_kvar": plan["q_load_kvar"],
-              "pv_p_fore_kw": plan["pv_p_fore_kw"], "ev_p_sched_kw": plan["ev_p_sched_kw"],
-              "ev_soc": plan["ev_soc"], "hp_p_set_kw": plan["hp_p_sched_kw"],
-              "hp_temp_dev_degc": plan["hp_temp_dev_degc"], "t": int(plan["t"]),
-              "t_max": int(plan["t_max"]),
-              "ev_departure_step": np.asarray(plan["ev_departure_step"], np.int32)}
+    inputs = _step_inputs(plan)
     try:
         result = session.step(**inputs, control=control, **options)
     except (Error, _core.Error, RuntimeError, ValueError) as exc:
@@ -328,6 +329,16 @@ def _step(session, plan: dict, options: dict, control: bool = True):
     }
 
 
+def _step_inputs(plan: dict) -> dict:
+    """The keyword arguments of ``StepSession.step`` for a plan."""
+    return {"p_load_kw": plan["p_load_kw"], "q_load_kvar": plan["q_load_kvar"],
+            "pv_p_fore_kw": plan["pv_p_fore_kw"], "ev_p_sched_kw": plan["ev_p_sched_kw"],
+            "ev_soc": plan["ev_soc"], "hp_p_set_kw": plan["hp_p_sched_kw"],
+            "hp_temp_dev_degc": plan["hp_temp_dev_degc"], "t": int(plan["t"]),
+            "t_max": int(plan["t_max"]),
+            "ev_departure_step": np.asarray(plan["ev_departure_step"], np.int32)}
+
+
 def _n_violations(state) -> int:
     """Violations of a grid state; -1 when its power flow did not converge."""
     if state.status != _core.PowerFlowStatus.converged:
@@ -341,6 +352,10 @@ def _retry_coordination(context: _Context, plan: dict, result, outcome: dict,
     the state it is judged in (three-phase where the run is; the step's ``retried`` column says
     it happened, ``status`` which one was kept). Returns (result, outcome, decided state)."""
     retry_options = {**context.options.coordination, **RETRY_COORDINATION_OPTIONS}
+    if result.status.name not in _CONVERGED:
+        solver = retry_options.get("linear_solver",
+                                   _core.defaults()["coordination"]["linear_solver"])
+        retry_options["linear_solver"] = RETRY_LINEAR_SOLVER.get(solver, solver)
     second, second_outcome = _step(context.session, plan, retry_options)
     second_decided = _decided(context, plan, second, before)
     first_n, second_n = _n_violations(decided.state), _n_violations(second_decided.state)

@@ -131,6 +131,10 @@ SPEC: dict[str, dict[str, Key]] = {
         "cone_form": Key("string", _OPTIONS["cone_form"], "-", "product or convex: how the "
                          "relaxation's cone row is written (same optimum)",
                          choices=("product", "convex")),
+        "linear_bias_correction": Key("bool", _OPTIONS["linear_bias_correction"], "-",
+                                      "three-phase grids: correct the bounds the schedules "
+                                      "violate by the linear model's error at the schedules "
+                                      "before the first solve"),
         "slack_penalty": Key(N, _OPTIONS["slack_penalty"], "-", "soft-limit penalty, multiple of the largest device "
                                           "cost", positive=True),
     },
