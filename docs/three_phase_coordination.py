@@ -41,7 +41,7 @@ DESCRIPTIONS = {
 }
 
 
-def runs_of(scenario, phased, window, progress: bool) -> dict:
+def runs_of(scenario, phased, window, progress: bool, variants=None) -> dict:
     """The three variants of one window, plus the uncontrolled run in the balanced power flow
     (what the balanced model sees of the same schedules)."""
     from dercoord.loop import LoopOptions, run_window
@@ -54,8 +54,9 @@ def runs_of(scenario, phased, window, progress: bool) -> dict:
         "balanced_view": LoopOptions(control=False, progress=False),
     }
     out = {}
+    variants = VARIANTS if variants is None else variants
     for key, option in options.items():
-        if key not in VARIANTS and key != "balanced_view":
+        if key not in variants and key != "balanced_view":
             continue
         started = time.perf_counter()
         out[key] = run_window(scenario, window, option)
@@ -68,7 +69,7 @@ def numbers(runs: dict) -> dict:
     from dercoord.kpis import window_kpis
 
     out = {}
-    for key in VARIANTS:
+    for key in [v for v in VARIANTS if v in runs]:
         k = window_kpis(runs[key])
         g, d, c = k["grid"], k["devices"], k["coordination"]
         out[key] = {
@@ -141,10 +142,12 @@ ROWS = [  # (label, key or function of the numbers, digits)
 
 
 def table(per_variant: dict) -> str:
-    lines = ["| | " + " | ".join(VARIANTS.values()) + " |", "|---|" + "---:|" * len(VARIANTS)]
+    shown = [v for v in VARIANTS if v in per_variant]
+    lines = ["| | " + " | ".join(VARIANTS[v] for v in shown) + " |",
+             "|---|" + "---:|" * len(shown)]
     for label, key, digits in ROWS:
         cells = [key(per_variant[v]) if callable(key) else _cell(per_variant[v][key], digits)
-                 for v in VARIANTS]
+                 for v in shown]
         lines.append(f"| {label.strip() if not label.startswith('  ') else '&nbsp;&nbsp;' + label.strip()} | "
                      + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -156,6 +159,8 @@ def readme_table(results: dict) -> str:
              "|---|---:|---:|---:|---:|---:|"]
     for grid, result in results.items():
         for v, label in VARIANTS.items():
+            if v not in result["numbers"]:
+                continue
             n = result["numbers"][v]
             lines.append(f"| {grid}, {label} | {n['violating_steps']} | {n['min_vm_pu']:.4f} | "
                          f"{n['max_vuf_percent']:.2f} | {n['pv_curtailed_kwh']:.2f} | "
@@ -166,7 +171,7 @@ def readme_table(results: dict) -> str:
 def figure(runs: dict, path: Path) -> None:
     from dercoord.plots import _pyplot, phase_voltages
 
-    fig = phase_voltages({VARIANTS[v]: runs[v] for v in VARIANTS})
+    fig = phase_voltages({VARIANTS[v]: runs[v] for v in VARIANTS if v in runs})
     fig.savefig(path, dpi=110)
     _pyplot().close(fig)
 
@@ -191,14 +196,14 @@ def simbench(steps: int, cache_dir, progress: bool) -> dict:
             "numbers": numbers(runs)}
 
 
-def ieee(steps: int, cache_dir, progress: bool) -> dict:
+def ieee(steps: int, cache_dir, progress: bool, variants: str) -> dict:
     from dercoord.scan import Window
     from dercoord.scenario_ieee import ieee_scenario
 
     scenario, phased = ieee_scenario(IEEE_MASTER, load_scale=LOAD_SCALE, cache_dir=cache_dir)
     window = Window(0, steps)
     print(f"IEEE European LV feeder: {scenario.time_index[0]} + {steps} steps")
-    runs = runs_of(scenario, phased, window, progress)
+    runs = runs_of(scenario, phased, window, progress, variants)
     peak_kw = float(scenario.base_p_kw.sum(axis=1).max())
     return {"grid": "IEEE European LV", "households": scenario.n_households,
             "nodes": scenario.case.handle.n_nodes, "window": str(scenario.time_index[0]),
@@ -257,13 +262,13 @@ What was added, so that the feeder violates its limits:
   all leaving at midnight);
 - **base loads x {scale:g}**: the feeder's own loads peak at {ieee_peak0:.1f} kW for all
   {ieee_households} households together ({ieee_per_house0:.2f} kW each); with them the 100 %
-  scenario stays within 0.9-1.1 pu and 100 % all day (lowest phase voltage 0.95 pu). Times
+  scenario stays within 0.9-1.1 pu and 100 % all day. Times
   {scale:g} ({ieee_peak:.1f} kW, {ieee_per_house:.2f} kW per household at the peak) it violates.
 
 The source stays at the feeder's 1.05 pu.
 
 {ieee_table}
-
+{ieee_missing}
 The same uncontrolled schedules in the balanced power flow: {ieee_view_steps} violating
 steps, lowest voltage {ieee_view_vm:.4f} pu, highest loading {ieee_view_loading:.1f} %.
 
@@ -293,6 +298,15 @@ Regenerate with `python docs/three_phase_coordination.py` ({date}; {runtime:.0f}
 """
 
 
+#: Why the IEEE table has no (c) column when it is run without it.
+IEEE_MISSING = """
+(c) is not in this table: on this feeder (908 nodes, 2,724 phase nodes in the three-phase
+model) one coordinated step with the default options (`ldl`, `max_iter` 500, `max_cpu_time_s` 60
+per solve, up to 3 re-check rounds and a retry) did not finish within 15 minutes, so the day
+cannot be run at the 15-minute cadence.
+"""
+
+
 def document(sb: dict, ie: dict, runtime: float) -> str:
     from dercoord import _core
 
@@ -314,7 +328,8 @@ def document(sb: dict, ie: dict, runtime: float) -> str:
         ieee_peak0=ie["base_peak_kw_unscaled"],
         ieee_per_house0=ie["base_peak_kw_unscaled"] / ie["households"],
         ieee_peak=ie["base_peak_kw"], ieee_per_house=ie["base_peak_kw"] / ie["households"],
-        ieee_table=table(n_ie), ieee_view_steps=n_ie["balanced_view"]["violating_steps"],
+        ieee_table=table(n_ie), ieee_missing=IEEE_MISSING if "c" not in n_ie else "",
+        ieee_view_steps=n_ie["balanced_view"]["violating_steps"],
         ieee_view_vm=n_ie["balanced_view"]["min_vm_pu"],
         ieee_view_loading=n_ie["balanced_view"]["max_loading_percent"],
         machine=platform.processor() or platform.machine(),
@@ -327,12 +342,15 @@ def main() -> int:
     ap.add_argument("--cache-dir", default=None, help="pickle cache for SimBench nets")
     ap.add_argument("--progress", action="store_true", help="progress bars")
     ap.add_argument("--variants", default="abc", help="which of a, b, c to run")
+    ap.add_argument("--ieee-variants", default=None,
+                    help="which of them to run on the IEEE feeder (default: --variants)")
     args = ap.parse_args()
     for key in [k for k in VARIANTS if k not in args.variants]:
         del VARIANTS[key]
     started = time.perf_counter()
     results = {"SimBench 1-LV-rural2--2-sw": simbench(args.steps, args.cache_dir, args.progress),
-               "IEEE European LV": ieee(args.steps, args.cache_dir, args.progress)}
+               "IEEE European LV": ieee(args.steps, args.cache_dir, args.progress,
+                                        args.ieee_variants or args.variants)}
     sb, ie = results.values()
     figures = HERE / "figures"
     figure(sb["runs"], figures / "three_phase_coordination_simbench.png")
