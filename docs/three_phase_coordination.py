@@ -232,6 +232,7 @@ being beyond the limit by more than the step's re-check tolerance (1e-6 pu, 1e-4
 largest voltage unbalance factor of a non-slack node (no VUF limit is set, so it is reported,
 not enforced). Forecasts are perfect.
 
+{findings}
 ## SimBench {sb_grid}
 
 {sb_households} households on {sb_nodes} nodes; phases dealt round robin in case order
@@ -300,14 +301,40 @@ Regenerate with `python docs/three_phase_coordination.py` ({date}; {runtime:.0f}
 
 #: Why the IEEE table has no (c) column when it is run without it.
 IEEE_MISSING = """
-(c) is not in this table: on this feeder (908 nodes, 2,724 phase nodes in the three-phase
-model) one coordinated step with the default options (`ldl`, `max_iter` 500, `max_cpu_time_s` 60
-per solve, up to 3 re-check rounds and a retry) did not finish within 15 minutes, so the day
-cannot be run at the 15-minute cadence.
+(c) is not in this table: it was not asked for (`--ieee-variants`).
 """
 
 
-def document(sb: dict, ie: dict, runtime: float) -> str:
+def findings(results: dict) -> str:
+    """What the tables show, from their numbers (only with all three variants)."""
+    lines = []
+    for name, r in results.items():
+        n = r["numbers"]
+        if not all(v in n for v in "abc"):
+            continue
+        a, b, c = n["a"], n["b"], n["c"]
+        line = (f"- **{name}**: violating steps (a) {a['violating_steps']}, (b) "
+                f"{b['violating_steps']}, (c) {c['violating_steps']}; highest conductor loading "
+                f"{a['max_loading_percent']:.1f} / {b['max_loading_percent']:.1f} / "
+                f"{c['max_loading_percent']:.1f} %, worst phase voltage {a['min_vm_pu']:.4f} / "
+                f"{b['min_vm_pu']:.4f} / {c['min_vm_pu']:.4f} pu. (c) down-regulates the heat "
+                f"pumps by {c['hp_down_regulated_kwh']:.0f} kWh (b: {b['hp_down_regulated_kwh']:.0f}),"
+                f" EVs full at departure {a['evs_full_at_departure']} / {b['evs_full_at_departure']} / "
+                f"{c['evs_full_at_departure']} of {c['ev_sessions']},"
+                f" {c['time_per_coordinated_step_s']:.2f} s per coordinated step.")
+        if b["max_loading_percent"] > 100.0 + 1e-3 and b["coordinated_steps"] > 0:
+            line += (" The balanced decision holds each branch's total current at its limit while "
+                     "the most loaded phase conductor carries more.")
+        if b["coordinated_steps"] == 0 and b["violating_steps"] > 0:
+            line += (" The balanced decision never acts: the sum of the phases violates nothing, "
+                     "the phases do.")
+        lines.append(line)
+    if not lines:
+        return ""
+    return "## What it shows\n\n" + "\n".join(lines) + "\n"
+
+
+def document(sb: dict, ie: dict, runtime: float, results: dict) -> str:
     from dercoord import _core
 
     limits = _core.defaults()["limits"]
@@ -332,6 +359,7 @@ def document(sb: dict, ie: dict, runtime: float) -> str:
         ieee_view_steps=n_ie["balanced_view"]["violating_steps"],
         ieee_view_vm=n_ie["balanced_view"]["min_vm_pu"],
         ieee_view_loading=n_ie["balanced_view"]["max_loading_percent"],
+        findings=findings(results),
         machine=platform.processor() or platform.machine(),
         date=datetime.date.today().isoformat(), runtime=runtime)
 
@@ -356,7 +384,7 @@ def main() -> int:
     figure(sb["runs"], figures / "three_phase_coordination_simbench.png")
     figure(ie["runs"], figures / "three_phase_coordination_ieee.png")
     runtime = time.perf_counter() - started
-    (HERE / "three_phase_coordination.md").write_text(document(sb, ie, runtime))
+    (HERE / "three_phase_coordination.md").write_text(document(sb, ie, runtime, results))
     (figures / "three_phase_coordination.json").write_text(json.dumps(
         {name: {k: v for k, v in r.items() if k != "runs"} for name, r in results.items()},
         indent=2, default=float) + "\n")
