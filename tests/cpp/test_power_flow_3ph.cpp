@@ -386,7 +386,7 @@ TEST(PowerFlow3ph, LimitsArePerPhaseAndUnbalanceIsChecked) {
   EXPECT_TRUE(unbalance);
   EXPECT_TRUE(overload_a);
   EXPECT_FALSE(any_b_overload);
-  EXPECT_EQ(element_kind(net, ViolationKind::Overloading, net.n_lines()),
+  EXPECT_EQ(std::string(element_kind(net, ViolationKind::Overloading, net.n_lines())),
             "transformer");
 }
 
