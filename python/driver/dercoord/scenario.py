@@ -296,7 +296,16 @@ def build_scenario(grid: str = DEFAULT_GRID, params: ScenarioParameters | None =
         pv_shape = _shape_on(time_index, pv_shape)
         sizes["hp_profile_kw"] = _shape_on(time_index, sizes["hp_profile_kw"])
     _add_devices(data, params, sizes, pv_chosen, hp_chosen)
-    case = Case.from_dict(data)
+    return scenario_of(grid, net, Case.from_dict(data), params, time_index, base_p_kw,
+                       base_q_kvar, pv_shape, sizes, pv_chosen, hp_chosen)
+
+
+def scenario_of(grid: str, net, case: Case, params: ScenarioParameters,
+                time_index: pd.DatetimeIndex, base_p_kw: np.ndarray, base_q_kvar: np.ndarray,
+                pv_shape: np.ndarray, sizes: dict, pv_chosen, hp_chosen) -> Scenario:
+    """The scenario of a case with devices: PV forecasts from the per-kWp shapes (steps x
+    households, clipped to [0, 1]) times each system's size; heat pumps and tanks from
+    ``sizes`` (``_device_sizes``)."""
     return Scenario(
         grid=grid, net=net, case=case, params=params, time_index=time_index,
         household_ids=np.asarray(case.handle.household_ids),

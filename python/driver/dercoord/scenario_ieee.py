@@ -30,7 +30,7 @@ from dercoord.phasing import phase_counts
 from dercoord.scenario import (DEFAULT_GRID, STEPS_PER_DAY, DevicePlan, Scenario,
                                ScenarioParameters, _add_devices, _device_sizes,
                                _household_profile_names, _pick_columns, _shape_on,
-                               household_net, scale_hp_shape_kw)
+                               household_net, scale_hp_shape_kw, scenario_of)
 
 #: The feeder's load shapes: 1-minute points of one day.
 MINUTES_PER_STEP = 15
@@ -105,16 +105,9 @@ def ieee_scenario(master_path, *, day: str = "2016-01-20", load_scale: float = 1
             household["hp"]["phase"] = "abc"
     balanced = copy.deepcopy(phased)
     balanced["phase_model"] = "balanced"
-    case = Case.from_dict(balanced)
-    scenario = Scenario(
-        grid="IEEE European LV feeder", net=None, case=case, params=params,
-        time_index=time_index, household_ids=np.asarray(case.handle.household_ids),
-        node_position=np.asarray(case.handle.household_node_positions),
-        base_p_kw=base_p_kw, base_q_kvar=base_q_kvar,
-        pv_p_fore_kw=np.clip(pv_shape, 0.0, 1.0) * sizes["pv_kwp"],
-        hp_p_profile_kw=sizes["hp_profile_kw"], hp_p_max_kw=sizes["hp_p_max_kw"],
-        hp_heat_rated_kw=sizes["hp_p_max_kw"] * params.hp_cop, tank_volume_l=sizes["tank_l"],
-        pv_profile_name=pv_chosen, hp_profile_name=hp_chosen)
+    scenario = scenario_of("IEEE European LV feeder", None, Case.from_dict(balanced), params,
+                           time_index, base_p_kw, base_q_kvar, pv_shape, sizes, pv_chosen,
+                           hp_chosen)
     phased["meta"]["phasing"] = {"method": "opendss", "pv": "single", "ev": "single",
                                  "hp": hp_phase, "devices": "household",
                                  "counts": phase_counts(phased)}
