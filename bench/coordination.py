@@ -13,9 +13,13 @@ pandapower's runopp on an active-power-only version of the SimBench problem wher
 the order of magnitude only). Writes the table to bench/results/<machine>/<date>-coordination.md.
 Also prints Clarabel's iteration count and dercoord's solve time per Ipopt iteration;
 synthetic long feeders (chain-2000, chain-10000; see chain_feeder) run when named in --grids.
+--line-search solves with Ipopt's filter line search instead of Mehrotra's predictor-corrector
+(coordination option mehrotra false; docs/coordination.md, "Barrier method"), --cone-form picks
+the cone row's form (option cone_form).
 --no-reduce-chains solves the full model (coordination option reduce_chains false) instead of
 the chain-reduced one (docs/coordination.md, "Chain reduction").
-Usage: python bench/coordination.py [--repeat N] [--no-runopp] [--no-reduce-chains] [--grids G ...]
+Usage: python bench/coordination.py [--repeat N] [--no-runopp] [--no-reduce-chains] [--line-search]
+       [--cone-form product|convex] [--grids G ...]
 """
 from __future__ import annotations
 
@@ -147,10 +151,10 @@ def session_step_s(handle, case: dict, repeat: int) -> tuple[float, float]:
     return statistics.median(e2e), statistics.median(solve)
 
 
-def bench_grid(code: str, repeat: int, with_runopp: bool, reduce_chains: bool = True) -> dict:
+def bench_grid(code: str, repeat: int, with_runopp: bool, options: dict) -> dict:
     case = grid_case(code)
     # The case's coordination object reaches run_step and StepSession alike.
-    case.setdefault("coordination", {})["reduce_chains"] = reduce_chains
+    case.setdefault("coordination", {}).update(options)
     handle = _core.CaseHandle.from_json(json.dumps(case))
     solve_s, e2e_s, iters = [], [], 0
     for _ in range(repeat):
@@ -177,6 +181,7 @@ def bench_grid(code: str, repeat: int, with_runopp: bool, reduce_chains: bool = 
     return {
         "grid": code, "nodes": handle.n_nodes, "households": handle.n_households,
         "status": r["status"], "rounds": len(r["rounds"]), "iterations": iters,
+        "model_nodes": r["model_size"]["model_nodes"],
         "clarabel_iterations": clarabel_iterations,
         "solve_s": statistics.median(solve_s), "e2e_s": statistics.median(e2e_s),
         "session_e2e_s": session_e2e_s, "session_solve_s": session_solve_s,
@@ -193,26 +198,34 @@ def main() -> None:
     ap.add_argument("--no-runopp", action="store_true")
     ap.add_argument("--no-write", action="store_true")
     ap.add_argument("--no-reduce-chains", action="store_true")
+    ap.add_argument("--line-search", action="store_true")
+    ap.add_argument("--cone-form", choices=("product", "convex"))
     args = ap.parse_args()
+    defaults = _core.defaults()["coordination"]
+    options = {"reduce_chains": not args.no_reduce_chains,
+               "cone_form": args.cone_form or defaults["cone_form"],
+               "mehrotra": defaults["mehrotra"] and not args.line_search}
     lines = [f"machine: {describe_machine()}; dercoord {_core.__version__}; Ipopt 3.11 + dercoord LDL' (SuiteSparse; default linear solver); "
-             f"repeat {args.repeat}; reduce_chains {not args.no_reduce_chains}",
+             f"repeat {args.repeat}; coordination options "
+             + ", ".join(f"{k} {v}" for k, v in options.items()),
              "",
              "e2e: run_step (one-off: case handle, structure built per call, result dict); "
              "session: StepSession.step (structure kept, typed result); 'not solve' is the "
              "share of the step's wall time outside Ipopt.",
              "",
-             "| grid | nodes | hh | Ipopt it | Clarabel it | rounds | solve ms | solve ms / it | "
+             "| grid | nodes | model nodes | hh | Ipopt it | Clarabel it | rounds | solve ms | solve ms / it | "
              "e2e ms | not solve | session ms | not solve | cvx first ms | cvx DPP ms | runopp ms | "
              "cvx first/e2e | DPP/e2e | DPP/session | 4 s/e2e |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     print(lines[0])
     for code in args.grids:
-        b = bench_grid(code, args.repeat, not args.no_runopp, not args.no_reduce_chains)
+        b = bench_grid(code, args.repeat, not args.no_runopp, options)
         ro = f"{1e3 * b['runopp_s']:.0f}" if b["runopp_s"] else "-"
         not_solve = 1.0 - b["solve_s"] / b["e2e_s"]
         session_not_solve = 1.0 - b["session_solve_s"] / b["session_e2e_s"]
         per_it = 1e3 * b["solve_s"] / max(1, b["iterations"])
-        row = (f"| {b['grid']} | {b['nodes']} | {b['households']} | {b['iterations']} | "
+        row = (f"| {b['grid']} | {b['nodes']} | {b['model_nodes']} | {b['households']} | "
+               f"{b['iterations']} | "
                f"{b['clarabel_iterations']} | {b['rounds']} | {1e3 * b['solve_s']:.1f} | "
                f"{per_it:.2f} | {1e3 * b['e2e_s']:.1f} | "
                f"{100 * not_solve:.0f} % | {1e3 * b['session_e2e_s']:.1f} | "

@@ -29,6 +29,8 @@ IpoptSettings ipopt_settings(const CoordinationOptions& opt) {
   s.print_level = opt.print_level;
   s.linear_solver = opt.linear_solver;
   s.warm_bound_push = opt.warm_start_bound_push;
+  s.mehrotra = opt.mehrotra;
+  s.mehrotra_max_iter = opt.mehrotra_max_iter;
   return s;
 }
 

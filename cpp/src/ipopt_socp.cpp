@@ -150,6 +150,12 @@ SolveStatus solve_status_from_ipopt(int application_return_status) noexcept {
 
 namespace {
 
+/// How far a cold Mehrotra start is moved inside its bounds (Ipopt's warm_start_*bound_push;
+/// its cold default bound_push is 1e-2). Iterations over the ten curated SimBench / IEEE cases
+/// at 1e-3 / 1e-2 / 3e-2 / 0.1 / 0.3 / 1: 216 / 207 / 211 / 227 / 213 / 207 (convex form;
+/// docs/coordination.md, "Barrier method").
+constexpr double kCostStartBoundPush = 1e-2;
+
 void set_options(Ipopt::IpoptApplication& app, const IpoptSettings& settings,
                  const std::string& linear_solver, double obj_scale, bool warm) {
   Ipopt::OptionsList& o = *app.Options();
@@ -161,10 +167,13 @@ void set_options(Ipopt::IpoptApplication& app, const IpoptSettings& settings,
   if (linear_solver == kLinearSolverLdl) {
     // Ipopt reaches dercoord's LDL' through its MA27 entry points (sparse_ldl.hpp).
     o.SetStringValue("linear_solver", "ma27");
-    // Late on the barrier path entries of L legitimately pass 1e8 (Ipopt's default bound,
-    // 1 / ma27_pivtol): with it rural3 winter took 113 iterations under a 1e8 regularisation;
-    // at 1e-12 the iterates match MUMPS's (37 iterations, same objective).
-    o.SetNumericValue("ma27_pivtol", 1e-12);
+    // Line search: late on the barrier path entries of L legitimately pass 1e8 (Ipopt's
+    // default bound, 1 / ma27_pivtol): with it rural3 winter took 113 iterations under a 1e8
+    // regularisation; at 1e-12 the iterates match MUMPS's (37 iterations, same objective).
+    // Mehrotra keeps Ipopt's 1e-8: at 1e-12 a 6-node feeder of the property tests ended
+    // "acceptable" (29 iterations; solved in 29 at 1e-8), and the curated cases take the
+    // same iterations and objectives at both (docs/coordination.md, "Barrier method").
+    o.SetNumericValue("ma27_pivtol", settings.mehrotra ? 1e-8 : 1e-12);
   } else {
     o.SetStringValue("linear_solver", linear_solver);
   }
@@ -173,7 +182,13 @@ void set_options(Ipopt::IpoptApplication& app, const IpoptSettings& settings,
     // solve time on rural3 winter.
     o.SetIntegerValue("mumps_pivot_order", 0);
   }
-  o.SetStringValue("mu_strategy", settings.mu_strategy);
+  if (settings.mehrotra) {
+    // It sets the barrier strategy itself (adaptive, probing oracle, affine corrector, no
+    // line search); Ipopt asks that none of those be set beside it.
+    o.SetStringValue("mehrotra_algorithm", "yes");
+  } else {
+    o.SetStringValue("mu_strategy", settings.mu_strategy);
+  }
   if (warm) {
     // The adaptive barrier update picks mu from the point's complementarity: no mu_init.
     o.SetStringValue("warm_start_init_point", "yes");
@@ -224,9 +239,17 @@ SocpSolution run_ipopt(const QcqpStructure& structure, const QcqpStepData& data,
   SocpSolution out;
   out.linear_solver = linear_solver;
   out.warm_started = warm != nullptr;
+  // A cold Mehrotra solve starts at the cost start point, through Ipopt's warm-start entry.
+  PrimalDualPoint cost_start;
+  IpoptSettings used = settings;
+  if (warm == nullptr && settings.mehrotra) {
+    cost_start = cost_start_point(data);
+    warm = &cost_start;
+    used.warm_bound_push = kCostStartBoundPush;
+  }
   try {
     Ipopt::SmartPtr<Ipopt::IpoptApplication> app = IpoptApplicationFactory();
-    set_options(*app, settings, linear_solver, data.objective_scale, warm != nullptr);
+    set_options(*app, used, linear_solver, data.objective_scale, warm != nullptr);
     // An empty file name: no options file is read. Initialize() would read ./ipopt.opt and let
     // whatever lies in the current directory change the solve.
     Ipopt::ApplicationReturnStatus init = app->Initialize(std::string());
@@ -282,8 +305,9 @@ bool ldl_failure_worth_a_retry(SolveStatus s) noexcept {
 }
 
 /// One solve with the chosen linear solver; LDL' failures repeated with MUMPS.
-SocpSolution solve_with_fallback(const QcqpStructure& structure, const QcqpStepData& data,
-                                 const IpoptSettings& settings, const PrimalDualPoint* warm) {
+SocpSolution solve_with_linear_fallback(const QcqpStructure& structure, const QcqpStepData& data,
+                                        const IpoptSettings& settings,
+                                        const PrimalDualPoint* warm) {
   if (settings.linear_solver != kLinearSolverLdl) {
     return run_ipopt_locked(structure, data, settings, settings.linear_solver, warm);
   }
@@ -298,6 +322,43 @@ SocpSolution solve_with_fallback(const QcqpStructure& structure, const QcqpStepD
   out.message = joined(failure_summary("sparse LDL' solve", ldl) + "; solved again with MUMPS",
                        out.message);
   out.iterations += ldl.iterations;  // every iteration spent, as the timings count them
+  return out;
+}
+
+/// One Mehrotra attempt with the chosen linear solver (no MUMPS retry: the line search below
+/// is the fallback), capped at mehrotra_max_iter.
+SocpSolution run_mehrotra(const QcqpStructure& structure, const QcqpStepData& data,
+                          const IpoptSettings& settings, const PrimalDualPoint* warm) {
+  IpoptSettings capped = settings;
+  capped.max_iter = std::min(settings.max_iter, settings.mehrotra_max_iter);
+  if (settings.linear_solver == kLinearSolverLdl) {
+    register_sparse_ldl_with_ipopt();
+    return run_ipopt(structure, data, capped, kLinearSolverLdl, warm);
+  }
+  return run_ipopt_locked(structure, data, capped, settings.linear_solver, warm);
+}
+
+/// A solve as the settings ask for it: Mehrotra first, if set, and Ipopt's filter line search
+/// (with its linear-solver fallback) for whatever Mehrotra does not solve to tol. "Acceptable"
+/// is not enough here: where Mehrotra ends there with the LDL' (random 6-node feeders of the
+/// property tests, a stall under Ipopt's regularisation late on the path), the line search
+/// solves the same problem to tol.
+SocpSolution solve_with_fallback(const QcqpStructure& structure, const QcqpStepData& data,
+                                 const IpoptSettings& settings, const PrimalDualPoint* warm) {
+  if (!settings.mehrotra) return solve_with_linear_fallback(structure, data, settings, warm);
+  SocpSolution m = run_mehrotra(structure, data, settings, warm);
+  // The caller's own iteration or time budget spent is an answer, not a failure to retry.
+  const bool budget_spent =
+      m.status == SolveStatus::MaxIterations &&
+      (settings.max_iter <= settings.mehrotra_max_iter ||
+       m.ipopt_status == Ipopt::Maximum_CpuTime_Exceeded);
+  if (m.status == SolveStatus::Solved || budget_spent) return m;
+  IpoptSettings line_search = settings;
+  line_search.mehrotra = false;
+  SocpSolution out = solve_with_linear_fallback(structure, data, line_search, warm);
+  out.message = joined(failure_summary("Mehrotra solve", m) + "; solved again with the line search",
+                       out.message);
+  out.iterations += m.iterations;
   return out;
 }
 
@@ -389,6 +450,23 @@ PrimalDualPoint point_in_layout(const PrimalDualPoint& p, const QcqpStructure& s
     if (it != old_row.end()) out.lambda[r] = p.lambda[it->second];
   }
   return out;
+}
+
+PrimalDualPoint cost_start_point(const QcqpStepData& d) {
+  const std::size_t n = d.x_start.size();
+  // Ipopt's own cold start puts every bound multiplier at 1 of the scaled objective.
+  const double unit = 1.0 / d.objective_scale;
+  PrimalDualPoint p;
+  p.x = d.x_start;
+  p.z_lo.assign(n, 0.0);
+  p.z_hi.assign(n, 0.0);
+  for (std::size_t k = 0; k < n; ++k) {
+    const double c = d.objective_coef[k];
+    if (d.x_lo[k] > -kSocpInfinity) p.z_lo[k] = std::max(unit, c);
+    if (d.x_hi[k] < kSocpInfinity) p.z_hi[k] = std::max(unit, -c);
+  }
+  p.lambda.assign(d.g_lo.size(), 0.0);
+  return p;
 }
 
 SocpSolution solve_socp(const QcqpStructure& structure, const QcqpStepData& data,

@@ -215,6 +215,7 @@ void update_coordination_options(const json& obj, CoordinationOptions& o, const 
       {"recheck_warm_start_bound_push", fraction(o.recheck_warm_start_bound_push)},
       {"reduce_chains", boolean(o.reduce_chains)},
       {"cone_form", cone_form(o.cone_form)},
+      {"mehrotra", boolean(o.mehrotra)},
       {"linear_bias_correction", boolean(o.linear_bias_correction)},
   };
   for (const auto& [key, value] : obj.items()) {

@@ -154,17 +154,21 @@ def test_ieee_feeder_solves_to_the_reference_optimum():
     assert [r["linear_solver"] for r in ours["rounds"]] == ["ldl"]
 
 
+@pytest.mark.parametrize("mehrotra", [True, False], ids=["mehrotra", "line_search"])
 @pytest.mark.parametrize("code", ["1-LV-rural2--0-sw", "1-LV-semiurb5--2-sw", "1-LV-urban6--2-sw"])
-def test_ldl_and_mumps_take_the_same_path(code):
+def test_ldl_and_mumps_take_the_same_path(code, mehrotra):
     """The default LDL' solver against MUMPS on winter snapshots of other SimBench grids: same
-    iterations, same objective to 1e-9 relative (measured on all 15 coordinated SimBench LV
-    winter / summer snapshots: identical iteration counts, objectives within 5.3e-14)."""
-    handle = _core.CaseHandle.from_json(json.dumps(cases.winter_evening(code)))
+    objective to 1e-9 relative; with the line search the same iterations (measured on all 15
+    coordinated SimBench LV winter / summer snapshots: identical iteration counts, objectives
+    within 5.3e-14), with Mehrotra (whose LDL' pivot threshold is Ipopt's 1e-8, not 1e-12)
+    within one (measured: 29 against 28 on rural2-0, equal on five other grids)."""
+    case = dict(cases.winter_evening(code), coordination={"mehrotra": mehrotra})
+    handle = _core.CaseHandle.from_json(json.dumps(case))
     ldl = _core.run_step(handle, linear_solver="ldl")
     mumps = _core.run_step(handle, linear_solver="mumps")
     assert ldl["status"] == mumps["status"] == "solved"
     assert [r["linear_solver"] for r in ldl["rounds"]] == ["ldl"] * len(ldl["rounds"])
-    assert ldl["iterations"] == mumps["iterations"]
+    assert abs(ldl["iterations"] - mumps["iterations"]) <= (1 if mehrotra else 0)
     o_ldl, o_mumps = ldl["objective_eur_per_h"]["total"], mumps["objective_eur_per_h"]["total"]
     assert abs(o_ldl - o_mumps) <= 1e-9 * abs(o_mumps)
     assert ldl["after"]["violations"] == []

@@ -8,6 +8,7 @@ within its 5 degC band. The run takes ~10 s.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -99,8 +100,23 @@ def test_coordinated_steps_start_from_the_previous_one(day):
     cold_steps = cold.steps[cold.steps["coordinated"]]
     assert (cold_steps["warm_start"] == "none").all()
     assert window_kpis(cold)["grid"]["violating_steps"] == 0
-    # Same decisions to the solver's tolerance (the states then drift apart by as little),
-    # for fewer Ipopt iterations (measured: 218 against 252).
+    # Same decisions to the solver's tolerance (the states then drift apart by as little).
     np.testing.assert_allclose(steps["objective_eur_per_h"].to_numpy(),
                                cold_steps["objective_eur_per_h"].to_numpy(), rtol=1e-3)
-    assert steps["iterations"].sum() < cold_steps["iterations"].sum()
+
+
+def test_warm_starts_save_line_search_iterations(day):
+    """With Ipopt's line search a warm start saves iterations (measured on this day: 218
+    against 252). Mehrotra's cold start is already about as good (211 warm against 198 cold
+    here, 4,312 against 4,455 over 14 January days of the default grid; docs/coordination.md,
+    "Barrier method"), so that is not asserted for the default."""
+    scenario, _, _, controlled = day
+    case = scenario.case.with_changes(coordination=dict(
+        dict(scenario.case.data.get("coordination", {})), mehrotra=False))
+    line_search = dataclasses.replace(scenario, case=case)
+    runs = {warm: run_window(line_search, controlled.window,
+                             LoopOptions(control=True, progress=False, warm_start=warm))
+            for warm in (True, False)}
+    iterations = {warm: r.steps.loc[r.steps["coordinated"], "iterations"].sum()
+                  for warm, r in runs.items()}
+    assert iterations[True] < iterations[False]

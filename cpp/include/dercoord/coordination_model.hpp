@@ -62,11 +62,18 @@ struct CoordinationOptions {
   /// DistFlow only: re-check rounds weigh the losses of inexact branches with this multiple of
   /// the largest device cost (see coordination.hpp).
   double gap_loss_cost_factor = 2.0;
-  /// DistFlow only: the cone row's form. Product by default: with the convex form Ipopt can
-  /// stall short of its tolerance (docs/coordination.md, "Cone form"); both reach the same
-  /// optimum.
+  /// DistFlow only: the cone row's form; both reach the same optimum. Product by default: in
+  /// the convex form the currents have no curvature, and the LDL' (1x1 pivots) then needs
+  /// Ipopt's regularisation late on the path, which left small feeders at "acceptable"
+  /// (docs/coordination.md, "Cone form", "Barrier method").
   ConeForm cone_form = ConeForm::Product;
   int print_level = 0;              ///< Ipopt print_level
+  /// Ipopt's Mehrotra predictor-corrector from the cost start point, and its filter line
+  /// search for a solve Mehrotra does not end usable (IpoptSettings::mehrotra;
+  /// docs/coordination.md, "Barrier method"). false: the line search only.
+  bool mehrotra = true;
+  int mehrotra_max_iter = 200;  ///< IpoptSettings::mehrotra_max_iter
+
   /// "ldl" (default: SuiteSparse LDL' behind Ipopt's MA27 hook, no lock; a failed solve is
   /// retried with MUMPS) or "mumps" (Debian's MUMPS; solves serialised by a process-wide lock).
   std::string linear_solver = "ldl";

@@ -51,6 +51,17 @@ struct IpoptSettings {
   /// once with MUMPS); "mumps": MUMPS only (docs/coordination.md, "Linear solver").
   std::string linear_solver = "ldl";
   std::string mu_strategy = "adaptive";
+  /// Ipopt's Mehrotra predictor-corrector (`mehrotra_algorithm`: the adaptive barrier with the
+  /// probing oracle, no line search) instead of its filter line search. A cold start then
+  /// begins at the model's start with each bound multiplier at the cost that presses its
+  /// variable against the bound (`cost_start_point`). A solve it does not end "solved" is
+  /// repeated with the line search and the solution says so (docs/coordination.md, "Barrier
+  /// method").
+  bool mehrotra = true;
+  /// A Mehrotra solve that has not converged after this many iterations (or the caller's
+  /// max_iter, if lower) hands the rest of the budget to the line search: cold solves take
+  /// 9-40 iterations here, and a diverging one would otherwise spend all of max_iter.
+  int mehrotra_max_iter = 200;
   /// Warm starts (ignored for cold ones): how far Ipopt moves the given point and multipliers
   /// inside their bounds (warm_start_bound_push, _slack_bound_push, _mult_bound_push). Tuned
   /// on consecutive steps of the closed loop (docs/coordination.md, "Warm start"): 3e-2 took a
@@ -81,6 +92,12 @@ std::string warm_start_problem(const QcqpStructure& s, const PrimalDualPoint& po
 /// to another grid.
 PrimalDualPoint point_in_layout(const PrimalDualPoint& point, const QcqpStructure& s,
                                 const QcqpStepData& d, std::string& problem);
+
+/// The cold start of a Mehrotra solve: x at the model's start (`d.x_start`), every bound
+/// multiplier at max(1, the cost pressing the variable against that bound) in the scaled
+/// objective's units (a soft-limit slack's lower bound gets the penalty: there the dual
+/// residual starts at 0 instead of at the penalty), every row multiplier 0.
+PrimalDualPoint cost_start_point(const QcqpStepData& d);
 
 /// What a solve returns. x / multipliers are in the model's layout; empty if Ipopt stopped
 /// before finalize_solution.

@@ -47,6 +47,7 @@ py::dict coordination_defaults() {
   d["linear_bias_correction"] = o.linear_bias_correction;
   d["recheck_warm_start_bound_push"] = o.recheck_warm_start_bound_push;
   d["cone_form"] = cone_form_name(o.cone_form);
+  d["mehrotra"] = o.mehrotra;
   return d;
 }
 
