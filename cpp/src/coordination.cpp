@@ -238,9 +238,15 @@ CoordinationResult coordinate_3ph(const PhaseNetwork& pnet, const Case& c,
   if (!fits) rebuilt = build_lin3_structure(pnet, c);
   const Lin3Structure& s = fits ? *given : rebuilt;
   const double build_s = seconds_since(t_start);
-  Lin3Model model(pnet, c, s, opt);
+  // The three-phase model solves with Ipopt's line search: Mehrotra took 171 iterations
+  // against 87 on rural2 winter (54 against 38 in round 0, and its re-check rounds' warm
+  // starts helped less), 46 against 48 and 73 against 72 on rural3 (docs/coordination.md,
+  // "Barrier method").
+  CoordinationOptions line_search = opt;
+  line_search.mehrotra = false;
+  Lin3Model model(pnet, c, s, line_search);
   if (opt.linear_bias_correction && at_schedules != nullptr) model.correct_bias(*at_schedules);
-  CoordinationResult r = coordinate_rounds_3ph(model, pnet, c, opt, warm_start);
+  CoordinationResult r = coordinate_rounds_3ph(model, pnet, c, line_search, warm_start);
   r.timings.model_build_s += build_s;
   r.timings.total_s = seconds_since(t_start);
   r.structure_builds = fits ? 0 : 1;

@@ -167,13 +167,12 @@ void set_options(Ipopt::IpoptApplication& app, const IpoptSettings& settings,
   if (linear_solver == kLinearSolverLdl) {
     // Ipopt reaches dercoord's LDL' through its MA27 entry points (sparse_ldl.hpp).
     o.SetStringValue("linear_solver", "ma27");
-    // Line search: late on the barrier path entries of L legitimately pass 1e8 (Ipopt's
-    // default bound, 1 / ma27_pivtol): with it rural3 winter took 113 iterations under a 1e8
-    // regularisation; at 1e-12 the iterates match MUMPS's (37 iterations, same objective).
-    // Mehrotra keeps Ipopt's 1e-8: at 1e-12 a 6-node feeder of the property tests ended
-    // "acceptable" (29 iterations; solved in 29 at 1e-8), and the curated cases take the
-    // same iterations and objectives at both (docs/coordination.md, "Barrier method").
-    o.SetNumericValue("ma27_pivtol", settings.mehrotra ? 1e-8 : 1e-12);
+    // Late on the barrier path entries of L legitimately pass 1e8 (Ipopt's default bound,
+    // 1 / ma27_pivtol): with it rural3 winter took 113 iterations under a 1e8 regularisation
+    // (line search); at 1e-12 the iterates match MUMPS's (37 iterations, same objective).
+    // With Mehrotra, 1e-8 takes the same 29 iterations on rural3 winter but 50 instead of
+    // 32 ms: the pivots it rejects cost reorders (docs/coordination.md, "Barrier method").
+    o.SetNumericValue("ma27_pivtol", 1e-12);
   } else {
     o.SetStringValue("linear_solver", linear_solver);
   }

@@ -244,6 +244,17 @@ def test_model_optimum_matches_the_reference(name):
     assert worst <= SETPOINT_ATOL_KW, worst
 
 
+def test_the_three_phase_model_solves_with_the_line_search():
+    """`mehrotra` is the balanced model's option: the three-phase step solves with Ipopt's
+    line search either way (Mehrotra took 171 iterations against 87 on rural2 winter;
+    docs/coordination.md, "Barrier method"), so both settings give the same solve."""
+    on = step("winter_one_phase", mehrotra=True)
+    off = step("winter_one_phase", mehrotra=False)
+    assert on["status"] == off["status"] == "solved"
+    assert [r["iterations"] for r in on["rounds"]] == [r["iterations"] for r in off["rounds"]]
+    assert on["objective_eur_per_h"]["total"] == off["objective_eur_per_h"]["total"]
+
+
 # ---------------------------------------------------------------- b. the after-state
 @pytest.mark.parametrize("name", [_param(n) for n in FEASIBLE])
 def test_after_state_has_no_violation_ours_and_pgm(name):

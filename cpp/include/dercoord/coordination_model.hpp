@@ -70,7 +70,8 @@ struct CoordinationOptions {
   int print_level = 0;              ///< Ipopt print_level
   /// Ipopt's Mehrotra predictor-corrector from the cost start point, and its filter line
   /// search for a solve Mehrotra does not end usable (IpoptSettings::mehrotra;
-  /// docs/coordination.md, "Barrier method"). false: the line search only.
+  /// docs/coordination.md, "Barrier method"). false: the line search only. DistFlow
+  /// (balanced) model only: the three-phase model always solves with the line search.
   bool mehrotra = true;
   int mehrotra_max_iter = 200;  ///< IpoptSettings::mehrotra_max_iter
 

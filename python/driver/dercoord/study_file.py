@@ -131,9 +131,9 @@ SPEC: dict[str, dict[str, Key]] = {
         "cone_form": Key("string", _OPTIONS["cone_form"], "-", "product or convex: how the "
                          "relaxation's cone row is written (same optimum)",
                          choices=("product", "convex")),
-        "mehrotra": Key("bool", _OPTIONS["mehrotra"], "-", "Ipopt's Mehrotra "
-                        "predictor-corrector (a solve it does not finish is repeated with "
-                        "the line search); false: the line search only"),
+        "mehrotra": Key("bool", _OPTIONS["mehrotra"], "-", "balanced grids: Ipopt's "
+                        "Mehrotra predictor-corrector (a solve it does not finish is repeated "
+                        "with the line search); false: the line search only"),
         "linear_bias_correction": Key("bool", _OPTIONS["linear_bias_correction"], "-",
                                       "three-phase grids: correct the bounds the schedules "
                                       "violate by the linear model's error at the schedules "
