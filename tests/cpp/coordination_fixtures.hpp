@@ -120,4 +120,19 @@ inline Case pv_over_voltage_case() {
   return c;
 }
 
+/// Eight households with EV and heat pump on the branched grid: an evening peak that overloads
+/// the transformer and sags the voltage below v_min 0.95 pu.
+inline Case evening_overload_case() {
+  std::vector<Household> hh;
+  for (Id k = 0; k < 8; ++k) {
+    Household h = household(1000 + k, 1 + k % 5, 9.0 + 0.3 * k, 1.8);
+    h.ev = ev(3.68, 0.1 * k);
+    h.hp = hp(1.5, 3.0, 1.0 - 0.5 * k);
+    hh.push_back(h);
+  }
+  Case c = make_case(small_lv_grid(), hh);
+  c.limits.v_min_pu = 0.95;
+  return c;
+}
+
 }  // namespace dercoord::testing

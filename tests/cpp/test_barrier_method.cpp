@@ -13,21 +13,6 @@ namespace {
 
 using namespace dercoord::testing;
 
-/// Eight households with EV and heat pump on the branched grid, an evening peak that
-/// overloads the transformer and sags the voltage below 0.95 pu.
-Case evening_peak() {
-  std::vector<Household> hh;
-  for (Id k = 0; k < 8; ++k) {
-    Household h = household(1000 + k, 1 + k % 5, 9.0 + 0.3 * k, 1.8);
-    h.ev = ev(3.68, 0.1 * k);
-    h.hp = hp(1.5, 3.0, 1.0 - 0.5 * k);
-    hh.push_back(h);
-  }
-  Case c = make_case(small_lv_grid(), hh);
-  c.limits.v_min_pu = 0.95;
-  return c;
-}
-
 StepResult step_with(const Case& c, bool mehrotra) {
   StepOptions opt;
   opt.coordination.mehrotra = mehrotra;
@@ -51,7 +36,7 @@ TEST(BarrierMethod, CostStartPutsEachCostOnTheBoundItPresses) {
 }
 
 TEST(BarrierMethod, MehrotraReachesTheLineSearchOptimum) {
-  const Case c = evening_peak();
+  const Case c = evening_overload_case();
   const StepResult mehrotra = step_with(c, true);
   const StepResult line_search = step_with(c, false);
   ASSERT_TRUE(mehrotra.coordinated);
@@ -68,7 +53,7 @@ TEST(BarrierMethod, MehrotraReachesTheLineSearchOptimum) {
 }
 
 TEST(BarrierMethod, AFailedMehrotraSolveIsRepeatedWithTheLineSearch) {
-  const Case c = evening_peak();
+  const Case c = evening_overload_case();
   const StepResult line_search = step_with(c, false);
   StepOptions opt;
   opt.coordination.mehrotra_max_iter = 4;  // far too few: Mehrotra stops unconverged
@@ -84,7 +69,7 @@ TEST(BarrierMethod, AFailedMehrotraSolveIsRepeatedWithTheLineSearch) {
 }
 
 TEST(BarrierMethod, TheCallersOwnIterationBudgetIsNotRepeated) {
-  const Case c = evening_peak();
+  const Case c = evening_overload_case();
   StepOptions opt;
   opt.coordination.max_iter = 4;
   opt.coordination.max_recheck_rounds = 0;

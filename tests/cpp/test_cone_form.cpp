@@ -173,18 +173,7 @@ TEST(ConeForm, SameOptimumAndRoundsOnAnInexactPvOverVoltage) {
   EXPECT_TRUE(a.rounds[0].loss_weight_raised);
 }
 
-TEST(ConeForm, SameOptimumOnAnEveningOverload) {
-  std::vector<Household> hh;
-  for (Id k = 0; k < 8; ++k) {
-    Household h = household(1000 + k, 1 + k % 5, 9.0 + 0.3 * k, 1.8);
-    h.ev = ev(3.68, 0.1 * k);
-    h.hp = hp(1.5, 3.0, 1.0 - 0.5 * k);
-    hh.push_back(h);
-  }
-  Case c = make_case(small_lv_grid(), hh);
-  c.limits.v_min_pu = 0.95;
-  expect_same_outcome(c);
-}
+TEST(ConeForm, SameOptimumOnAnEveningOverload) { expect_same_outcome(evening_overload_case()); }
 
 TEST(ConeForm, AStructureOfTheOtherFormIsRebuilt) {
   const Case c = pv_over_voltage_case();
