@@ -36,8 +36,18 @@ bool solve_usable(SolveStatus s) noexcept {
 }
 
 SocpTnlp::SocpTnlp(const QcqpStructure& structure, const QcqpStepData& data, SocpSolution& out,
-                   const PrimalDualPoint* warm)
-    : s_(structure), d_(data), out_(out), warm_(warm) {}
+                   const PrimalDualPoint* warm, bool stop_at_restoration)
+    : s_(structure), d_(data), out_(out), warm_(warm), stop_at_restoration_(stop_at_restoration) {}
+
+bool SocpTnlp::intermediate_callback(Ipopt::AlgorithmMode mode, Index, Number, Number, Number,
+                                     Number, Number, Number, Number, Number, Index,
+                                     const Ipopt::IpoptData*, Ipopt::IpoptCalculatedQuantities*) {
+  if (stop_at_restoration_ && mode == Ipopt::RestorationPhaseMode) {
+    out_.message = "stopped where Ipopt would enter its restoration phase";
+    return false;
+  }
+  return true;
+}
 
 bool SocpTnlp::get_nlp_info(Index& n, Index& m, Index& nnz_jac_g, Index& nnz_h_lag,
                             IndexStyleEnum& index_style) {
@@ -258,7 +268,7 @@ SocpSolution run_ipopt(const QcqpStructure& structure, const QcqpStepData& data,
       out.message = "Ipopt initialisation failed";
       return out;
     }
-    Ipopt::SmartPtr<Ipopt::TNLP> tnlp = new SocpTnlp(structure, data, out, warm);
+    Ipopt::SmartPtr<Ipopt::TNLP> tnlp = new SocpTnlp(structure, data, out, warm, settings.mehrotra);
     const Ipopt::ApplicationReturnStatus rc = app->OptimizeTNLP(tnlp);
     out.ipopt_status = static_cast<int>(rc);
     out.status = solve_status_from_ipopt(out.ipopt_status);

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <string>
 
 #include "coordination_fixtures.hpp"
 #include "dercoord/ipopt_socp.hpp"
@@ -66,6 +67,23 @@ TEST(BarrierMethod, AFailedMehrotraSolveIsRepeatedWithTheLineSearch) {
   EXPECT_DOUBLE_EQ(r.coordination.objective.total_eur_per_h,
                    line_search.coordination.objective.total_eur_per_h);
   EXPECT_EQ(r.coordination.iterations, line_search.coordination.iterations + 4);
+}
+
+TEST(BarrierMethod, ASolveThatWouldEnterTheRestorationPhaseFallsBackToTheLineSearch) {
+  // fuzz/corpus/case_range_limits.json: Ipopt 3.11 segfaulted here when its restoration phase
+  // ran in Mehrotra's mode.
+  const Case c = make_case(two_bus_feeder(1e-300, 1e-300, 1e-3), {household(1, 1, 5.0, 0.0)});
+  StepOptions opt;
+  opt.coordination.max_iter = 30;
+  opt.coordination.max_recheck_rounds = 0;
+  const StepResult r = run_step(Network::build(c.network), c, opt);
+  ASSERT_TRUE(r.coordinated);
+  const std::string& message = r.coordination.rounds.front().message;
+  EXPECT_NE(message.find("Mehrotra solve ended other_failure after"), std::string::npos) << message;
+  EXPECT_NE(message.find("(stopped where Ipopt would enter its restoration phase); solved "
+                         "again with the line search"),
+            std::string::npos)
+      << message;
 }
 
 TEST(BarrierMethod, TheCallersOwnIterationBudgetIsNotRepeated) {

@@ -121,8 +121,12 @@ class SocpTnlp : public Ipopt::TNLP {
  public:
   /// `warm`: the starting point (x, multipliers) or nullptr for the model's own start (x
   /// only); it must fit the structure (warm_start_problem) and outlive the solve.
+  /// `stop_at_restoration`: end the solve (Ipopt's User_Requested_Stop) when Ipopt enters its
+  /// restoration phase. Mehrotra solves need it: Ipopt 3.11's restoration phase dereferences
+  /// the predictor step that Mehrotra's mode never computes there (a segfault in
+  /// PDSearchDirCalculator::ComputeSearchDirection, found by fuzz_step on a line of 1e-300 ohm).
   SocpTnlp(const QcqpStructure& structure, const QcqpStepData& data, SocpSolution& out,
-           const PrimalDualPoint* warm = nullptr);
+           const PrimalDualPoint* warm = nullptr, bool stop_at_restoration = false);
   SocpTnlp(const SocpTnlp&) = delete;
   SocpTnlp& operator=(const SocpTnlp&) = delete;
   SocpTnlp(SocpTnlp&&) = delete;
@@ -154,12 +158,20 @@ class SocpTnlp : public Ipopt::TNLP {
                          const Ipopt::Number* g, const Ipopt::Number* lambda,
                          Ipopt::Number obj_value, const Ipopt::IpoptData* ip_data,
                          Ipopt::IpoptCalculatedQuantities* ip_cq) override;
+  bool intermediate_callback(Ipopt::AlgorithmMode mode, Ipopt::Index iter,
+                             Ipopt::Number obj_value, Ipopt::Number inf_pr,
+                             Ipopt::Number inf_du, Ipopt::Number mu, Ipopt::Number d_norm,
+                             Ipopt::Number regularization_size, Ipopt::Number alpha_du,
+                             Ipopt::Number alpha_pr, Ipopt::Index ls_trials,
+                             const Ipopt::IpoptData* ip_data,
+                             Ipopt::IpoptCalculatedQuantities* ip_cq) override;
 
  private:
   const QcqpStructure& s_;
   const QcqpStepData& d_;
   SocpSolution& out_;
   const PrimalDualPoint* warm_;
+  bool stop_at_restoration_;
 };
 
 /// Map Ipopt's return code to dercoord's status.
