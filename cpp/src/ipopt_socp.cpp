@@ -313,16 +313,23 @@ bool ldl_failure_worth_a_retry(SolveStatus s) noexcept {
          s == SolveStatus::OtherFailure;
 }
 
-/// One solve with the chosen linear solver; LDL' failures repeated with MUMPS.
-SocpSolution solve_with_linear_fallback(const QcqpStructure& structure, const QcqpStepData& data,
-                                        const IpoptSettings& settings,
-                                        const PrimalDualPoint* warm) {
+/// One solve with the settings' linear solver, nothing repeated.
+SocpSolution run_with_linear_solver(const QcqpStructure& structure, const QcqpStepData& data,
+                                    const IpoptSettings& settings, const PrimalDualPoint* warm) {
   if (settings.linear_solver != kLinearSolverLdl) {
     return run_ipopt_locked(structure, data, settings, settings.linear_solver, warm);
   }
   // dercoord's LDL' keeps no state outside the application: no lock.
   register_sparse_ldl_with_ipopt();
-  SocpSolution ldl = run_ipopt(structure, data, settings, kLinearSolverLdl, warm);
+  return run_ipopt(structure, data, settings, kLinearSolverLdl, warm);
+}
+
+/// One solve with the chosen linear solver; LDL' failures repeated with MUMPS.
+SocpSolution solve_with_linear_fallback(const QcqpStructure& structure, const QcqpStepData& data,
+                                        const IpoptSettings& settings,
+                                        const PrimalDualPoint* warm) {
+  SocpSolution ldl = run_with_linear_solver(structure, data, settings, warm);
+  if (settings.linear_solver != kLinearSolverLdl) return ldl;  // MUMPS: nothing to fall back to
   // Only a numerical failure is the linear solver's; an iteration / time budget or a
   // detected infeasibility would end the same way with MUMPS, at twice the cost.
   if (!ldl_failure_worth_a_retry(ldl.status)) return ldl;
@@ -340,11 +347,7 @@ SocpSolution run_mehrotra(const QcqpStructure& structure, const QcqpStepData& da
                           const IpoptSettings& settings, const PrimalDualPoint* warm) {
   IpoptSettings capped = settings;
   capped.max_iter = std::min(settings.max_iter, settings.mehrotra_max_iter);
-  if (settings.linear_solver == kLinearSolverLdl) {
-    register_sparse_ldl_with_ipopt();
-    return run_ipopt(structure, data, capped, kLinearSolverLdl, warm);
-  }
-  return run_ipopt_locked(structure, data, capped, settings.linear_solver, warm);
+  return run_with_linear_solver(structure, data, capped, warm);
 }
 
 /// A solve as the settings ask for it: Mehrotra first, if set, and Ipopt's filter line search
