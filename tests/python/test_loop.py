@@ -108,11 +108,11 @@ def test_coordinated_steps_start_from_the_previous_one(day):
 def test_warm_starts_save_line_search_iterations(day):
     """With Ipopt's line search a warm start saves iterations (measured on this day: 218
     against 252). Mehrotra's cold start is already about as good (211 warm against 198 cold
-    here, 4,312 against 4,455 over 14 January days of the default grid; docs/coordination.md,
+    here, 4,339 against 4,600 over 14 January days of the default grid; docs/coordination.md,
     "Barrier method"), so that is not asserted for the default."""
     scenario, _, _, controlled = day
-    case = scenario.case.with_changes(coordination=dict(
-        dict(scenario.case.data.get("coordination", {})), mehrotra=False))
+    case = scenario.case.with_changes(
+        coordination=dict(scenario.case.data.get("coordination", {}), mehrotra=False))
     line_search = dataclasses.replace(scenario, case=case)
     runs = {warm: run_window(line_search, controlled.window,
                              LoopOptions(control=True, progress=False, warm_start=warm))
