@@ -98,6 +98,7 @@ void scheduled_node_injections(const Network& net, const std::vector<Household>&
 }
 
 StepSession::StepSession(Network net, Case c) : net_(std::move(net)), case_(std::move(c)) {
+  validate_case_data(case_);
   if (case_.phase_model != PhaseModel::Unbalanced) return;
   pnet_.emplace(net_);
   // What the three-phase model cannot take (a YNyn transformer) is refused now, naming the
@@ -113,7 +114,7 @@ StepResult StepSession::step(const StepInputs& in, const StepOptions& opt) {
   const StepInfo previous_step = case_.step;
   case_.step = in.step;
   try {
-    validate_case_data(case_);
+    validate_step_values(case_);
   } catch (...) {
     std::swap(case_.households, next);
     case_.step = previous_step;

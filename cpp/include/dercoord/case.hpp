@@ -50,6 +50,10 @@ struct Case {
 void validate_case_data(const Case& c, ProblemSink& sink);
 /// The same, throwing InputError at the first problem.
 void validate_case_data(const Case& c);
+/// What a step can change, throwing InputError at the first problem: the households' values
+/// (loads, forecasts, schedules, states), limits, costs, step and power-flow options; not the
+/// household ids and nodes, which `validate_case_data` checked when the case was bound.
+void validate_step_values(const Case& c);
 
 /// Net node injections (kW, kvar; NetworkData node order) of all households at given set-points.
 void node_injections(const Network& net, const std::vector<Household>& households,

@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 #include <utility>
 #include <vector>
 
@@ -88,6 +89,13 @@ class ProblemSink {
   /// and reason are built only when the check fails: validating every step of a closed loop
   /// would otherwise spend most of its time making strings nobody reads.
   bool require(bool ok, const std::string& base, const char* field, const char* reason) {
+    if (!ok) input(base + field, reason);
+    return ok;
+  }
+  /// The same for a base that becomes a string only through `base + field` (e.g. a household's
+  /// index and device), so that not even the base is built while the checks pass.
+  template <class Base, class = std::enable_if_t<!std::is_convertible_v<Base, std::string>>>
+  bool require(bool ok, const Base& base, const char* field, const char* reason) {
     if (!ok) input(base + field, reason);
     return ok;
   }
