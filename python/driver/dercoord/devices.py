@@ -36,6 +36,7 @@ class EvFleet:
             self.delivered_kwh = np.zeros_like(self.sessions.need_kwh, dtype=float)
         self._households = np.arange(self.sessions.need_kwh.shape[1])
         self._rows_cache: tuple = (None, None)
+        self._step_cache: tuple = (None, None)
 
     def rows_at(self, k: int) -> np.ndarray:
         """(H,) each household's session row at step ``k``: the first one not yet departed
@@ -58,31 +59,45 @@ class EvFleet:
     def _at(self, values: np.ndarray, k: int) -> np.ndarray:
         return values[self.rows_at(k), self._households]
 
+    def _sessions_at(self, k: int) -> dict:
+        """The sessions' own fields at step ``k`` (which never change), gathered once per step:
+        a step asks for them several times (plan, schedule, state of charge)."""
+        if self._step_cache[0] != k:
+            s = self.sessions
+            need = self._at(s.need_kwh, k)
+            departure = self._at(s.departure_step, k)
+            at = {"need_kwh": need, "departure_step": departure,
+                  "plugged_in": (self._at(s.exists, k) & (self._at(s.arrival_step, k) <= k)
+                                 & (k < departure))}
+            if s.soc_at_arrival is not None and s.battery_kwh is not None:
+                at["battery_kwh"] = self._at(s.battery_kwh, k)
+                at["soc_at_arrival"] = self._at(s.soc_at_arrival, k)
+            self._step_cache = (k, at)
+        return self._step_cache[1]
+
     def plugged_in(self, k: int) -> np.ndarray:
-        s = self.sessions
-        return (self._at(s.exists, k) & (self._at(s.arrival_step, k) <= k)
-                & (k < self._at(s.departure_step, k)))
+        return self._sessions_at(k)["plugged_in"]
 
     def departure_step_at(self, k: int) -> np.ndarray:
         """(H,) departure of the session plugged in at step ``k`` (0 where none is)."""
-        return np.where(self.plugged_in(k), self._at(self.sessions.departure_step, k), 0)
+        at = self._sessions_at(k)
+        return np.where(at["plugged_in"], at["departure_step"], 0)
 
     def remaining_kwh(self, k: int) -> np.ndarray:
-        return np.maximum(0.0, self._at(self.sessions.need_kwh, k)
-                          - self._at(self.delivered_kwh, k))
+        return np.maximum(0.0, self._sessions_at(k)["need_kwh"] - self._at(self.delivered_kwh, k))
 
     def soc(self, k: int) -> np.ndarray:
         """State of charge in the session of step ``k``: from the battery where the session
         gives one (``soc_at_arrival``, ``battery_kwh``), else the share of its need delivered
         (1 when nothing is needed)."""
-        s = self.sessions
-        need, delivered = self._at(s.need_kwh, k), self._at(self.delivered_kwh, k)
+        at = self._sessions_at(k)
+        need, delivered = at["need_kwh"], self._at(self.delivered_kwh, k)
         safe_need = np.where(need > 0, need, 1.0)
         share = np.where(need > 0, np.minimum(1.0, delivered / safe_need), 1.0)
-        if s.soc_at_arrival is None or s.battery_kwh is None:
+        if "battery_kwh" not in at:
             return share
-        battery = self._at(s.battery_kwh, k)
-        from_battery = self._at(s.soc_at_arrival, k) + s.efficiency * delivered / np.where(
+        battery = at["battery_kwh"]
+        from_battery = at["soc_at_arrival"] + self.sessions.efficiency * delivered / np.where(
             battery > 0, battery, 1.0)
         return np.where(battery > 0, np.clip(from_battery, 0.0, 1.0), share)
 

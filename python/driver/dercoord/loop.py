@@ -26,6 +26,7 @@ phased case, never coordinating).
 """
 from __future__ import annotations
 
+import mmap
 import time
 from dataclasses import dataclass, field
 
@@ -141,6 +142,7 @@ def run_window(scenario: Scenario, window: Window, options: LoopOptions | None =
     from tqdm import tqdm
 
     options = options or LoopOptions()
+    _require_window_in(scenario, window)
     started = time.perf_counter()
     params = scenario.params
     ev = EvFleet(window_sessions(scenario, window.start_step, window.n_steps), params.step_h)
@@ -152,6 +154,13 @@ def run_window(scenario: Scenario, window: Window, options: LoopOptions | None =
         _one_step(context, k, ev, tanks)
     return context.recorder.result(ev, tanks, options.control, time.perf_counter() - started,
                                    context)
+
+
+def _require_window_in(scenario: Scenario, window: Window) -> None:
+    end = window.start_step + window.n_steps
+    if window.start_step < 0 or window.n_steps < 1 or end > scenario.n_steps:
+        raise Error(f"window: steps {window.start_step} to {end - 1} are not within the "
+                    f"scenario's {scenario.n_steps} steps (0 to {scenario.n_steps - 1})")
 
 
 @dataclass
@@ -431,12 +440,43 @@ def _phase_counts(state) -> dict:
     return {f"n_violations_{p}": sum(1 for q in phases if q == p) for p in "abc"}
 
 
+#: Household columns that are the scenario's own rows (forecast and actual series, unchanged by
+#: the loop): the run's arrays are read-only views of them, not copies.
+_SCENARIO_SERIES = {"p_load_kw": "base_p_kw", "q_load_kvar": "base_q_kvar",
+                    "hp_p_profile_kw": "hp_p_profile_kw"}
+
+
+def _write_once_array(shape: tuple) -> np.ndarray:
+    """A zeroed float array for results written once per step, in pages of the kernel's own
+    choosing. numpy asks for transparent huge pages on large arrays; on a machine whose memory is
+    fragmented (a long-running VM) the kernel then compacts memory at each first touch, and a
+    year's result arrays took 4-10 s to fill instead of 0.3 s (numpy/numpy#31590). A result
+    written row by row gains nothing from huge pages."""
+    n_bytes = int(np.prod(shape)) * np.dtype(float).itemsize
+    if n_bytes == 0:
+        return np.zeros(shape)
+    return np.frombuffer(mmap.mmap(-1, n_bytes), dtype=float).reshape(shape)
+
+
+def _scenario_view(series: np.ndarray, rows: slice) -> np.ndarray:
+    view = series[rows]
+    view.flags.writeable = False
+    return view
+
+
 class _Recorder:
     def __init__(self, scenario: Scenario, window: Window):
         self.scenario, self.window = scenario, window
         n, h = window.n_steps, scenario.n_households
-        self.households = {name: np.zeros((n, h)) for name in
+        self.households = {name: _write_once_array((n, h)) for name in
                            _HOUSEHOLD_FIELDS + tuple(_ACTUAL_FIELDS.values())}
+        for name, series in _SCENARIO_SERIES.items():
+            self.households[name] = _scenario_view(getattr(scenario, series), window.rows)
+            self.households[_ACTUAL_FIELDS[name]] = _scenario_view(scenario.actual_of(series),
+                                                                   window.rows)
+        self._recorded = tuple(name for name in _HOUSEHOLD_FIELDS if name not in _SCENARIO_SERIES)
+        self._recorded_actual = tuple((name, recorded) for name, recorded in _ACTUAL_FIELDS.items()
+                                      if name not in _SCENARIO_SERIES)
         # (steps x nodes) or (steps x nodes x 3), shaped by the first step's arrays.
         self.arrays: dict[str, np.ndarray] = {}
         self.rows: list[dict] = []
@@ -445,14 +485,14 @@ class _Recorder:
     def _store(self, name: str, k: int, values) -> None:
         values = np.asarray(values, float)
         if name not in self.arrays:
-            self.arrays[name] = np.zeros((self.window.n_steps,) + values.shape)
+            self.arrays[name] = _write_once_array((self.window.n_steps,) + values.shape)
         self.arrays[name][k] = values
 
     def add(self, k: int, plan: dict, setpoints: dict, result, outcome: dict,
             actual: dict, before: "_Flow", decided: "_Flow") -> None:
-        for name in _HOUSEHOLD_FIELDS:
+        for name in self._recorded:
             self.households[name][k] = plan[name] if name in plan else setpoints[name]
-        for name, recorded in _ACTUAL_FIELDS.items():
+        for name, recorded in self._recorded_actual:
             self.households[recorded][k] = actual[name]
         self._store("vm_schedule", k, before.vm_pu)
         self._store("vm", k, actual["vm_pu"])
