@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from dercoord.kpis import window_kpis
-from dercoord.loop import LoopOptions, run_window, step_case_dict
+from dercoord.errors import InputError
+from dercoord.loop import LoopOptions, Window, run_window, step_case_dict
 from dercoord.results import write_results
 
 from conftest import RURAL1_LIMITS as LIMITS
@@ -72,6 +73,31 @@ def test_reported_state_is_the_power_flow_of_the_set_points(day):
     q_kvar = hh["pv_q_kvar"][k] + hh["ev_q_kvar"][k] - hh["hp_q_kvar"][k] - hh["q_load_kvar"][k]
     pf = scenario.case.handle.power_flow(scenario.node_matrix(p_kw), scenario.node_matrix(q_kvar))
     np.testing.assert_allclose(controlled.vm_pu[k], pf.vm_pu, atol=1e-12)
+
+
+def test_recorded_series_are_the_scenarios_rows_and_read_only(day):
+    scenario, _, _, controlled = day
+    rows = controlled.window.rows
+    hh = controlled.households
+    np.testing.assert_array_equal(hh["p_load_kw"], scenario.base_p_kw[rows])
+    np.testing.assert_array_equal(hh["q_load_actual_kvar"], scenario.actual_of("base_q_kvar")[rows])
+    np.testing.assert_array_equal(hh["hp_p_profile_kw"], scenario.hp_p_profile_kw[rows])
+    before = scenario.base_p_kw[rows.start, 0]
+    with pytest.raises(ValueError, match="read-only"):
+        hh["p_load_kw"][0, 0] = before + 1.0
+    assert scenario.base_p_kw[rows.start, 0] == before
+    # What the loop computed is its own, writable array.
+    assert hh["ev_p_kw"].flags.writeable and hh["ev_p_kw"].shape == hh["p_load_kw"].shape
+
+
+@pytest.mark.parametrize("start, n_steps", [(-1, 10), (0, 0), (None, 1)])
+def test_a_window_outside_the_scenario_is_refused_by_name(day, start, n_steps):
+    scenario = day[0]
+    start = scenario.n_steps if start is None else start
+    with pytest.raises(InputError, match=r"^window: steps .* are not within the scenario's "
+                                         rf"{scenario.n_steps} steps") as caught:
+        run_window(scenario, Window(start, n_steps), LoopOptions(progress=False))
+    assert caught.value.path == "window"
 
 
 def test_step_case_is_valid_json_case(day):

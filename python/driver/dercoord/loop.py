@@ -35,7 +35,7 @@ import pandas as pd
 
 from dercoord import _core
 from dercoord.devices import EvFleet, TankFleet
-from dercoord.errors import Error
+from dercoord.errors import Error, input_error
 from dercoord.scan import Window, window_of_day, worst_winter_window, year_scan  # noqa: F401
 from dercoord.case import Case
 from dercoord.phase_states import PhaseJudge
@@ -159,8 +159,8 @@ def run_window(scenario: Scenario, window: Window, options: LoopOptions | None =
 def _require_window_in(scenario: Scenario, window: Window) -> None:
     end = window.start_step + window.n_steps
     if window.start_step < 0 or window.n_steps < 1 or end > scenario.n_steps:
-        raise Error(f"window: steps {window.start_step} to {end - 1} are not within the "
-                    f"scenario's {scenario.n_steps} steps (0 to {scenario.n_steps - 1})")
+        raise input_error("window", f"steps {window.start_step} to {end - 1} are not within "
+                          f"the scenario's {scenario.n_steps} steps (0 to {scenario.n_steps - 1})")
 
 
 @dataclass
