@@ -98,8 +98,9 @@ def _step(name: str, no_magnetising: bool, options: tuple) -> dict:
 
 def step(name: str, no_magnetising: bool = False, **options) -> dict:
     """run_step on the named case, cached for the module (the tests only read the result).
-    The rural3 cases with MUMPS: dercoord's LDL' takes 10-15 s on them (docs/coordination.md,
-    "Three-phase model"), MUMPS ~0.5 s, with the same optimum."""
+    The rural3 cases run with MUMPS, so that the reference checks Ipopt's MUMPS here and
+    dercoord's LDL' on the other cases (the LDL' solves rural3 in 120-200 ms, MUMPS in ~0.6 s,
+    with the same iterations and optimum: docs/coordination.md, "Three-phase model")."""
     if name in RURAL3:
         options = {"linear_solver": "mumps", **options}
     return _step(name, no_magnetising, tuple(sorted(options.items())))
