@@ -50,9 +50,9 @@ CoordinationResult schedules_kept(const Case& c) {
 /// The solve of one round, reported in `rep` and counted in `r`.
 SocpSolution solve_round(const CoordinationModel& model, const QcqpStepData& d,
                          const IpoptSettings& settings, const PrimalDualPoint* start,
-                         RoundReport& rep, CoordinationResult& r) {
+                         KeptSolver* kept, RoundReport& rep, CoordinationResult& r) {
   const auto t = Clock::now();
-  SocpSolution sol = solve_socp(model.qcqp(), d, settings, start);
+  SocpSolution sol = solve_socp(model.qcqp(), d, settings, start, kept);
   rep.solve_s = seconds_since(t);
   r.timings.solve_s += rep.solve_s;
   rep.status = sol.status;
@@ -159,7 +159,7 @@ namespace {
 template <class Grid>
 CoordinationResult rounds_on_grid(CoordinationModel& model, const Grid& grid, const Case& c,
                                   const CoordinationOptions& opt,
-                                  const PrimalDualPoint* warm_start) {
+                                  const PrimalDualPoint* warm_start, KeptSolver* kept) {
   const auto t_start = Clock::now();
   CoordinationResult r = schedules_kept(c);
   const IpoptSettings settings = ipopt_settings(opt);
@@ -182,7 +182,8 @@ CoordinationResult rounds_on_grid(CoordinationModel& model, const Grid& grid, co
       if (!problem.empty()) r.warm_start_note = "warm start not used: " + problem;
     }
     const PrimalDualPoint* start = previous_round.empty() ? nullptr : &previous_round;
-    SocpSolution sol = solve_round(model, d, round == 0 ? settings : recheck_settings, start, rep, r);
+    SocpSolution sol =
+        solve_round(model, d, round == 0 ? settings : recheck_settings, start, kept, rep, r);
     if (!solve_usable(sol.status)) {
       // Keep the last usable round (or the schedules); the status says what happened.
       if (round == 0) {
@@ -218,14 +219,14 @@ CoordinationResult rounds_on_grid(CoordinationModel& model, const Grid& grid, co
 
 CoordinationResult coordinate_rounds(CoordinationModel& model, const Network& net, const Case& c,
                                      const CoordinationOptions& opt,
-                                     const PrimalDualPoint* warm_start) {
-  return rounds_on_grid(model, detail::BalancedGrid{net}, c, opt, warm_start);
+                                     const PrimalDualPoint* warm_start, KeptSolver* kept) {
+  return rounds_on_grid(model, detail::BalancedGrid{net}, c, opt, warm_start, kept);
 }
 
 CoordinationResult coordinate_rounds_3ph(CoordinationModel& model, const PhaseNetwork& pnet,
                                          const Case& c, const CoordinationOptions& opt,
                                          const PrimalDualPoint* warm_start) {
-  return rounds_on_grid(model, detail::UnbalancedGrid{pnet}, c, opt, warm_start);
+  return rounds_on_grid(model, detail::UnbalancedGrid{pnet}, c, opt, warm_start, nullptr);
 }
 
 CoordinationResult coordinate_3ph(const PhaseNetwork& pnet, const Case& c,
@@ -261,16 +262,16 @@ namespace {
 /// both are reported.
 CoordinationResult rounds_on(const Network& net, const Case& c, const SocpStructure& s,
                              const ChainReduction* red, const CoordinationOptions& opt,
-                             const PrimalDualPoint* warm_start) {
+                             const PrimalDualPoint* warm_start, KeptSolver* kept) {
   CoordinationResult r;
   if (red != nullptr) {
     ReducedDistFlowModel model(net, c, *red, opt);
-    r = coordinate_rounds(model, net, c, opt, warm_start);
+    r = coordinate_rounds(model, net, c, opt, warm_start, kept);
     r.model_nodes = red->net.n_nodes();
     r.model_branches = red->net.n_branches();
   } else {
     DistFlowModel model(net, c, s, opt);
-    r = coordinate_rounds(model, net, c, opt, warm_start);
+    r = coordinate_rounds(model, net, c, opt, warm_start, kept);
     r.model_nodes = net.n_nodes();
     r.model_branches = net.n_branches();
   }
@@ -291,7 +292,7 @@ CoordinationResult coordinate(const Network& net, const Case& c, const Coordinat
         reduce_chains(net, c.households, opt.cone_form);
     if (red) {
       const double build_s = seconds_since(t0);
-      CoordinationResult r = rounds_on(net, c, red->structure, red.get(), opt, warm_start);
+      CoordinationResult r = rounds_on(net, c, red->structure, red.get(), opt, warm_start, nullptr);
       r.timings.model_build_s += build_s;
       r.timings.total_s = seconds_since(t0);
       r.structure_builds = 1;
@@ -308,8 +309,8 @@ CoordinationResult coordinate(const Network& net, const Case& c, const Coordinat
 }
 
 CoordinationResult coordinate(const Network& net, const Case& c, const SocpStructure& given,
-                              const CoordinationOptions& opt,
-                              const PrimalDualPoint* warm_start) {
+                              const CoordinationOptions& opt, const PrimalDualPoint* warm_start,
+                              KeptSolver* kept) {
   net.require_radial("the coordination model (its branch-flow SOCP is exact only on radial networks)");
   const auto t_start = Clock::now();
   // Which devices have variables depends on the step (no headroom, no variable): a structure
@@ -331,7 +332,7 @@ CoordinationResult coordinate(const Network& net, const Case& c, const SocpStruc
     }
   }
   const double rebuild_s = seconds_since(t_start);
-  CoordinationResult r = rounds_on(net, c, s, red.get(), opt, warm_start);
+  CoordinationResult r = rounds_on(net, c, s, red.get(), opt, warm_start, kept);
   r.timings.model_build_s += rebuild_s;
   r.timings.total_s = seconds_since(t_start);
   r.structure_builds = fits ? 0 : 1;

@@ -35,15 +35,56 @@ bool solve_usable(SolveStatus s) noexcept {
   return s == SolveStatus::Solved || s == SolveStatus::SolvedAcceptable;
 }
 
+bool KeptSolver::fits(const QcqpStructure& s, const IpoptSettings& settings) const {
+  // Options that Ipopt reads only when an application is initialised, or that the method sets
+  // beside itself (mehrotra_algorithm sets the barrier strategy), must match; the others are
+  // set again before every solve.
+  return Ipopt::IsValid(app_) && settings.linear_solver == kLinearSolverLdl &&
+         settings.mehrotra == mehrotra_ && settings.print_level == print_level_ &&
+         s.n_vars == n_vars_ && s.n_cons == n_cons_ && s.jac_row == jac_row_ &&
+         s.jac_col == jac_col_ && s.hess_row == hess_row_ && s.hess_col == hess_col_;
+}
+
+void KeptSolver::keep(Ipopt::SmartPtr<Ipopt::IpoptApplication> app,
+                      Ipopt::SmartPtr<SocpTnlp> tnlp, const QcqpStructure& s,
+                      const IpoptSettings& settings) {
+  app_ = std::move(app);
+  tnlp_ = std::move(tnlp);
+  n_vars_ = s.n_vars;
+  n_cons_ = s.n_cons;
+  jac_row_ = s.jac_row;
+  jac_col_ = s.jac_col;
+  hess_row_ = s.hess_row;
+  hess_col_ = s.hess_col;
+  mehrotra_ = settings.mehrotra;
+  print_level_ = settings.print_level;
+}
+
+void KeptSolver::clear() {
+  app_ = nullptr;
+  tnlp_ = nullptr;
+  n_vars_ = n_cons_ = -1;
+}
+
 SocpTnlp::SocpTnlp(const QcqpStructure& structure, const QcqpStepData& data, SocpSolution& out,
-                   const PrimalDualPoint* warm, bool stop_at_restoration)
-    : s_(structure), d_(data), out_(out), warm_(warm), stop_at_restoration_(stop_at_restoration) {}
+                   const PrimalDualPoint* warm, bool stop_at_restoration) {
+  rebind(structure, data, out, warm, stop_at_restoration);
+}
+
+void SocpTnlp::rebind(const QcqpStructure& structure, const QcqpStepData& data, SocpSolution& out,
+                      const PrimalDualPoint* warm, bool stop_at_restoration) {
+  s_ = &structure;
+  d_ = &data;
+  out_ = &out;
+  warm_ = warm;
+  stop_at_restoration_ = stop_at_restoration;
+}
 
 bool SocpTnlp::intermediate_callback(Ipopt::AlgorithmMode mode, Index, Number, Number, Number,
                                      Number, Number, Number, Number, Number, Index,
                                      const Ipopt::IpoptData*, Ipopt::IpoptCalculatedQuantities*) {
   if (stop_at_restoration_ && mode == Ipopt::RestorationPhaseMode) {
-    out_.message = "stopped where Ipopt would enter its restoration phase";
+    out_->message = "stopped where Ipopt would enter its restoration phase";
     return false;
   }
   return true;
@@ -51,20 +92,20 @@ bool SocpTnlp::intermediate_callback(Ipopt::AlgorithmMode mode, Index, Number, N
 
 bool SocpTnlp::get_nlp_info(Index& n, Index& m, Index& nnz_jac_g, Index& nnz_h_lag,
                             IndexStyleEnum& index_style) {
-  n = s_.n_vars;
-  m = s_.n_cons;
-  nnz_jac_g = s_.nnz_jacobian();
-  nnz_h_lag = s_.nnz_hessian();
+  n = s_->n_vars;
+  m = s_->n_cons;
+  nnz_jac_g = s_->nnz_jacobian();
+  nnz_h_lag = s_->nnz_hessian();
   index_style = C_STYLE;
   return true;
 }
 
 bool SocpTnlp::get_bounds_info(Index n, Number* x_l, Number* x_u, Index m, Number* g_l,
                                Number* g_u) {
-  std::copy(d_.x_lo.begin(), d_.x_lo.begin() + n, x_l);
-  std::copy(d_.x_hi.begin(), d_.x_hi.begin() + n, x_u);
-  std::copy(d_.g_lo.begin(), d_.g_lo.begin() + m, g_l);
-  std::copy(d_.g_hi.begin(), d_.g_hi.begin() + m, g_u);
+  std::copy(d_->x_lo.begin(), d_->x_lo.begin() + n, x_l);
+  std::copy(d_->x_hi.begin(), d_->x_hi.begin() + n, x_u);
+  std::copy(d_->g_lo.begin(), d_->g_lo.begin() + m, g_l);
+  std::copy(d_->g_hi.begin(), d_->g_hi.begin() + m, g_u);
   return true;
 }
 
@@ -73,7 +114,7 @@ bool SocpTnlp::get_starting_point(Index n, bool init_x, Number* x, bool init_z, 
   if (warm_ == nullptr) {
     // Cold start: Ipopt asks for x only.
     if (init_z || init_lambda || !init_x) return false;
-    std::copy(d_.x_start.begin(), d_.x_start.begin() + n, x);
+    std::copy(d_->x_start.begin(), d_->x_start.begin() + n, x);
     return true;
   }
   if (init_x) std::copy(warm_->x.begin(), warm_->x.begin() + n, x);
@@ -86,27 +127,27 @@ bool SocpTnlp::get_starting_point(Index n, bool init_x, Number* x, bool init_z, 
 }
 
 bool SocpTnlp::eval_f(Index, const Number* x, bool, Number& obj_value) {
-  obj_value = socp_objective(d_, x);
+  obj_value = socp_objective(*d_, x);
   return true;
 }
 
 bool SocpTnlp::eval_grad_f(Index, const Number*, bool, Number* grad_f) {
-  socp_objective_gradient(s_, d_, grad_f);
+  socp_objective_gradient(*s_, *d_, grad_f);
   return true;
 }
 
 bool SocpTnlp::eval_g(Index, const Number* x, bool, Index, Number* g) {
-  socp_constraints(s_, x, g);
+  socp_constraints(*s_, x, g);
   return true;
 }
 
 bool SocpTnlp::eval_jac_g(Index, const Number* x, bool, Index, Index nele_jac, Index* iRow,
                           Index* jCol, Number* values) {
   if (values == nullptr) {
-    std::copy(s_.jac_row.begin(), s_.jac_row.begin() + nele_jac, iRow);
-    std::copy(s_.jac_col.begin(), s_.jac_col.begin() + nele_jac, jCol);
+    std::copy(s_->jac_row.begin(), s_->jac_row.begin() + nele_jac, iRow);
+    std::copy(s_->jac_col.begin(), s_->jac_col.begin() + nele_jac, jCol);
   } else {
-    socp_jacobian_values(s_, x, values);
+    socp_jacobian_values(*s_, x, values);
   }
   return true;
 }
@@ -114,11 +155,11 @@ bool SocpTnlp::eval_jac_g(Index, const Number* x, bool, Index, Index nele_jac, I
 bool SocpTnlp::eval_h(Index, const Number* x, bool, Number, Index, const Number* lambda, bool,
                       Index nele_hess, Index* iRow, Index* jCol, Number* values) {
   if (values == nullptr) {
-    std::copy(s_.hess_row.begin(), s_.hess_row.begin() + nele_hess, iRow);
-    std::copy(s_.hess_col.begin(), s_.hess_col.begin() + nele_hess, jCol);
+    std::copy(s_->hess_row.begin(), s_->hess_row.begin() + nele_hess, iRow);
+    std::copy(s_->hess_col.begin(), s_->hess_col.begin() + nele_hess, jCol);
   } else {
     // The objective is linear: obj_factor has nothing to multiply.
-    socp_hessian_values(s_, x, lambda, values);
+    socp_hessian_values(*s_, x, lambda, values);
   }
   return true;
 }
@@ -127,18 +168,18 @@ void SocpTnlp::finalize_solution(Ipopt::SolverReturn, Index n, const Number* x, 
                                  const Number* z_U, Index m, const Number*, const Number* lambda,
                                  Number, const Ipopt::IpoptData*,
                                  Ipopt::IpoptCalculatedQuantities*) {
-  PrimalDualPoint& p = out_.point;
-  p.layout = s_.layout_hash;
-  p.grid = s_.grid_hash;
-  p.var_keys = s_.var_keys;
-  p.row_keys = s_.row_keys;
+  PrimalDualPoint& p = out_->point;
+  p.layout = s_->layout_hash;
+  p.grid = s_->grid_hash;
+  p.var_keys = s_->var_keys;
+  p.row_keys = s_->row_keys;
   p.x.assign(x, x + n);
   p.z_lo.assign(z_L, z_L + n);
   p.z_hi.assign(z_U, z_U + n);
   p.lambda.assign(lambda, lambda + m);
   // Evaluated here rather than taken from Ipopt, whose value leaves out the terms of fixed
   // variables (they become parameters) and may be the scaled one.
-  out_.objective_eur_per_h = socp_objective(d_, x);
+  out_->objective_eur_per_h = socp_objective(*d_, x);
 }
 
 SolveStatus solve_status_from_ipopt(int application_return_status) noexcept {
@@ -244,7 +285,7 @@ std::mutex& mumps_mutex() {
 /// solver's state) lives only inside this function.
 SocpSolution run_ipopt(const QcqpStructure& structure, const QcqpStepData& data,
                        const IpoptSettings& settings, const std::string& linear_solver,
-                       const PrimalDualPoint* warm) {
+                       const PrimalDualPoint* warm, KeptSolver* kept = nullptr) {
   SocpSolution out;
   out.linear_solver = linear_solver;
   out.warm_started = warm != nullptr;
@@ -256,20 +297,35 @@ SocpSolution run_ipopt(const QcqpStructure& structure, const QcqpStepData& data,
     warm = &cost_start;
     used.warm_bound_push = kCostStartBoundPush;
   }
+  // Only dercoord's LDL' is kept: a kept MUMPS instance would hold the MUMPS lock between solves.
+  if (linear_solver != kLinearSolverLdl) kept = nullptr;
+  const bool reuse = kept != nullptr && kept->fits(structure, used);
   try {
-    Ipopt::SmartPtr<Ipopt::IpoptApplication> app = IpoptApplicationFactory();
+    Ipopt::SmartPtr<Ipopt::IpoptApplication> app = reuse ? kept->app() : IpoptApplicationFactory();
     set_options(*app, used, linear_solver, data.objective_scale, warm != nullptr);
-    // An empty file name: no options file is read. Initialize() would read ./ipopt.opt and let
-    // whatever lies in the current directory change the solve.
-    Ipopt::ApplicationReturnStatus init = app->Initialize(std::string());
-    if (init != Ipopt::Solve_Succeeded) {
-      out.ipopt_status = static_cast<int>(init);
-      out.status = SolveStatus::OtherFailure;
-      out.message = "Ipopt initialisation failed";
-      return out;
+    if (!reuse) {
+      // An empty file name: no options file is read. Initialize() would read ./ipopt.opt and
+      // let whatever lies in the current directory change the solve.
+      const Ipopt::ApplicationReturnStatus init = app->Initialize(std::string());
+      if (init != Ipopt::Solve_Succeeded) {
+        out.ipopt_status = static_cast<int>(init);
+        out.status = SolveStatus::OtherFailure;
+        out.message = "Ipopt initialisation failed";
+        return out;
+      }
     }
-    Ipopt::SmartPtr<Ipopt::TNLP> tnlp = new SocpTnlp(structure, data, out, warm, settings.mehrotra);
-    const Ipopt::ApplicationReturnStatus rc = app->OptimizeTNLP(tnlp);
+    Ipopt::ApplicationReturnStatus rc;
+    if (reuse) {
+      app->Options()->SetStringValue("warm_start_same_structure", "yes");
+      Ipopt::SmartPtr<SocpTnlp> tnlp = kept->tnlp();
+      tnlp->rebind(structure, data, out, warm, settings.mehrotra);
+      kept->count_reuse();
+      rc = app->ReOptimizeTNLP(Ipopt::GetRawPtr(tnlp));
+    } else {
+      Ipopt::SmartPtr<SocpTnlp> tnlp = new SocpTnlp(structure, data, out, warm, settings.mehrotra);
+      rc = app->OptimizeTNLP(Ipopt::GetRawPtr(tnlp));
+      if (kept != nullptr) kept->keep(app, tnlp, structure, used);
+    }
     out.ipopt_status = static_cast<int>(rc);
     out.status = solve_status_from_ipopt(out.ipopt_status);
     if (Ipopt::IsValid(app->Statistics())) out.iterations = app->Statistics()->IterationCount();
@@ -282,6 +338,8 @@ SocpSolution run_ipopt(const QcqpStructure& structure, const QcqpStepData& data,
   }
   // A "success" without a solution (cannot happen with a conforming Ipopt) is not usable.
   if (out.point.empty() && solve_usable(out.status)) out.status = SolveStatus::OtherFailure;
+  // The application of a failed solve may hold a perturbed or raised pivot state: not kept.
+  if (kept != nullptr && !solve_usable(out.status)) kept->clear();
   return out;
 }
 
@@ -315,20 +373,21 @@ bool ldl_failure_worth_a_retry(SolveStatus s) noexcept {
 
 /// One solve with the settings' linear solver, nothing repeated.
 SocpSolution run_with_linear_solver(const QcqpStructure& structure, const QcqpStepData& data,
-                                    const IpoptSettings& settings, const PrimalDualPoint* warm) {
+                                    const IpoptSettings& settings, const PrimalDualPoint* warm,
+                                    KeptSolver* kept) {
   if (settings.linear_solver != kLinearSolverLdl) {
     return run_ipopt_locked(structure, data, settings, settings.linear_solver, warm);
   }
   // dercoord's LDL' keeps no state outside the application: no lock.
   register_sparse_ldl_with_ipopt();
-  return run_ipopt(structure, data, settings, kLinearSolverLdl, warm);
+  return run_ipopt(structure, data, settings, kLinearSolverLdl, warm, kept);
 }
 
 /// One solve with the chosen linear solver; LDL' failures repeated with MUMPS.
 SocpSolution solve_with_linear_fallback(const QcqpStructure& structure, const QcqpStepData& data,
                                         const IpoptSettings& settings,
-                                        const PrimalDualPoint* warm) {
-  SocpSolution ldl = run_with_linear_solver(structure, data, settings, warm);
+                                        const PrimalDualPoint* warm, KeptSolver* kept) {
+  SocpSolution ldl = run_with_linear_solver(structure, data, settings, warm, kept);
   if (settings.linear_solver != kLinearSolverLdl) return ldl;  // MUMPS: nothing to fall back to
   // Only a numerical failure is the linear solver's; an iteration / time budget or a
   // detected infeasibility would end the same way with MUMPS, at twice the cost.
@@ -344,10 +403,11 @@ SocpSolution solve_with_linear_fallback(const QcqpStructure& structure, const Qc
 /// One Mehrotra attempt with the chosen linear solver (no MUMPS retry: the line search below
 /// is the fallback), capped at mehrotra_max_iter.
 SocpSolution run_mehrotra(const QcqpStructure& structure, const QcqpStepData& data,
-                          const IpoptSettings& settings, const PrimalDualPoint* warm) {
+                          const IpoptSettings& settings, const PrimalDualPoint* warm,
+                          KeptSolver* kept) {
   IpoptSettings capped = settings;
   capped.max_iter = std::min(settings.max_iter, settings.mehrotra_max_iter);
-  return run_with_linear_solver(structure, data, capped, warm);
+  return run_with_linear_solver(structure, data, capped, warm, kept);
 }
 
 /// A solve as the settings ask for it: Mehrotra first, if set, and Ipopt's filter line search
@@ -356,9 +416,10 @@ SocpSolution run_mehrotra(const QcqpStructure& structure, const QcqpStepData& da
 /// property tests, a stall under Ipopt's regularisation late on the path), the line search
 /// solves the same problem to tol.
 SocpSolution solve_with_fallback(const QcqpStructure& structure, const QcqpStepData& data,
-                                 const IpoptSettings& settings, const PrimalDualPoint* warm) {
-  if (!settings.mehrotra) return solve_with_linear_fallback(structure, data, settings, warm);
-  SocpSolution m = run_mehrotra(structure, data, settings, warm);
+                                 const IpoptSettings& settings, const PrimalDualPoint* warm,
+                                 KeptSolver* kept) {
+  if (!settings.mehrotra) return solve_with_linear_fallback(structure, data, settings, warm, kept);
+  SocpSolution m = run_mehrotra(structure, data, settings, warm, kept);
   // The caller's own iteration or time budget spent is an answer, not a failure to retry.
   const bool budget_spent =
       m.status == SolveStatus::MaxIterations &&
@@ -367,7 +428,7 @@ SocpSolution solve_with_fallback(const QcqpStructure& structure, const QcqpStepD
   if (m.status == SolveStatus::Solved || budget_spent) return m;
   IpoptSettings line_search = settings;
   line_search.mehrotra = false;
-  SocpSolution out = solve_with_linear_fallback(structure, data, line_search, warm);
+  SocpSolution out = solve_with_linear_fallback(structure, data, line_search, warm, kept);
   out.message = joined(failure_summary("Mehrotra solve", m) + "; solved again with the line search",
                        out.message);
   out.iterations += m.iterations;
@@ -482,16 +543,17 @@ PrimalDualPoint cost_start_point(const QcqpStepData& d) {
 }
 
 SocpSolution solve_socp(const QcqpStructure& structure, const QcqpStepData& data,
-                        const IpoptSettings& settings, const PrimalDualPoint* warm) {
+                        const IpoptSettings& settings, const PrimalDualPoint* warm,
+                        KeptSolver* kept) {
   if (warm == nullptr || !warm_start_problem(structure, *warm).empty()) {
-    return solve_with_fallback(structure, data, settings, nullptr);
+    return solve_with_fallback(structure, data, settings, nullptr, kept);
   }
-  SocpSolution w = solve_with_fallback(structure, data, settings, warm);
+  SocpSolution w = solve_with_fallback(structure, data, settings, warm, kept);
   // Only full convergence: a warm start that ends at Ipopt's acceptable level (seen: soft-limit
   // slacks left at 3e-4, objective 4e-5 relative high) is not as good as the cold start.
   if (w.status == SolveStatus::Solved) return w;
   // A poor start must not cost the step: the cold start is what a solve without one does.
-  SocpSolution out = solve_with_fallback(structure, data, settings, nullptr);
+  SocpSolution out = solve_with_fallback(structure, data, settings, nullptr, kept);
   out.message = joined(failure_summary("warm-started solve", w) + "; solved again from the cold start",
                        out.message);
   out.iterations += w.iterations;

@@ -138,7 +138,7 @@ StepResult step_on_grid(const Grid& grid, const Case& c, const StepOptions& opt,
 }  // namespace
 
 StepResult run_step_on(const Network& net, const Case& c, const StepOptions& opt,
-                       const StructureSource* structure) {
+                       const StructureSource* structure, KeptSolver* kept) {
   if (c.phase_model == PhaseModel::Unbalanced) return run_step_3ph_on(PhaseNetwork(net), c, opt, nullptr);
   const auto coordinate_step = [&](const PrimalDualPoint* warm, int& builds,
                                    const PowerFlowResult&) {
@@ -146,7 +146,7 @@ StepResult run_step_on(const Network& net, const Case& c, const StepOptions& opt
     const auto t_build = Clock::now();
     const SocpStructure& s = (*structure)(builds);
     const double build_s = seconds_since(t_build);
-    CoordinationResult cr = coordinate(net, c, s, opt.coordination, warm);
+    CoordinationResult cr = coordinate(net, c, s, opt.coordination, warm, kept);
     cr.timings.model_build_s += build_s;
     cr.timings.total_s += build_s;
     return cr;

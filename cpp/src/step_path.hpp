@@ -13,9 +13,10 @@ namespace dercoord::detail {
 using StructureSource = std::function<const SocpStructure&(int& builds)>;
 
 /// The step of step.hpp. `structure` null: `coordinate` builds its own (counted as one build).
+/// `kept` (may be null): the session's Ipopt application, reused where it fits.
 /// An unbalanced case goes to `run_step_3ph_on` (the phase-frame model built for the call).
 StepResult run_step_on(const Network& net, const Case& c, const StepOptions& opt,
-                       const StructureSource* structure);
+                       const StructureSource* structure, KeptSolver* kept = nullptr);
 
 /// The same for the three-phase model of an unbalanced case (`coordinate_3ph`).
 using Lin3StructureSource = std::function<const Lin3Structure&(int& builds)>;

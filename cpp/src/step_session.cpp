@@ -146,7 +146,9 @@ StepResult StepSession::run(const StepOptions& opt) {
   const detail::StructureSource source = [this](int& builds) -> const SocpStructure& {
     return structure_for_step(builds);
   };
-  return detail::run_step_on(net_, case_, opt, &source);
+  // A session that warm starts already carries its last solve into the next; it keeps that
+  // solve's Ipopt application too. Without warm starts a step equals run_step bit for bit.
+  return detail::run_step_on(net_, case_, opt, &source, warm_from_last_ ? &kept_solver_ : nullptr);
 }
 
 ImplementedState StepSession::implemented(const VectorXd& p_load_kw, const VectorXd& q_load_kvar,

@@ -2,6 +2,8 @@
 // layout and exactly one power flow per solve plus one at the schedules.
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 #include "coordination_fixtures.hpp"
 #include "dercoord/errors.hpp"
 #include "dercoord/step_io.hpp"
@@ -46,6 +48,13 @@ Case mixed_case() {
     h.hp = hp(0.05, 0.2, -1.0);
   }
   return c;
+}
+
+/// The case `c` with a step's inputs written into its households.
+Case case_with(const Case& c, const StepInputs& in) {
+  Case out = c;
+  apply_step_inputs(in, out.households);
+  return out;
 }
 
 void expect_same_step(const StepResult& a, const StepResult& b) {
@@ -112,10 +121,7 @@ TEST(StepSession, KeptStructureGivesTheSameStepAsAFreshOne) {
   session.step(in);
   in.pv_p_fore_kw *= 0.98;
   const StepResult kept = session.step(in);
-  Case fresh_case = c;
-  apply_step_inputs(in, fresh_case.households);
-  const StepResult fresh = run_step(Network::build(c.network), fresh_case);
-  expect_same_step(fresh, kept);
+  expect_same_step(run_step(Network::build(c.network), case_with(c, in)), kept);
 }
 
 TEST(StepSession, WarmStartFromTheLastStepIsUsed) {
@@ -130,6 +136,69 @@ TEST(StepSession, WarmStartFromTheLastStepIsUsed) {
   const StepResult warm = session.step(in);
   EXPECT_EQ(warm.warm_start, "used");
   EXPECT_TRUE(warm.coordination.rounds.front().warm_started);
+}
+
+/// The optimum of `a` within Ipopt's tolerance of `b`'s (same rounds, same statuses).
+void expect_same_optimum(const StepResult& a, const StepResult& b) {
+  ASSERT_TRUE(a.coordinated && b.coordinated);
+  EXPECT_EQ(a.coordination.status, SolveStatus::Solved);
+  EXPECT_EQ(b.coordination.status, SolveStatus::Solved);
+  EXPECT_EQ(a.coordination.rounds.size(), b.coordination.rounds.size());
+  const double objective = b.coordination.objective.total_eur_per_h;
+  EXPECT_NEAR(a.coordination.objective.total_eur_per_h, objective, 1e-7 * std::abs(objective));
+  ASSERT_EQ(a.setpoints.size(), b.setpoints.size());
+  for (std::size_t k = 0; k < a.setpoints.size(); ++k) {
+    EXPECT_NEAR(a.setpoints[k].p_pv_kw, b.setpoints[k].p_pv_kw, 1e-5);
+    EXPECT_NEAR(a.setpoints[k].q_pv_kvar, b.setpoints[k].q_pv_kvar, 1e-5);
+    EXPECT_NEAR(a.setpoints[k].p_ev_kw, b.setpoints[k].p_ev_kw, 1e-5);
+    EXPECT_NEAR(a.setpoints[k].p_hp_kw, b.setpoints[k].p_hp_kw, 1e-5);
+  }
+}
+
+/// run_step on the case with `in`, from the solver point `warm`: what the session's step does,
+/// with a new Ipopt application.
+StepResult fresh_step_from(const Case& c, const StepInputs& in, const PrimalDualPoint& warm) {
+  StepOptions opt;
+  opt.warm_start = warm;
+  return run_step(Network::build(c.network), case_with(c, in), opt);
+}
+
+TEST(StepSession, AWarmSessionReusesItsIpoptApplicationAndReachesTheSameOptimum) {
+  const Case c = mixed_case();
+  StepSession session(Network::build(c.network), c);
+  session.set_warm_start_from_last(true);
+  StepInputs in = inputs_of(c);
+  const StepResult first = session.step(in);
+  ASSERT_TRUE(first.coordinated);
+  ASSERT_GT(first.coordination.rounds.size(), 1u);
+  // The re-check rounds change bounds, not the sparsity: each reuses the round before's.
+  EXPECT_EQ(session.solver_reuses(), static_cast<int>(first.coordination.rounds.size()) - 1);
+
+  in.pv_p_fore_kw *= 0.99;  // same layout, other numbers
+  const PrimalDualPoint after_first = session.last_solver_point();
+  const int reuses_before = session.solver_reuses();
+  const StepResult second = session.step(in);
+  EXPECT_EQ(session.solver_reuses() - reuses_before,
+            static_cast<int>(second.coordination.rounds.size()));
+  expect_same_optimum(second, fresh_step_from(c, in, after_first));
+
+  in.ev_p_sched_kw.setConstant(0.05);  // every EV starts charging: a new sparsity
+  const PrimalDualPoint after_second = session.last_solver_point();
+  const int reuses_before_layout = session.solver_reuses();
+  const StepResult third = session.step(in);
+  EXPECT_EQ(session.solver_reuses() - reuses_before_layout,
+            static_cast<int>(third.coordination.rounds.size()) - 1);
+  expect_same_optimum(third, fresh_step_from(c, in, after_second));
+}
+
+TEST(StepSession, WithoutWarmStartsNoIpoptApplicationIsKept) {
+  const Case c = mixed_case();
+  StepSession session(Network::build(c.network), c);
+  StepInputs in = inputs_of(c);
+  session.step(in);
+  in.pv_p_fore_kw *= 0.99;
+  session.step(in);
+  EXPECT_EQ(session.solver_reuses(), 0);
 }
 
 TEST(StepSession, WithoutControlTheSchedulesStand) {

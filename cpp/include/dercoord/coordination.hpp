@@ -121,17 +121,20 @@ struct CoordinationResult {
 CoordinationResult coordinate(const Network& net, const Case& c, const CoordinationOptions& opt,
                               const PrimalDualPoint* warm_start = nullptr);
 
-/// Same, with a structure built earlier for this network and household set (saves the build).
+/// Same, with a structure built earlier for this network and household set (saves the build),
+/// and (optional) the Ipopt application of an earlier solve to reuse where it fits (KeptSolver).
 CoordinationResult coordinate(const Network& net, const Case& c, const SocpStructure& structure,
                               const CoordinationOptions& opt,
-                              const PrimalDualPoint* warm_start = nullptr);
+                              const PrimalDualPoint* warm_start = nullptr,
+                              KeptSolver* kept = nullptr);
 
 /// The rounds of `coordinate` for any formulation: `model` starts from the case's limits and
 /// is changed by the rounds (tightened limits, raised weights). Does not fill
 /// `structure_builds` nor time a structure build: the caller built the model.
 CoordinationResult coordinate_rounds(CoordinationModel& model, const Network& net, const Case& c,
                                      const CoordinationOptions& opt,
-                                     const PrimalDualPoint* warm_start = nullptr);
+                                     const PrimalDualPoint* warm_start = nullptr,
+                                     KeptSolver* kept = nullptr);
 
 struct Lin3Structure;  // lindist3flow_model.hpp
 

@@ -54,7 +54,8 @@ class StepSession {
 
   /// Start every coordinated step whose options carry no warm start from the solver point of
   /// the session's last coordinated step (same optimum to the solver's tolerance, fewer
-  /// iterations; docs/coordination.md, "Warm start").
+  /// iterations; docs/coordination.md, "Warm start"), and reuse the Ipopt application of the
+  /// session's last solve where the model's sparsity is the same (KeptSolver).
   void set_warm_start_from_last(bool on) noexcept { warm_from_last_ = on; }
 
   /// One step on `in`. Throws InputError (path `households[k].<field>` or `step_inputs.<name>`)
@@ -77,6 +78,10 @@ class StepSession {
   /// Structures built over the session's life (one per device layout met, at most).
   int structure_builds() const noexcept { return structure_builds_; }
   const PrimalDualPoint& last_solver_point() const noexcept { return last_point_; }
+  /// Solves that reused the session's Ipopt application and with it the LDL' ordering and
+  /// symbolic analysis of an earlier solve (KeptSolver, ipopt_socp.hpp): only a session that
+  /// warm starts keeps one.
+  int solver_reuses() const noexcept { return kept_solver_.reuses(); }
 
  private:
   Network net_;
@@ -88,6 +93,7 @@ class StepSession {
   int structure_builds_ = 0;
   bool warm_from_last_ = false;
   PrimalDualPoint last_point_;
+  KeptSolver kept_solver_;  ///< the balanced model's last LDL' solve
 
   const SocpStructure& structure_for_step(int& builds);
   const Lin3Structure& structure_3ph_for_step(int& builds);

@@ -359,7 +359,8 @@ void bind_session(py::module_& m) {
         }),
         py::arg("case"), py::arg("warm_start") = false,
         "warm_start=True: each coordinated step starts from the last coordinated step's "
-        "solver point.");
+        "solver point and reuses its Ipopt application (the LDL' ordering and symbolic "
+        "analysis) where the model's sparsity is the same.");
   s.def(
       "step",
       [](BoundSession& self, Eigen::Ref<const VectorXd> p_load_kw,

@@ -62,7 +62,9 @@ class LoopOptions:
     coordination: dict = field(default_factory=dict)   # keyword options of StepSession.step
     progress: bool = True
     #: Start each coordination solve from the previous coordinated step's solver point (same
-    #: optimum to the solver's tolerance, a fraction of the iterations; docs/coordination.md).
+    #: optimum to the solver's tolerance, a fraction of the iterations), and reuse that solve's
+    #: Ipopt application and LDL' ordering where the model's sparsity is the same
+    #: (docs/coordination.md, "Warm start").
     warm_start: bool = True
     #: Safety margin: the coordination aims at limits this much inside the case's (voltage pu
     #: on each side, loading percentage points), against forecast error. The KPIs are always
