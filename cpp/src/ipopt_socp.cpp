@@ -38,9 +38,10 @@ bool solve_usable(SolveStatus s) noexcept {
 bool KeptSolver::fits(const QcqpStructure& s, const IpoptSettings& settings) const {
   // Options that Ipopt reads only when an application is initialised, or that the method sets
   // beside itself (mehrotra_algorithm sets the barrier strategy), must match; the others are
-  // set again before every solve.
-  return Ipopt::IsValid(app_) && settings.linear_solver == kLinearSolverLdl &&
-         settings.mehrotra == mehrotra_ && settings.print_level == print_level_ &&
+  // set again before every solve. The patterns are compared, not the layout hash: a collision
+  // would hand Ipopt another matrix's structure. (Only LDL' solves get here: run_ipopt.)
+  return Ipopt::IsValid(app_) && settings.mehrotra == mehrotra_ &&
+         settings.print_level == print_level_ &&
          s.n_vars == n_vars_ && s.n_cons == n_cons_ && s.jac_row == jac_row_ &&
          s.jac_col == jac_col_ && s.hess_row == hess_row_ && s.hess_col == hess_col_;
 }

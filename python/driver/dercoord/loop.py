@@ -446,6 +446,10 @@ def _phase_counts(state) -> dict:
 #: the loop): the run's arrays are read-only views of them, not copies.
 _SCENARIO_SERIES = {"p_load_kw": "base_p_kw", "q_load_kvar": "base_q_kvar",
                     "hp_p_profile_kw": "hp_p_profile_kw"}
+#: ... and the ones the loop writes, step by step.
+_STEP_FIELDS = tuple(name for name in _HOUSEHOLD_FIELDS if name not in _SCENARIO_SERIES)
+_STEP_ACTUAL_FIELDS = {name: recorded for name, recorded in _ACTUAL_FIELDS.items()
+                       if name not in _SCENARIO_SERIES}
 
 
 def _write_once_array(shape: tuple) -> np.ndarray:
@@ -470,15 +474,12 @@ class _Recorder:
     def __init__(self, scenario: Scenario, window: Window):
         self.scenario, self.window = scenario, window
         n, h = window.n_steps, scenario.n_households
-        self.households = {name: _write_once_array((n, h)) for name in
-                           _HOUSEHOLD_FIELDS + tuple(_ACTUAL_FIELDS.values())}
+        views = {}
         for name, series in _SCENARIO_SERIES.items():
-            self.households[name] = _scenario_view(getattr(scenario, series), window.rows)
-            self.households[_ACTUAL_FIELDS[name]] = _scenario_view(scenario.actual_of(series),
-                                                                   window.rows)
-        self._recorded = tuple(name for name in _HOUSEHOLD_FIELDS if name not in _SCENARIO_SERIES)
-        self._recorded_actual = tuple((name, recorded) for name, recorded in _ACTUAL_FIELDS.items()
-                                      if name not in _SCENARIO_SERIES)
+            views[name] = _scenario_view(getattr(scenario, series), window.rows)
+            views[_ACTUAL_FIELDS[name]] = _scenario_view(scenario.actual_of(series), window.rows)
+        self.households = {name: views[name] if name in views else _write_once_array((n, h))
+                           for name in _HOUSEHOLD_FIELDS + tuple(_ACTUAL_FIELDS.values())}
         # (steps x nodes) or (steps x nodes x 3), shaped by the first step's arrays.
         self.arrays: dict[str, np.ndarray] = {}
         self.rows: list[dict] = []
@@ -492,9 +493,9 @@ class _Recorder:
 
     def add(self, k: int, plan: dict, setpoints: dict, result, outcome: dict,
             actual: dict, before: "_Flow", decided: "_Flow") -> None:
-        for name in self._recorded:
+        for name in _STEP_FIELDS:
             self.households[name][k] = plan[name] if name in plan else setpoints[name]
-        for name, recorded in self._recorded_actual:
+        for name, recorded in _STEP_ACTUAL_FIELDS.items():
             self.households[recorded][k] = actual[name]
         self._store("vm_schedule", k, before.vm_pu)
         self._store("vm", k, actual["vm_pu"])
